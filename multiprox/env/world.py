@@ -1,0 +1,428 @@
+"""The batched world: B independent crowd worlds stepped at once.
+
+All state lives in :class:`WorldState` (numpy arrays with a leading world axis B). One step is a
+sequence of array functions, with no Python loop over worlds, humans or robots on the hot path::
+
+    actions -> robot kinematics -> ORCA humans -> collisions / goals -> human goal resampling
+            -> sensing (FOV) -> reward terms -> observations
+
+Order of evaluation (SPEC section 1): every new velocity (robots from their actions, humans from
+one joint ORCA step) is computed from the state *before* the step; then all positions advance by
+``v * dt``; collisions, goals and rewards are evaluated on the state *after* the action.
+
+Collisions are checked continuously over the step: a robot collides with a human (or with another
+active robot) when the minimum centre distance along their straight-line motion during the step
+falls below the sum of radii, so fast crossings cannot tunnel through each other. Wall contact is
+checked at the end of the step (walls are thicker than a step). Collision wins over success.
+
+Robots that collide or reach their goal are terminated and leave the world: they are frozen in
+place, invisible to sensing, to collisions and to ORCA, and their rewards are 0 from then on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from multiprox.config import Config
+from multiprox.env.orca import OrcaParams, compute_velocities, prepare_obstacles
+from multiprox.env.scenarios import make_scenario
+from multiprox.env.sensing import in_fov, other_robot_index, rotate_from_frame, rotate_to_frame
+from multiprox.reward.base import base_reward
+from multiprox.reward.terms import SocialInputs, make_social_term
+
+OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
+OUTCOME_NAMES = {OUTCOME_SUCCESS: "success", OUTCOME_COLLISION: "collision", OUTCOME_TIMEOUT: "timeout"}
+
+
+@dataclass
+class WorldState:
+    """The complete simulator state of B worlds (K robots, H humans each)."""
+
+    robot_pos: np.ndarray  # (B, K, 2)
+    robot_vel: np.ndarray  # (B, K, 2) world frame
+    robot_goal: np.ndarray  # (B, K, 2)
+    robot_theta: np.ndarray  # (B, K) heading
+    robot_radius: np.ndarray  # (B, K)
+    robot_vpref: np.ndarray  # (B, K)
+    robot_active: np.ndarray  # (B, K) bool
+    human_pos: np.ndarray  # (B, H, 2)
+    human_vel: np.ndarray  # (B, H, 2)
+    human_goal: np.ndarray  # (B, H, 2)
+    human_radius: np.ndarray  # (B, H)
+    human_vpref: np.ndarray  # (B, H)
+    t: np.ndarray  # (B,) steps taken in the current episode
+    d_goal: np.ndarray  # (B, K) goal distance after the last step
+    social_carry: np.ndarray  # (B, K) the social term's carry (C_{t-1} for R_p)
+
+    def copy(self) -> "WorldState":
+        return WorldState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+
+@dataclass
+class Sensed:
+    """What every robot perceives after a step (all arrays over B, K)."""
+
+    human_rel: np.ndarray  # (B, K, H, 2) human centres in the robot frame
+    human_surface: np.ndarray  # (B, K, H) surface distances
+    human_detected: np.ndarray  # (B, K, H) bool
+    robot_rel: np.ndarray  # (B, K, R, 2) other robots in the ego frame
+    robot_rel_vel: np.ndarray  # (B, K, R, 2) other robots' velocities in the ego frame
+    robot_seen: np.ndarray  # (B, K, R) bool
+
+
+@dataclass
+class StepResult:
+    reward: np.ndarray  # (B, K), 0 for robots that were not acting
+    terminated: np.ndarray  # (B, K) collided or reached its goal this step
+    truncated: np.ndarray  # (B, K) still active at the time limit
+    outcome: np.ndarray  # (B, K) int codes OUTCOME_*
+    acting: np.ndarray  # (B, K) robots that were active at the start of the step
+    reward_terms: dict  # name -> (B, K)
+
+
+class World:
+    """B crowd worlds with identical configuration, stepped together."""
+
+    def __init__(self, cfg: Config, num_worlds: int = 1):
+        if num_worlds < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
+        self.cfg = cfg
+        self.B = int(num_worlds)
+        e = cfg.env
+        self.K, self.H = e.num_robots, e.num_humans
+        self.R = self.K - 1
+        self.dt = e.dt
+        self.scenario = make_scenario(e)
+        self.walls = self.scenario.walls()
+        self.obstacles = prepare_obstacles(self.walls) if self.walls else None
+        self._wall_edges = _wall_edges(self.walls)
+        n_orca = self.H + (self.K if e.robots.visible_to_humans else 0)
+        mn = e.orca.max_neighbors if e.orca.max_neighbors >= 0 else max(n_orca - 1, 0)
+        self.orca_params = OrcaParams(neighbor_dist=e.orca.neighbor_dist, max_neighbors=mn,
+                                      time_horizon=e.orca.time_horizon,
+                                      time_horizon_obst=e.orca.time_horizon_obst)
+        self._orca_pad = e.orca.radius_pad + e.orca.safety_space
+        self.fov_range = e.sensing.fov_range
+        self.fov_angle = math.radians(e.sensing.fov_angle)
+        self.robot_range = e.sensing.robot_range if e.sensing.robot_range is not None else self.fov_range
+        self._others = other_robot_index(self.K)
+        self.social = make_social_term(cfg.reward.social, social_params(cfg))
+        self.rngs: list[np.random.Generator] = []
+        self.state: WorldState | None = None
+        self.sensed: Sensed | None = None
+
+    # ------------------------------------------------------------------------------------------
+    # reset
+    # ------------------------------------------------------------------------------------------
+    def seed(self, seed: int | None) -> None:
+        """Give every world its own generator, derived from ``seed`` (fresh entropy when None)."""
+        ss = np.random.SeedSequence(seed)
+        self.rngs = [np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(self.B)]
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None or not self.rngs:
+            self.seed(seed)
+        B, K, H = self.B, self.K, self.H
+        z2 = lambda n: np.zeros((B, n, 2))  # noqa: E731
+        self.state = WorldState(
+            robot_pos=z2(K), robot_vel=z2(K), robot_goal=z2(K), robot_theta=np.zeros((B, K)),
+            robot_radius=np.full((B, K), self.cfg.env.robots.radius),
+            robot_vpref=np.full((B, K), self.cfg.env.robots.v_pref),
+            robot_active=np.ones((B, K), dtype=bool),
+            human_pos=z2(H), human_vel=z2(H), human_goal=z2(H),
+            human_radius=np.zeros((B, H)), human_vpref=np.zeros((B, H)),
+            t=np.zeros(B, dtype=np.int64), d_goal=np.zeros((B, K)), social_carry=np.zeros((B, K)),
+        )
+        self.reset_worlds(np.arange(B))
+
+    def reset_worlds(self, rows: np.ndarray) -> None:
+        """Start a new episode in the worlds ``rows`` (each from its own generator)."""
+        s = self.state
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == 0:
+            return
+        for b in rows:
+            sp = self.scenario.spawn(self.rngs[b])
+            s.robot_pos[b], s.robot_goal[b] = sp.robot_pos, sp.robot_goal
+            s.human_pos[b], s.human_goal[b] = sp.human_pos, sp.human_goal
+            s.human_radius[b], s.human_vpref[b] = sp.human_radius, sp.human_vpref
+        s.robot_vel[rows] = 0.0
+        s.human_vel[rows] = 0.0
+        s.robot_active[rows] = True
+        s.t[rows] = 0
+        to_goal = s.robot_goal[rows] - s.robot_pos[rows]
+        s.robot_theta[rows] = np.arctan2(to_goal[..., 1], to_goal[..., 0])
+        s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
+        self.sensed = self._sense(s)
+        inputs = self._social_inputs(s, self.sensed, rows)
+        s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
+
+    # ------------------------------------------------------------------------------------------
+    # step
+    # ------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every world by one step. ``actions``: (B, K, 2) robot-frame velocities, finite.
+
+        Actions of inactive robots are ignored. Validation of user input belongs to the shells;
+        this method only asserts the shape."""
+        s = self.state
+        B, K, H, dt = self.B, self.K, self.H, self.dt
+        assert actions.shape == (B, K, 2)
+        acting = s.robot_active.copy()
+
+        # robot kinematics: clip the norm to v_pref, rotate to the world frame
+        a = np.asarray(actions, dtype=np.float64)
+        speed = np.linalg.norm(a, axis=-1)
+        scale = np.where(speed > s.robot_vpref, s.robot_vpref / np.maximum(speed, 1e-12), 1.0)
+        v_robot = rotate_from_frame(a * scale[..., None], s.robot_theta)
+        v_robot[~acting] = 0.0
+
+        # humans: one joint ORCA step from the previous state
+        v_human = self._orca(s) if H > 0 else s.human_vel
+
+        old_robot, old_human = s.robot_pos, s.human_pos
+        new_robot = old_robot + v_robot * dt
+        new_human = old_human + v_human * dt
+
+        # collisions along the step, goals after it
+        collided = self._collisions(old_robot, new_robot, old_human, new_human, s, acting)
+        d_goal = np.linalg.norm(s.robot_goal - new_robot, axis=-1)
+        reached = acting & ~collided & (d_goal < s.robot_radius)
+
+        # commit the state
+        s.robot_pos = np.where(acting[..., None], new_robot, old_robot)
+        s.robot_vel = v_robot
+        moving = np.linalg.norm(v_robot, axis=-1) > self.cfg.env.robots.heading_speed_threshold
+        s.robot_theta = np.where(moving & acting, np.arctan2(v_robot[..., 1], v_robot[..., 0]), s.robot_theta)
+        s.human_pos, s.human_vel = new_human, v_human
+        s.t = s.t + 1
+        d_prev = s.d_goal
+        s.d_goal = np.where(acting, d_goal, d_prev)
+        self._resample_human_goals(s)
+
+        terminated = collided | reached
+        truncated = acting & ~terminated & (s.t >= self.cfg.env.time_limit)[:, None]
+        s.robot_active = acting & ~terminated & ~truncated
+
+        # sensing and rewards on the new state (robots that finished this step still sense, so
+        # their final observation and reward are those of the pose they ended in)
+        visible = acting
+        self.sensed = self._sense(s, visible)
+        inputs = self._social_inputs(s, self.sensed)
+        r_social, carry = self.social(inputs, s.social_carry.reshape(-1))
+        r_social = r_social.reshape(B, K)
+        s.social_carry = np.where(acting, carry.reshape(B, K), s.social_carry)
+        rc = self.cfg.reward
+        r_base = base_reward(collided.reshape(-1), reached.reshape(-1), d_prev.reshape(-1),
+                             d_goal.reshape(-1), r_collision=rc.collision, r_success=rc.success,
+                             potential_weight=rc.potential_weight).reshape(B, K)
+        r_social = np.where(acting & ~terminated, r_social, 0.0)
+        reward = np.where(acting, r_base + r_social, 0.0)
+        potential = np.where(acting & ~terminated, rc.potential_weight * (d_prev - d_goal), 0.0)
+        outcome = np.zeros((B, K), dtype=np.int64)
+        outcome[reached] = OUTCOME_SUCCESS
+        outcome[collided] = OUTCOME_COLLISION
+        outcome[truncated] = OUTCOME_TIMEOUT
+        terms = {
+            "collision": np.where(collided, rc.collision, 0.0),
+            "success": np.where(reached, rc.success, 0.0),
+            "potential": potential,
+            "social": r_social,
+        }
+        if self.cfg.reward.social.startswith("proxemic"):
+            terms["proxemic_cost"] = np.where(acting, carry.reshape(B, K), 0.0)
+        return StepResult(reward=reward, terminated=terminated, truncated=truncated, outcome=outcome,
+                          acting=acting, reward_terms=terms)
+
+    def episode_done(self) -> np.ndarray:
+        """(B,) worlds whose episode is over (no robot left, or the time limit)."""
+        return ~self.state.robot_active.any(axis=1) | (self.state.t >= self.cfg.env.time_limit)
+
+    # ------------------------------------------------------------------------------------------
+    # pieces
+    # ------------------------------------------------------------------------------------------
+    def _orca(self, s: WorldState) -> np.ndarray:
+        e = self.cfg.env
+        to_goal = s.human_goal - s.human_pos
+        dist = np.linalg.norm(to_goal, axis=-1, keepdims=True)
+        pref = np.where(dist > 1.0, to_goal / np.maximum(dist, 1e-12) * s.human_vpref[..., None], to_goal)
+        radius = s.human_radius + self._orca_pad
+        if e.robots.visible_to_humans:
+            pos = np.concatenate([s.human_pos, s.robot_pos], axis=1)
+            vel = np.concatenate([s.human_vel, s.robot_vel], axis=1)
+            pref = np.concatenate([pref, s.robot_vel], axis=1)
+            radius = np.concatenate([radius, s.robot_radius + self._orca_pad], axis=1)
+            vmax = np.concatenate([s.human_vpref, s.robot_vpref], axis=1)
+            compute = np.zeros(pos.shape[:2], dtype=bool)
+            compute[:, : self.H] = True
+            neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
+            out = compute_velocities(pos, vel, pref, radius, vmax, params=self.orca_params, dt=self.dt,
+                                     obstacles=self.obstacles, compute_mask=compute,
+                                     neighbor_mask=neighbor)
+            return out[:, : self.H]
+        return compute_velocities(s.human_pos, s.human_vel, pref, radius, s.human_vpref,
+                                  params=self.orca_params, dt=self.dt, obstacles=self.obstacles)
+
+    def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray) -> np.ndarray:
+        rr = s.robot_radius
+        collided = np.zeros_like(acting)
+        if self.H > 0:
+            d = _min_dist_along(r0[:, :, None, :] - h0[:, None, :, :], r1[:, :, None, :] - h1[:, None, :, :])
+            collided |= (d < rr[:, :, None] + s.human_radius[:, None, :]).any(axis=2)
+        if self.K > 1:
+            d = _min_dist_along(r0[:, :, None, :] - r0[:, None, :, :], r1[:, :, None, :] - r1[:, None, :, :])
+            pair = acting[:, :, None] & acting[:, None, :] & ~np.eye(self.K, dtype=bool)[None]
+            collided |= (pair & (d < rr[:, :, None] + rr[:, None, :])).any(axis=2)
+        if self._wall_edges is not None:
+            collided |= _wall_contact(r1, rr, *self._wall_edges)
+        return collided & acting
+
+    def _resample_human_goals(self, s: WorldState) -> None:
+        if self.H == 0:
+            return
+        arrived = np.linalg.norm(s.human_goal - s.human_pos, axis=-1) < s.human_radius
+        if not arrived.any():
+            return
+        for b in np.flatnonzero(arrived.any(axis=1)):
+            j = np.flatnonzero(arrived[b])
+            s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j], s.human_goal[b, j])
+
+    def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
+        """Robot-frame views of humans and robots. ``visible``: robots that others can see."""
+        th = s.robot_theta
+        rel_w = s.human_pos[:, None, :, :] - s.robot_pos[:, :, None, :]  # (B, K, H, 2)
+        human_rel = rotate_to_frame(rel_w, th[:, :, None])
+        surf = np.linalg.norm(rel_w, axis=-1) - s.robot_radius[:, :, None] - s.human_radius[:, None, :]
+        det = in_fov(human_rel, surf, self.fov_range, self.fov_angle)
+        if self.K > 1:
+            o = self._others
+            vis = s.robot_active if visible is None else visible
+            rel_rw = s.robot_pos[:, o, :] - s.robot_pos[:, :, None, :]  # (B, K, R, 2)
+            robot_rel = rotate_to_frame(rel_rw, th[:, :, None])
+            robot_rel_vel = rotate_to_frame(s.robot_vel[:, o, :], th[:, :, None])
+            rsurf = np.linalg.norm(rel_rw, axis=-1) - s.robot_radius[:, :, None] - s.robot_radius[:, o]
+            seen = in_fov(robot_rel, rsurf, self.robot_range, self.fov_angle) & vis[:, o]
+        else:
+            robot_rel = np.zeros((self.B, self.K, 0, 2))
+            robot_rel_vel = np.zeros((self.B, self.K, 0, 2))
+            seen = np.zeros((self.B, self.K, 0), dtype=bool)
+        return Sensed(human_rel, surf, det, robot_rel, robot_rel_vel, seen)
+
+    def _social_inputs(self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None) -> SocialInputs:
+        th = s.robot_theta
+        hv = rotate_to_frame(np.broadcast_to(s.human_vel[:, None], sen.human_rel.shape), th[:, :, None])
+        rv = rotate_to_frame(s.robot_vel, th)
+        parts = [sen.human_rel, hv, rv, sen.human_surface, sen.human_detected]
+        if rows is not None:
+            parts = [p[rows] for p in parts]
+        n = parts[0].shape[0] * self.K
+        hr, hv, rv, surf, det = (p.reshape(n, *p.shape[2:]) for p in parts)
+        return SocialInputs(human_rel_pos=hr, human_rel_vel=hv, robot_vel=rv, surface_dist=surf,
+                            detected=det, present=np.ones_like(det))
+
+    # ------------------------------------------------------------------------------------------
+    # observations and global state
+    # ------------------------------------------------------------------------------------------
+    def observations(self) -> dict[str, np.ndarray]:
+        """Per-robot observations, arrays with leading (B, K) (see multiprox.env.sensing)."""
+        s, sen = self.state, self.sensed
+        th = s.robot_theta
+        goal_r = rotate_to_frame(s.robot_goal - s.robot_pos, th)
+        vel_r = rotate_to_frame(s.robot_vel, th)
+        ego = np.concatenate([s.robot_pos, s.robot_goal, goal_r, vel_r, np.cos(th)[..., None],
+                              np.sin(th)[..., None], s.robot_radius[..., None], s.robot_vpref[..., None]],
+                             axis=-1)
+        det = sen.human_detected
+        humans = np.where(det[..., None], sen.human_rel, 0.0)
+        seen = sen.robot_seen
+        robots = np.where(seen[..., None], np.concatenate([sen.robot_rel, sen.robot_rel_vel], axis=-1), 0.0)
+        return {
+            "ego": ego.astype(np.float32),
+            "humans": humans.astype(np.float32),
+            "human_mask": det.copy(),
+            "robots": robots.astype(np.float32),
+            "robot_mask": seen.copy(),
+        }
+
+    @property
+    def state_dim(self) -> int:
+        return 8 * self.K + 4 * self.H
+
+    def global_state(self) -> np.ndarray:
+        """(B, 8K + 4H) float32: robots [pos, vel, goal, theta, active] then humans [pos, vel]."""
+        s = self.state
+        B = self.B
+        robots = np.concatenate([s.robot_pos, s.robot_vel, s.robot_goal, s.robot_theta[..., None],
+                                 s.robot_active[..., None].astype(np.float64)], axis=-1)
+        humans = np.concatenate([s.human_pos, s.human_vel], axis=-1)
+        return np.concatenate([robots.reshape(B, -1), humans.reshape(B, -1)], axis=-1).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+
+
+def social_params(cfg: Config):
+    """The reward term's parameter object built from the config (FOV from the sensing config)."""
+    from multiprox.reward.baselines import DistanceParams, VelocityParams
+    from multiprox.reward.proxemic import ProxemicParams
+
+    rc, sc = cfg.reward, cfg.env.sensing
+    name = rc.social
+    if name == "distance":
+        return DistanceParams(d_disc=rc.distance.d_disc, k_d=rc.distance.k_d)
+    if name == "velocity":
+        return VelocityParams(d_p=rc.velocity.d_p, k_v=rc.velocity.k_v)
+    if name.startswith("proxemic"):
+        return proxemic_params(cfg)
+    return None
+
+
+def proxemic_params(cfg: Config):
+    from multiprox.reward.proxemic import ProxemicParams
+
+    p, sc = cfg.reward.proxemic, cfg.env.sensing
+    zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in p.zones.values())
+    return ProxemicParams(zones=zones, fov_range=sc.fov_range, fov_angle=math.radians(sc.fov_angle),
+                          resolution=p.resolution, kernel_sigma=p.kernel_sigma, lam=p.lam,
+                          aniso_speed_threshold=p.aniso_speed_threshold)
+
+
+def _min_dist_along(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Minimum norm of the straight segment from offsets p0 to p1 (..., 2)."""
+    dd = p1 - p0
+    den = np.einsum("...i,...i->...", dd, dd)
+    tau = np.clip(-np.einsum("...i,...i->...", p0, dd) / np.maximum(den, 1e-12), 0.0, 1.0)
+    tau = np.where(den > 1e-12, tau, 0.0)
+    closest = p0 + tau[..., None] * dd
+    return np.linalg.norm(closest, axis=-1)
+
+
+def _wall_edges(walls: list[np.ndarray]):
+    if not walls:
+        return None
+    a, b, poly_id = [], [], []
+    for i, w in enumerate(walls):
+        w = np.asarray(w, dtype=np.float64)
+        a.append(w)
+        b.append(np.roll(w, -1, axis=0))
+        poly_id.append(np.full(len(w), i))
+    return np.concatenate(a), np.concatenate(b), np.concatenate(poly_id), len(walls)
+
+
+def _wall_contact(p: np.ndarray, radius: np.ndarray, a, b, poly_id, n_poly) -> np.ndarray:
+    """(B, K) robots whose disc touches or lies inside a (convex, counter-clockwise) wall polygon."""
+    ab = b - a  # (E, 2)
+    ap = p[..., None, :] - a  # (B, K, E, 2)
+    tau = np.clip(np.einsum("...ei,ei->...e", ap, ab) / np.einsum("ei,ei->e", ab, ab), 0.0, 1.0)
+    closest = a + tau[..., None] * ab
+    dist = np.linalg.norm(p[..., None, :] - closest, axis=-1)  # (B, K, E)
+    touch = (dist < radius[..., None]).any(axis=-1)
+    cross = ab[:, 0] * ap[..., 1] - ab[:, 1] * ap[..., 0]  # >= 0 on the inner side of a CCW edge
+    for i in range(n_poly):
+        touch |= (cross[..., poly_id == i] >= 0).all(axis=-1)
+    return touch

@@ -160,6 +160,14 @@ class World:
         inputs = self._social_inputs(s, self.sensed, rows)
         s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
 
+    def refresh(self) -> None:
+        """Recompute derived quantities (sensing, goal distances, the social carry) after the
+        state arrays were edited by hand, as if the current state were an episode start."""
+        s = self.state
+        s.d_goal = np.linalg.norm(s.robot_goal - s.robot_pos, axis=-1)
+        self.sensed = self._sense(s)
+        s.social_carry = self.social.init(self._social_inputs(s, self.sensed)).reshape(self.B, self.K)
+
     # ------------------------------------------------------------------------------------------
     # step
     # ------------------------------------------------------------------------------------------

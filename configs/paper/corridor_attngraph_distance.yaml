@@ -1,0 +1,25 @@
+# Paper run: corridor x attngraph x distance (SPEC sections 7-8; paper hyperparameters).
+# multiprox config. Every key maps onto multiprox.config; unknown keys are errors.
+seed: 0
+env:
+  scenario: corridor
+  num_humans: 15
+  num_robots: 1
+reward:
+  social: distance
+policy:
+  network: attngraph
+  preset: paper
+train:
+  total_steps: 10000000
+  num_worlds: 16
+  rollout_steps: 128
+  lr: 5.0e-05
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip: 0.07
+  epochs: 3
+  minibatches: 2
+  critic: local
+eval:
+  episodes: 100

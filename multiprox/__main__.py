@@ -1,0 +1,5 @@
+import sys
+
+from multiprox.cli import main
+
+sys.exit(main())

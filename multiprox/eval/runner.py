@@ -1,0 +1,363 @@
+"""Evaluation suites: run fixed, seeded episode sets with a policy and turn them into the paper's
+tables and figures.
+
+The episode set. Episode ``i`` of a suite with seed ``S`` is world ``i`` of a batch seeded with
+``SeedSequence(S).spawn(n)``; a child's identity depends only on ``(S, i)``, so every model sees
+the same episodes and the first 50 episodes of a 100-episode suite are the 50-episode suite. All
+episodes run at once as one batch (one policy call per step for all of them); worlds are not
+auto-reset, each runs exactly one episode.
+
+With several robots each robot-episode is one sample of the metrics (SR is the fraction of robots
+that reached their goal). Social metrics use successful robot-episodes only (paper).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from multiprox.config import Config, load_config
+from multiprox.env.orca import compute_velocities
+from multiprox.env.sensing import rotate_to_frame
+from multiprox.env.world import OUTCOME_NAMES, World
+from multiprox.eval.metrics import aggregate, episode_metrics
+from multiprox.utils import atomic_write_text
+
+# ----------------------------------------------------------------------------------------------
+# policies: callables (obs, world, first) -> actions (B, K, 2) in the robot frame
+# ----------------------------------------------------------------------------------------------
+
+
+class StraightPolicy:
+    """Full speed straight to the goal."""
+
+    name = "straight"
+
+    def __call__(self, obs, world, first):
+        g = obs["ego"][..., 4:6].astype(np.float64)
+        n = np.linalg.norm(g, axis=-1, keepdims=True)
+        vp = world.state.robot_vpref[..., None]
+        return np.where(n > 1e-9, g / np.maximum(n, 1e-9) * np.minimum(vp, n / world.dt), 0.0)
+
+
+class OrcaPolicy:
+    """The robot driven by ORCA: it sees humans and other robots (and walls) as ORCA agents with
+    their current velocities, and assumes they reciprocate (the humans may not see it)."""
+
+    name = "orca"
+
+    def __call__(self, obs, world, first):
+        s, e = world.state, world.cfg.env
+        B, K, H = world.B, world.K, world.H
+        pad = e.orca.radius_pad + e.orca.safety_space
+        to_goal = s.robot_goal - s.robot_pos
+        dist = np.linalg.norm(to_goal, axis=-1, keepdims=True)
+        vp = s.robot_vpref[..., None]
+        pref_r = np.where(dist > 1.0, to_goal / np.maximum(dist, 1e-12) * vp, to_goal)
+        to_goal_h = s.human_goal - s.human_pos
+        dh = np.linalg.norm(to_goal_h, axis=-1, keepdims=True)
+        pref_h = np.where(dh > 1.0, to_goal_h / np.maximum(dh, 1e-12) * s.human_vpref[..., None], to_goal_h)
+        pos = np.concatenate([s.robot_pos, s.human_pos], axis=1)
+        vel = np.concatenate([s.robot_vel, s.human_vel], axis=1)
+        pref = np.concatenate([pref_r, pref_h], axis=1)
+        rad = np.concatenate([s.robot_radius + pad, s.human_radius + pad], axis=1)
+        vmax = np.concatenate([s.robot_vpref, s.human_vpref], axis=1)
+        compute = np.zeros((B, K + H), dtype=bool)
+        compute[:, :K] = s.robot_active
+        neigh = np.concatenate([s.robot_active, np.ones((B, H), dtype=bool)], axis=1)
+        import dataclasses
+
+        params = dataclasses.replace(world.orca_params, max_neighbors=max(K + H - 1, 0))
+        v = compute_velocities(pos, vel, pref, rad, vmax, params=params, dt=world.dt,
+                               obstacles=world.obstacles, compute_mask=compute, neighbor_mask=neigh)
+        return rotate_to_frame(v[:, :K], s.robot_theta)
+
+
+class LearnedPolicy:
+    """A trained network from a run directory or checkpoint, deterministic by default."""
+
+    def __init__(self, path, device: str = "cpu", deterministic: bool = True):
+        import torch
+
+        from multiprox.mappo.checkpoint import load_policy
+
+        self.torch = torch
+        self.policy, self.cfg = load_policy(path, device=device)
+        self.device = torch.device(device)
+        self.deterministic = deterministic
+        self.name = Path(path).name
+        self.h = None
+
+    def __call__(self, obs, world, first):
+        torch = self.torch
+        B, K = world.B, world.K
+        N = B * K
+        if self.h is None or first.all():
+            self.h = self.policy.initial_hidden(N).to(self.device)
+        t_obs = {k: torch.as_tensor(v.reshape(N, *v.shape[2:])).to(self.device) for k, v in obs.items()}
+        reset = torch.as_tensor(first.reshape(N)).to(self.device)
+        state = None
+        if getattr(self.policy, "centralised", False):
+            st = np.repeat(world.global_state(), K, axis=0)
+            state = torch.as_tensor(st).to(self.device)
+        with torch.no_grad():
+            out = self.policy.act(t_obs, self.h, reset, deterministic=self.deterministic, state=state)
+        action, self.h = out[0], out[-1]
+        return action.cpu().numpy().reshape(B, K, 2).astype(np.float64)
+
+
+REFERENCE_POLICIES = {"straight": StraightPolicy, "orca": OrcaPolicy}
+
+
+# ----------------------------------------------------------------------------------------------
+# running a suite
+# ----------------------------------------------------------------------------------------------
+
+
+def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, record: bool = True) -> dict:
+    """Run the seeded episode set with ``policy``. Returns per-robot-episode metrics and, when
+    ``record``, the trajectories (for figures)."""
+    world = World(cfg, episodes)
+    world.reset(seed)
+    B, K, H, T = world.B, world.K, world.H, cfg.env.time_limit
+    s = world.state
+    robot_xy = np.full((T + 1, B, K, 2), np.nan)
+    human_xy = np.full((T + 1, B, H, 2), np.nan)
+    human_vel = np.zeros((T + 1, B, H, 2))
+    detected = np.zeros((T + 1, B, K, H), dtype=bool)
+    robot_xy[0], human_xy[0], detected[0] = s.robot_pos, s.human_pos, world.sensed.human_detected
+    end = np.full((B, K), T)
+    outcome = np.zeros((B, K), dtype=np.int64)
+    first = np.ones((B, K), dtype=bool)
+    for t in range(1, T + 1):
+        obs = world.observations()
+        actions = np.asarray(policy(obs, world, first), dtype=np.float64)
+        actions = np.where(world.state.robot_active[..., None], actions, 0.0)
+        if not np.isfinite(actions).all():
+            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a non-finite action")
+        res = world.step(actions)
+        first[:] = False
+        s = world.state
+        robot_xy[t], human_xy[t], human_vel[t] = s.robot_pos, s.human_pos, s.human_vel
+        detected[t] = world.sensed.human_detected
+        fin = res.outcome > 0
+        end[fin] = t
+        outcome[fin] = res.outcome[fin]
+        if world.episode_done().all():
+            break
+    per_episode = []
+    trajs = []
+    for b in range(B):
+        for k in range(K):
+            te = int(end[b, k])
+            name = OUTCOME_NAMES.get(int(outcome[b, k]), "timeout")
+            m = episode_metrics(robot_xy[: te + 1, b, k], human_xy[: te + 1, b], dt=world.dt,
+                                robot_radius=float(s.robot_radius[b, k]), human_radius=s.human_radius[b],
+                                outcome=name, human_vel=human_vel[: te + 1, b])
+            m.update(episode=b, robot=k)
+            per_episode.append(m)
+            if record:
+                trajs.append({"robot_xy": robot_xy[: te + 1, b, k], "human_xy": human_xy[: te + 1, b],
+                              "detected": detected[: te + 1, b, k], "goal": s.robot_goal[b, k].copy(),
+                              "robot_radius": float(s.robot_radius[b, k]),
+                              "human_radius": s.human_radius[b].copy(), "outcome": name,
+                              "walls": [np.asarray(w) for w in world.walls], "dt": world.dt,
+                              "fov_range": world.fov_range, "fov_angle": world.fov_angle})
+    return {"episodes": per_episode, "aggregate": aggregate(per_episode), "trajectories": trajs}
+
+
+# ----------------------------------------------------------------------------------------------
+# the eval command
+# ----------------------------------------------------------------------------------------------
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def evaluate(models: list[tuple[dict, Config, object]], episodes: int, seed: int, out_dir: str | None,
+             figures: bool = False, title: str = "Evaluation") -> tuple[list[dict], str]:
+    """Evaluate ``models`` = [(identity {scenario, method, reward, run}, cfg, policy)], group runs
+    of the same (scenario, method, reward) as training seeds, write results and tables."""
+    from multiprox.eval.tables import summarise_seeds, write_tables
+
+    results = []
+    groups: dict[tuple, list] = defaultdict(list)
+    samples: dict[tuple, dict] = {}
+    for ident, cfg, policy in models:
+        out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
+        key = (ident["scenario"], ident["method"], ident["reward"])
+        groups[key].append(out["aggregate"])
+        results.append({**ident, "aggregate": out["aggregate"], "episodes": out["episodes"]})
+        if figures and key not in samples and out["trajectories"]:
+            samples[key] = out["trajectories"]
+    rows = [summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]) for k, aggs in groups.items()]
+    md = None
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+        atomic_write_text(os.path.join(out_dir, "results.json"),
+                          json.dumps(_jsonable({"episodes": episodes, "seed": seed, "runs": results,
+                                                "rows": rows}), indent=1))
+        md = write_tables(rows, out_dir, title=title)
+        if figures:
+            _figures(samples, out_dir)
+    if md is None:
+        from multiprox.eval.tables import format_markdown
+
+        md = format_markdown(rows, title=title)
+    return rows, md
+
+
+def _figures(samples: dict, out_dir: str) -> None:
+    from multiprox.eval.plots import animate_episode, plot_trajectories
+
+    by_scenario = defaultdict(dict)
+    for (sc, method, reward), trajs in samples.items():
+        ok = [t for t in trajs if t["outcome"] == "success"] or trajs
+        by_scenario[sc][f"{method} / {reward}"] = ok[0]
+    for sc, eps in by_scenario.items():
+        plot_trajectories(eps, os.path.join(out_dir, f"trajectories_{sc}.png"))
+        first_label, ep = next(iter(eps.items()))
+        animate_episode(ep, os.path.join(out_dir, f"episode_{sc}.gif"), fov_range=ep["fov_range"],
+                        fov_angle=ep["fov_angle"])
+
+
+def _run_identity(cfg: Config, run_dir: str) -> dict:
+    return {"scenario": cfg.env.scenario, "method": cfg.policy.network, "reward": cfg.reward.social,
+            "run": str(run_dir), "seed": cfg.seed}
+
+
+def main_eval(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="multiprox eval", description="Evaluate trained runs or reference "
+                                 "policies on a fixed, seeded episode set and print the paper's Table I.")
+    ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
+    ap.add_argument("--policy", choices=sorted(REFERENCE_POLICIES), action="append", default=[],
+                    help="evaluate a non-learned reference policy (repeatable)")
+    ap.add_argument("--config", action="append", default=[],
+                    help="env config for reference policies (default: both scenarios' configs)")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes per model (default: eval.episodes)")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the episode set (default: eval.seed)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    help="config override key=value applied to every model (e.g. env.num_robots=5)")
+    ap.add_argument("--out", default=None, help="output folder (default: eval_out/ or the single run's eval/)")
+    ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args(argv)
+    if not args.runs and not args.policy:
+        ap.error("give run directories and/or --policy straight|orca")
+    models = []
+    for run in args.runs:
+        pol = LearnedPolicy(run, device=args.device)
+        cfg = load_config(pol.cfg, args.overrides)
+        models.append((_run_identity(cfg, run), cfg, pol))
+    if args.policy:
+        cfgs = args.config or [str(p) for p in _default_scenario_configs()]
+        for c in cfgs:
+            base = load_config(c, args.overrides) if os.path.exists(c) else load_config(
+                None, {"env.scenario": c, **dict(o.split("=", 1) for o in args.overrides)})
+            for name in args.policy:
+                ident = {"scenario": base.env.scenario, "method": name, "reward": "-", "run": name,
+                         "seed": base.seed}
+                models.append((ident, base, REFERENCE_POLICIES[name]()))
+    cfg0 = models[0][1]
+    episodes = args.episodes or cfg0.eval.episodes
+    seed = cfg0.eval.seed if args.seed is None else args.seed
+    out = args.out or (os.path.join(args.runs[0], "eval") if len(args.runs) == 1 else "eval_out")
+    rows, md = evaluate(models, episodes, seed, out, figures=args.figures,
+                        title=f"{episodes} episodes, seed {seed}")
+    print(md)
+    print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
+    return 0
+
+
+def _default_scenario_configs():
+    root = Path(__file__).resolve().parents[2] / "configs"
+    files = [root / "circle_crossing.yaml", root / "corridor.yaml"]
+    if all(f.exists() for f in files):
+        return files
+    return ["circle_crossing", "corridor"]
+
+
+# ----------------------------------------------------------------------------------------------
+# render and quickstart
+# ----------------------------------------------------------------------------------------------
+
+
+def main_render(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="multiprox render", description="Pictures of a scene: a frame, "
+                                 "the proxemic cost map of the paper's Figure 2, or an episode GIF.")
+    ap.add_argument("config", nargs="?", default=None)
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=20, help="steps of the straight policy before the picture")
+    ap.add_argument("--costmap", action="store_true", help="the cost map M_t, kernel and FOV of robot 0")
+    ap.add_argument("--gif", default=None, help="write an animated GIF of one episode (straight policy)")
+    ap.add_argument("--out", default="render.png")
+    args = ap.parse_args(argv)
+    cfg = load_config(args.config, args.overrides)
+    if args.gif:
+        from multiprox.eval.plots import animate_episode
+
+        out = run_suite(cfg, StraightPolicy(), episodes=1, seed=args.seed, record=True)
+        ep = out["trajectories"][0]
+        animate_episode(ep, args.gif, fov_range=ep["fov_range"], fov_angle=ep["fov_angle"])
+        print(f"wrote {args.gif}")
+        return 0
+    world = World(cfg, 1)
+    world.reset(args.seed)
+    pol = StraightPolicy()
+    for _ in range(args.steps):
+        world.step(pol(world.observations(), world, None))
+        if world.episode_done()[0]:
+            break
+    if args.costmap:
+        from multiprox.env.render import save_costmap_figure
+
+        maps = save_costmap_figure(world, args.out)
+        print(f"wrote {args.out} (C_t = {float(maps['C']):.4f})")
+    else:
+        from PIL import Image
+
+        from multiprox.env.render import render_frame
+
+        Image.fromarray(render_frame(world, 0)).save(args.out)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def main_quickstart(argv=None) -> int:
+    """Train a small AttnGraph with R_p on circle crossing (5 humans) for a short budget, then
+    evaluate it beside the straight and ORCA reference policies and print the table."""
+    ap = argparse.ArgumentParser(prog="multiprox quickstart")
+    ap.add_argument("--steps", type=int, default=30_000, help="environment steps to train")
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--out", default="runs/quickstart")
+    args = ap.parse_args(argv)
+    from multiprox.mappo.trainer import train
+
+    root = Path(__file__).resolve().parents[2] / "configs"
+    src = root / "quickstart.yaml"
+    cfg = load_config(src if src.exists() else None, {"train.total_steps": args.steps})
+    train(cfg, args.out, resume=os.path.exists(os.path.join(args.out, "checkpoint.pt")))
+    models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
+    for name in ("straight", "orca"):
+        models.append(({"scenario": cfg.env.scenario, "method": name, "reward": "-", "run": name, "seed": 0},
+                       cfg, REFERENCE_POLICIES[name]()))
+    rows, md = evaluate(models, args.episodes, cfg.eval.seed, os.path.join(args.out, "eval"),
+                        title=f"quickstart: {args.steps} training steps, {args.episodes} episodes")
+    print(md)
+    return 0

@@ -1,0 +1,307 @@
+"""Per-episode evaluation metrics and their aggregation (SPEC section 5, paper Table "Evaluation
+metrics").
+
+Pure functions on arrays: nothing here imports the simulator. Every convention (which steps
+count, how velocities are differenced, what happens for standing humans, overlapping discs,
+episodes without a value) is written down in ``docs/metrics.md``; the short version:
+
+* positions are given at steps ``0..T`` (``T`` = number of actions); distance-type metrics (MD,
+  SC, front/back, TTC) are evaluated at steps ``1..T``, i.e. on the state reached after each
+  action, the same instants at which the world checks collisions and goals;
+* velocities are backward differences ``v_t = (p_t - p_{t-1}) / dt`` for ``t = 1..T`` (the
+  velocity that was executed to reach ``p_t``); nothing is assumed about the velocity at step 0;
+* a value that does not exist is ``NaN`` (TTC with no step on a collision course, front/back with
+  no intrusion, MD with no human, JE with fewer than 3 steps, anything with ``T = 0``).
+
+    >>> m = episode_metrics(robot_xy, human_xy, dt=0.25, outcome="success")
+    >>> table = aggregate([m1, m2, m3])
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = [
+    "BOUNDARY_TOL",
+    "METRIC_KEYS",
+    "OUTCOMES",
+    "STANDING_SPEED",
+    "VALUE_KEYS",
+    "aggregate",
+    "episode_metrics",
+    "surface_distances",
+    "time_to_collision",
+]
+
+OUTCOMES = ("success", "collision", "timeout")
+VALUE_KEYS = (
+    "TL",
+    "TT",
+    "MD",
+    "SC_0.25",
+    "SC_0.45",
+    "SC_0.45_front",
+    "SC_0.45_back",
+    "TTC",
+    "JE",
+)
+METRIC_KEYS = ("outcome",) + VALUE_KEYS
+
+#: A human slower than this (m/s) is "standing": its heading is the last heading it had while
+#: walking (or undefined if it never walked; see ``docs/metrics.md``). Same threshold as the
+#: anisotropic proxemic reward uses for "isotropic when standing".
+STANDING_SPEED = 0.05
+#: Zone thresholds are inclusive (d <= x) up to this tolerance in metres, so that a pass at
+#: exactly 0.45 m clearance counts whatever the rounding of the positions.
+BOUNDARY_TOL = 1e-9
+#: Relative speeds below this (m/s) are "no relative motion" for TTC.
+_TTC_MIN_REL_SPEED = 1e-9
+
+
+def _as_positions(robot_xy, human_xy):
+    robot = np.asarray(robot_xy, dtype=float)
+    if robot.ndim != 2 or robot.shape[1] != 2 or robot.shape[0] < 1:
+        raise ValueError(f"robot_xy must have shape (T+1, 2), got {robot.shape}")
+    n = robot.shape[0]
+    if human_xy is None:
+        humans = np.zeros((n, 0, 2))
+    else:
+        humans = np.asarray(human_xy, dtype=float)
+        if humans.size == 0 and humans.shape[:1] in ((n,), (0,)):
+            humans = np.zeros((n, 0, 2))
+        if humans.ndim != 3 or humans.shape[0] != n or humans.shape[2] != 2:
+            raise ValueError(
+                f"human_xy must have shape (T+1, H, 2) with T+1 = {n}, got {humans.shape}"
+            )
+    if not np.all(np.isfinite(robot)):
+        raise ValueError("robot_xy contains non-finite values")
+    return robot, humans
+
+
+def surface_distances(robot_xy, human_xy, robot_radius=0.3, human_radius=0.3):
+    """Surface distances ``max(|p_h - p_r| - r_r - r_h, 0)``, shape ``(T+1, H)``.
+
+    A human whose position is NaN at a step (absent) gets ``+inf`` there.
+    """
+    robot, humans = _as_positions(robot_xy, human_xy)
+    h = humans.shape[1]
+    r_h = _human_radii(human_radius, h)
+    centre = np.linalg.norm(humans - robot[:, None, :], axis=-1)
+    d = np.maximum(centre - float(robot_radius) - r_h[None, :], 0.0)
+    return np.where(np.isnan(d), np.inf, d)
+
+
+def _human_radii(human_radius, h):
+    r = np.asarray(human_radius, dtype=float)
+    if r.ndim == 0:
+        return np.full(h, float(r))
+    if r.shape != (h,):
+        raise ValueError(f"human_radius must be a float or shape ({h},), got {r.shape}")
+    return r.copy()
+
+
+def time_to_collision(dp, dv, radius_sum):
+    """Time until two discs touch if the relative velocity is kept.
+
+    ``dp`` = other position - own position, ``dv`` = other velocity - own velocity (arrays of
+    shape ``(..., 2)``), ``radius_sum`` = sum of the radii. Returns the smallest root ``t >= 0``
+    of ``|dp + dv t| = radius_sum``; ``0`` when the discs already overlap (centre distance <
+    ``radius_sum``); ``NaN`` when they are not on a collision course (moving apart, passing
+    wide, or no relative motion).
+    """
+    dp = np.asarray(dp, dtype=float)
+    dv = np.asarray(dv, dtype=float)
+    rs = np.asarray(radius_sum, dtype=float)
+    a = np.sum(dv * dv, axis=-1)
+    b = 2.0 * np.sum(dp * dv, axis=-1)
+    c = np.sum(dp * dp, axis=-1) - rs**2
+    disc = b * b - 4.0 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t1 = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    course = (a > _TTC_MIN_REL_SPEED**2) & (b < 0.0) & (disc >= 0.0)
+    out = np.where(course, np.maximum(t1, 0.0), np.nan)
+    out = np.where(c < 0.0, 0.0, out)
+    return out[()] if out.ndim == 0 else out
+
+
+def _headings(human_vel_steps, initial=None):
+    """Carry-forward heading unit vectors, shape like ``human_vel_steps`` ((T, H, 2)).
+
+    At each step the heading is the direction of the current velocity when the human walks
+    (speed >= STANDING_SPEED), otherwise the last walking heading; NaN if it never walked.
+    ``initial`` ((H, 2) velocity at step 0, optional) seeds the carry.
+    """
+    t_n, h = human_vel_steps.shape[:2]
+    out = np.full((t_n, h, 2), np.nan)
+    last = np.full((h, 2), np.nan)
+    if initial is not None:
+        sp = np.linalg.norm(initial, axis=-1)
+        ok = np.isfinite(sp) & (sp >= STANDING_SPEED)
+        last[ok] = initial[ok] / sp[ok, None]
+    for t in range(t_n):
+        v = human_vel_steps[t]
+        sp = np.linalg.norm(v, axis=-1)
+        ok = np.isfinite(sp) & (sp >= STANDING_SPEED)
+        last[ok] = v[ok] / sp[ok, None]
+        out[t] = last
+    return out
+
+
+def episode_metrics(
+    robot_xy,
+    human_xy,
+    dt: float = 0.25,
+    robot_radius: float = 0.3,
+    human_radius=0.3,
+    outcome: str = "success",
+    human_vel=None,
+    ttc_horizon: float | None = None,
+) -> dict:
+    """Metrics of one episode of one robot.
+
+    Args:
+        robot_xy: ``(T+1, 2)`` robot centre at steps ``0..T``.
+        human_xy: ``(T+1, H, 2)`` human centres at the same steps (``H`` may be 0; NaN marks an
+            absent human at a step). ``None`` means no humans.
+        dt: step length (s).
+        robot_radius: robot radius (m).
+        human_radius: float or ``(H,)`` radii (m).
+        outcome: ``"success"``, ``"collision"`` or ``"timeout"``.
+        human_vel: optional ``(T+1, H, 2)`` human velocities, ``human_vel[t]`` being the
+            velocity executed to reach ``human_xy[t]``. Overrides the finite differences for the
+            human heading (front/back) and for the relative velocity in TTC; ``human_vel[0]``
+            only seeds the heading of a human who stands from the start.
+        ttc_horizon: optional cap (s): TTC values above it count as "no collision course".
+            ``None`` (default) keeps every positive root.
+
+    Returns:
+        dict with keys :data:`METRIC_KEYS`; floats, NaN where a value does not exist.
+    """
+    if outcome not in OUTCOMES:
+        raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
+    dt = float(dt)
+    if not dt > 0.0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    robot, humans = _as_positions(robot_xy, human_xy)
+    n_steps = robot.shape[0] - 1
+    h = humans.shape[1]
+    r_h = _human_radii(human_radius, h)
+    r_r = float(robot_radius)
+    nan = float("nan")
+
+    out = {k: nan for k in VALUE_KEYS}
+    out["outcome"] = outcome
+    steps = np.diff(robot, axis=0)
+    out["TL"] = float(np.sum(np.linalg.norm(steps, axis=-1)))
+    out["TT"] = float(n_steps * dt)
+    if n_steps == 0:
+        return {k: out[k] for k in METRIC_KEYS}
+
+    # --- jerk: v (T), a (T-1), j (T-2) from backward differences of positions
+    v_r = steps / dt
+    if n_steps >= 3:
+        jerk = np.diff(v_r, n=2, axis=0) / dt**2
+        out["JE"] = float(np.mean(np.linalg.norm(jerk, axis=-1)))
+
+    # --- distances at steps 1..T
+    d = surface_distances(robot, humans, r_r, r_h)[1:]  # (T, H)
+    if h > 0:
+        nearest = np.argmin(d, axis=1)
+        dmin = d[np.arange(n_steps), nearest]
+    else:
+        nearest = np.zeros(n_steps, dtype=int)
+        dmin = np.full(n_steps, np.inf)
+    present = np.isfinite(dmin)
+    if np.any(present):
+        out["MD"] = float(np.min(dmin[present]))
+    for x, key in ((0.25, "SC_0.25"), (0.45, "SC_0.45")):
+        out[key] = float(100.0 * np.mean(dmin <= x + BOUNDARY_TOL))
+    if h == 0:
+        return {k: out[k] for k in METRIC_KEYS}
+
+    # --- human velocities at steps 1..T
+    if human_vel is not None:
+        hv = np.asarray(human_vel, dtype=float)
+        if hv.shape != humans.shape:
+            raise ValueError(f"human_vel must have shape {humans.shape}, got {hv.shape}")
+        v_h = hv[1:]
+        v_h0 = hv[0]
+    else:
+        v_h = np.diff(humans, axis=0) / dt
+        v_h0 = None
+    idx = np.arange(n_steps)
+
+    # --- front / back share of the 0.45 m intrusions (nearest intruded human)
+    intr = dmin <= 0.45 + BOUNDARY_TOL
+    if np.any(intr):
+        heading = _headings(v_h, v_h0)[idx, nearest]  # (T, 2)
+        rel = robot[1:] - humans[1:][idx, nearest]  # human -> robot
+        dot = np.sum(rel * heading, axis=-1)
+        # never-walked human (NaN heading): counted as "front" (see docs/metrics.md)
+        front = np.where(np.isnan(dot), True, dot > 0.0)
+        n_intr = int(np.sum(intr))
+        n_front = int(np.sum(front & intr))
+        out["SC_0.45_front"] = 100.0 * n_front / n_intr
+        out["SC_0.45_back"] = 100.0 * (n_intr - n_front) / n_intr
+
+    # --- TTC with the closest human at each step
+    ok = present
+    if np.any(ok):
+        dp = humans[1:][idx, nearest] - robot[1:]
+        dv = v_h[idx, nearest] - v_r
+        ttc = time_to_collision(dp[ok], dv[ok], r_r + r_h[nearest[ok]])
+        ttc = ttc[np.isfinite(ttc)]
+        if ttc_horizon is not None:
+            ttc = ttc[ttc <= float(ttc_horizon)]
+        if ttc.size:
+            out["TTC"] = float(np.mean(ttc))
+    return {k: out[k] for k in METRIC_KEYS}
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def aggregate(
+    episodes: Iterable[Mapping], success_only: bool = True, keys: Sequence[str] = VALUE_KEYS
+) -> dict:
+    """Aggregate per-episode metric dicts (one model, one evaluation set).
+
+    Returns a dict with
+
+    * ``SR``, ``CR``, ``TO``: fractions of episodes per outcome (sum to 1), NaN if no episode;
+    * ``n_episodes``, ``n_success``, ``n_collision``, ``n_timeout``;
+    * for each value key (TL, TT, MD, SC_0.25, ...): the mean over the successful episodes
+      (``success_only=False``: over all episodes) that have a finite value, NaN if none, and
+      ``n_<key>``, the number of episodes that contributed.
+    """
+    eps = list(episodes)
+    n = len(eps)
+    counts = {o: 0 for o in OUTCOMES}
+    for m in eps:
+        o = m["outcome"]
+        if o not in counts:
+            raise ValueError(f"unknown outcome {o!r}")
+        counts[o] += 1
+    nan = float("nan")
+    res: dict = {
+        "SR": counts["success"] / n if n else nan,
+        "CR": counts["collision"] / n if n else nan,
+        "TO": counts["timeout"] / n if n else nan,
+        "n_episodes": n,
+        "n_success": counts["success"],
+        "n_collision": counts["collision"],
+        "n_timeout": counts["timeout"],
+    }
+    pool = [m for m in eps if m["outcome"] == "success"] if success_only else eps
+    for k in keys:
+        vals = [float(m[k]) for m in pool if _finite(m.get(k, nan))]
+        res[k] = float(np.mean(vals)) if vals else nan
+        res[f"n_{k}"] = len(vals)
+    return res

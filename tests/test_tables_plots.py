@@ -182,6 +182,8 @@ def test_animate_episode(tmp_path):
     plots.animate_episode(_episode(n=9, h=0), str(p), stride=4, dpi=30, figsize=(2, 2))
     with Image.open(p) as im:
         assert im.n_frames == 3  # steps 0, 4, 8
+    with pytest.raises(ValueError, match="radians"):
+        plots.animate_episode(_episode(n=3), str(p), fov_angle=120.0)
 
 
 def test_plot_metric_vs_param_and_heatmaps(tmp_path):
@@ -208,3 +210,5 @@ def test_plot_metric_vs_param_and_heatmaps(tmp_path):
     assert "0.50\n±0.05" in texts and len(texts) == 5
     with pytest.raises(ValueError):
         plots.plot_heatmaps(angles, ranges, sr.T, sr, None)
+    with pytest.raises(ValueError, match="radians"):
+        plots.plot_heatmaps([90, 180, 360], ranges, sr, sr, None)

@@ -396,6 +396,8 @@ def animate_episode(
     """
     from matplotlib.animation import PillowWriter
 
+    if not 0.0 < fov_angle <= 2 * math.pi + 1e-6:
+        raise ValueError(f"fov_angle is in radians, in (0, 2*pi]; got {fov_angle!r}")
     e = normalise_episode(episode)
     robot, hum, det, head = e["robot_xy"], e["human_xy"], e["detected"], e["robot_heading"]
     n, n_r = robot.shape[:2]
@@ -611,6 +613,8 @@ def plot_heatmaps(
     angles = np.asarray(angles, dtype=float)
     ranges = np.asarray(ranges, dtype=float)
     sr, md = np.asarray(sr, dtype=float), np.asarray(md, dtype=float)
+    if np.any(angles > 2 * math.pi + 1e-6) or np.any(angles <= 0):
+        raise ValueError("angles are FOV apertures in radians, in (0, 2*pi]")
     shape = (len(angles), len(ranges))
     for name, a in (("sr", sr), ("md", md), ("sr_std", sr_std), ("md_std", md_std)):
         if a is not None and np.shape(a) != shape:

@@ -1,0 +1,225 @@
+"""Shared pieces of the two policy networks: observation layout, recurrent actor-critic base.
+
+Both networks are ``encoder -> GRU -> (actor MLP, critic MLP)``; only the encoder differs. The
+base class here owns the GRU, the heads, the learned log-std, the preset/override machinery and
+the one-step / sequence forward passes, so the two networks cannot disagree about the recurrence.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+# ---------------------------------------------------------------------------------------------
+# Observation layout (produced by multiprox.env; see docs/networks.md)
+# ---------------------------------------------------------------------------------------------
+EGO_DIM = 12
+EGO_PX, EGO_PY = 0, 1            # world position
+EGO_GX, EGO_GY = 2, 3            # world goal
+EGO_GXR, EGO_GYR = 4, 5          # goal offset in the robot frame
+EGO_VXR, EGO_VYR = 6, 7          # robot velocity in the robot frame
+EGO_COS, EGO_SIN = 8, 9          # heading
+EGO_RADIUS, EGO_VPREF = 10, 11
+HUMAN_DIM = 2                    # robot-frame position
+ROBOT_DIM = 4                    # robot-frame position and velocity
+
+OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
+
+
+def check_obs(obs: Mapping[str, torch.Tensor]) -> None:
+    """Raise a ValueError naming the offending key if ``obs`` does not follow the contract."""
+    for key in ("ego", "humans", "human_mask"):
+        if key not in obs:
+            raise ValueError(f"observation is missing key {key!r}")
+    ego, humans, hmask = obs["ego"], obs["humans"], obs["human_mask"]
+    if ego.dim() != 2 or ego.shape[-1] != EGO_DIM:
+        raise ValueError(f"obs['ego'] must be (N, {EGO_DIM}), got {tuple(ego.shape)}")
+    n = ego.shape[0]
+    if humans.dim() != 3 or humans.shape[0] != n or humans.shape[-1] != HUMAN_DIM:
+        raise ValueError(f"obs['humans'] must be (N, H, {HUMAN_DIM}), got {tuple(humans.shape)}")
+    if tuple(hmask.shape) != tuple(humans.shape[:2]):
+        raise ValueError(f"obs['human_mask'] must be (N, H) = {tuple(humans.shape[:2])}, "
+                         f"got {tuple(hmask.shape)}")
+    if "robots" in obs:
+        robots = obs["robots"]
+        if robots.dim() != 3 or robots.shape[0] != n or robots.shape[-1] != ROBOT_DIM:
+            raise ValueError(f"obs['robots'] must be (N, R, {ROBOT_DIM}), "
+                             f"got {tuple(robots.shape)}")
+        if "robot_mask" not in obs:
+            raise ValueError("observation has 'robots' but no 'robot_mask'")
+        if tuple(obs["robot_mask"].shape) != tuple(robots.shape[:2]):
+            raise ValueError(f"obs['robot_mask'] must be (N, R) = {tuple(robots.shape[:2])}, "
+                             f"got {tuple(obs['robot_mask'].shape)}")
+
+
+def masked_entities(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Zero the rows of ``x (N, L, D)`` where ``mask (N, L)`` is False (also removes NaN/inf)."""
+    return torch.where(mask.to(torch.bool).unsqueeze(-1), x, torch.zeros((), dtype=x.dtype,
+                                                                          device=x.device))
+
+
+def init_linear(layer: nn.Linear, gain: float = 1.0) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain=gain)
+    if layer.bias is not None:
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+def mlp(sizes: list[int], activation: type[nn.Module] = nn.ReLU, last_activation: bool = True,
+        orthogonal_gain: float | None = None) -> nn.Sequential:
+    """Linear layers ``sizes[0] -> ... -> sizes[-1]``, activation after each (or all but last)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        lin = nn.Linear(sizes[i], sizes[i + 1])
+        if orthogonal_gain is not None:
+            init_linear(lin, orthogonal_gain)
+        layers.append(lin)
+        if last_activation or i < len(sizes) - 2:
+            layers.append(activation())
+    return nn.Sequential(*layers)
+
+
+def flatten_time(obs_seq: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """(T, N, ...) -> (T*N, ...) for every tensor of an observation dict."""
+    return {k: v.reshape(v.shape[0] * v.shape[1], *v.shape[2:]) for k, v in obs_seq.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Recurrent actor-critic base
+# ---------------------------------------------------------------------------------------------
+COMMON_DEFAULTS: dict[str, Any] = {
+    "hidden_size": 64,      # GRU hidden size
+    "head_hidden": 64,      # width of the actor / critic MLP layers
+    "head_layers": 2,       # number of tanh layers in each head
+    "log_std_init": -0.5,   # initial log-std of the diagonal Gaussian (std ~ 0.61 m/s)
+}
+
+
+class RecurrentGraphPolicy(nn.Module):
+    """``encode(obs) -> GRU -> actor mean (2) / critic value``; subclasses implement ``encode``.
+
+    Subclasses define ``name``, ``PRESETS`` (preset name -> dict of sizes) and ``_build_encoder``
+    which builds the encoder and returns its output width.
+    """
+
+    name = "base"
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    def __init__(self, preset: str = "small", critic_state_dim: int = 0, **size_overrides: Any):
+        super().__init__()
+        if preset not in self.PRESETS:
+            raise ValueError(f"unknown preset {preset!r} for {type(self).__name__}; "
+                             f"choose from {sorted(self.PRESETS)}")
+        sizes = {**COMMON_DEFAULTS, **self.PRESETS[preset]}
+        for key, value in size_overrides.items():
+            if key not in sizes:
+                raise TypeError(f"{type(self).__name__}: unknown size override {key!r}; "
+                                f"valid keys are {sorted(sizes)}")
+            sizes[key] = value
+        critic_state_dim = int(critic_state_dim)
+        if critic_state_dim < 0:
+            raise ValueError(f"critic_state_dim must be >= 0, got {critic_state_dim}")
+        self.preset = preset
+        self.critic_state_dim = critic_state_dim
+        self.sizes = sizes
+
+        in_dim = self._build_encoder(sizes)
+        self.hidden_size = int(sizes["hidden_size"])
+        self.gru = nn.GRUCell(in_dim, self.hidden_size)
+        for name, p in self.gru.named_parameters():
+            if "weight" in name:
+                nn.init.orthogonal_(p)
+            else:
+                nn.init.zeros_(p)
+        width, depth = int(sizes["head_hidden"]), int(sizes["head_layers"])
+        gain = math.sqrt(2.0)
+        self.actor = mlp([self.hidden_size] + [width] * depth, nn.Tanh, orthogonal_gain=gain)
+        self.critic = mlp([self.hidden_size + critic_state_dim] + [width] * depth, nn.Tanh,
+                          orthogonal_gain=gain)
+        self.mean_head = init_linear(nn.Linear(width, 2), gain=0.01)
+        self.value_head = init_linear(nn.Linear(width, 1), gain=1.0)
+        self.log_std = nn.Parameter(torch.full((2,), float(sizes["log_std_init"])))
+
+    # -- to implement ---------------------------------------------------------------------------
+    def _build_encoder(self, sizes: dict[str, Any]) -> int:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def encode(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:  # pragma: no cover
+        """Observation dict of ``(M, ...)`` tensors -> GRU input ``(M, in_dim)``."""
+        raise NotImplementedError
+
+    # -- public API -------------------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        """Constructor arguments: ``type(net)(**net.config())`` rebuilds the same architecture."""
+        return {"preset": self.preset, "critic_state_dim": self.critic_state_dim, **self.sizes}
+
+    def initial_hidden(self, n: int, device: torch.device | str | None = None) -> torch.Tensor:
+        if device is None:
+            device = self.log_std.device
+        return torch.zeros(n, self.hidden_size, device=device, dtype=self.log_std.dtype)
+
+    def set_progress(self, frac: float) -> None:
+        """Training progress in [0, 1]; a no-op unless a subclass anneals something."""
+
+    def distribution(self, mean: torch.Tensor) -> torch.distributions.Normal:
+        """Diagonal Gaussian with the state-independent std ``exp(log_std)``."""
+        return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def forward(self, obs: Mapping[str, torch.Tensor], h: torch.Tensor, reset: torch.Tensor,
+                state: torch.Tensor | None = None):
+        """One step. Returns mean ``(N, 2)``, value ``(N,)``, new hidden ``(N, hidden_size)``."""
+        self._check_state(state)
+        x = self.encode(obs)
+        h = self._gru_step(x, h, reset)
+        mean, value = self._heads(h, state)
+        return mean, value, h
+
+    def forward_sequence(self, obs_seq: Mapping[str, torch.Tensor], h0: torch.Tensor,
+                         resets: torch.Tensor, state_seq: torch.Tensor | None = None):
+        """T steps: encoders on all T*N samples at once, the GRU looped over time.
+
+        Returns means ``(T, N, 2)``, values ``(T, N)`` and the last hidden ``(N, hidden_size)``.
+        """
+        self._check_state(state_seq)
+        t, n = resets.shape[:2]
+        x = self.encode(flatten_time(obs_seq)).reshape(t, n, -1)
+        h = h0
+        hs = []
+        for i in range(t):
+            h = self._gru_step(x[i], h, resets[i])
+            hs.append(h)
+        hidden = torch.stack(hs, 0).reshape(t * n, -1)
+        state = None if state_seq is None else state_seq.reshape(t * n, state_seq.shape[-1])
+        mean, value = self._heads(hidden, state)
+        return mean.reshape(t, n, 2), value.reshape(t, n), h
+
+    # -- internals --------------------------------------------------------------------------------
+    def _check_state(self, state: torch.Tensor | None) -> None:
+        if self.critic_state_dim > 0 and state is None:
+            raise ValueError(f"{type(self).__name__} was built with critic_state_dim="
+                             f"{self.critic_state_dim}: pass the global state")
+        if (self.critic_state_dim > 0 and state is not None
+                and state.shape[-1] != self.critic_state_dim):
+            raise ValueError(f"state has {state.shape[-1]} features, expected "
+                             f"critic_state_dim={self.critic_state_dim}")
+
+    def _gru_step(self, x: torch.Tensor, h: torch.Tensor, reset: torch.Tensor) -> torch.Tensor:
+        # where() rather than a multiply, so a stale non-finite hidden cannot leak through a reset
+        restart = reset.to(torch.bool).reshape(-1, 1)
+        h = torch.where(restart, torch.zeros((), dtype=h.dtype, device=h.device), h)
+        return self.gru(x, h)
+
+    def _heads(self, h: torch.Tensor, state: torch.Tensor | None):
+        mean = self.mean_head(self.actor(h))
+        if state is None or self.critic_state_dim == 0:
+            critic_in = h
+        else:
+            critic_in = torch.cat([h, state.to(h.dtype)], dim=-1)
+        value = self.value_head(self.critic(critic_in)).squeeze(-1)
+        return mean, value

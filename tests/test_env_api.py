@@ -46,7 +46,9 @@ def test_supersuit_vec_env():
     import supersuit as ss
 
     env = parallel_env(num_robots=3, num_humans=5)
-    venv = ss.pettingzoo_env_to_vec_env_v1(env)
+    # robots leave the episode when they finish; SuperSuit's Markov vector env needs a fixed
+    # agent set, which black_death provides (finished robots get zero observations)
+    venv = ss.pettingzoo_env_to_vec_env_v1(ss.black_death_v3(env))
     venv = ss.concat_vec_envs_v1(venv, 2, num_cpus=0, base_class="gymnasium")
     obs, info = venv.reset(seed=0)
     assert obs.shape == (6, env.observation_space("robot_0").shape[0])

@@ -9,7 +9,7 @@ from gymnasium import spaces
 
 from multiprox.config import ConfigLike, load_config
 from multiprox.env.parallel_env import agent_info, check_action
-from multiprox.env.sensing import flat_obs_dim, flatten_obs, unflatten_obs
+from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import World
 
@@ -29,7 +29,7 @@ class CrowdNavEnv(gym.Env):
         self.render_mode = render_mode
         self.world = World(cfg, 1)
         vp = float(cfg.env.robots.v_pref)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (flat_obs_dim(self.world.H, 0),), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),), np.float32)
         self.action_space = spaces.Box(-vp, vp, (2,), np.float32)
         self._viewer = None
         self._done = True

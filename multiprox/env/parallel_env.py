@@ -15,7 +15,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from multiprox.config import ConfigLike, load_config
-from multiprox.env.sensing import flat_obs_dim, flatten_obs, unflatten_obs
+from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import OUTCOME_NAMES, World
 
@@ -54,7 +54,7 @@ class MultiproxParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: k for k, a in enumerate(self.possible_agents)}
         vp = float(self.cfg.env.robots.v_pref)
-        self._obs_space = spaces.Box(-np.inf, np.inf, (flat_obs_dim(H, K - 1),), np.float32)
+        self._obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(H, K - 1),), np.float32)
         self._act_space = spaces.Box(-vp, vp, (2,), np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_dim,), np.float32)
         self._viewer = None

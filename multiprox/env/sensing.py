@@ -28,6 +28,8 @@ import numpy as np
 EGO_DIM = 12
 EGO_FIELDS = ("px", "py", "gx", "gy", "gx_r", "gy_r", "vx_r", "vy_r", "cos_theta", "sin_theta",
               "radius", "v_pref")
+# Bound of the flat observation spaces (m, m/s): far beyond anything an episode can reach.
+OBS_BOUND = 1.0e3
 OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
 
 

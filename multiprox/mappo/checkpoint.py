@@ -1,0 +1,145 @@
+"""Checkpoints: atomic writes, safe loads (``weights_only=True``), loading a trained policy.
+
+A checkpoint is a plain dict of tensors and Python scalars/containers (no pickled objects), so it
+loads with ``torch.load(path, weights_only=True)``. Keys written by the trainer:
+
+* ``format`` ("multiprox-checkpoint"), ``version``;
+* ``config``: the resolved config as a plain dict; ``network``: {"name", "config"} (the
+  constructor arguments, checked against the config on load);
+* ``model`` (network state dict), ``optimizer``, ``value_normalizer`` (or None);
+* ``update``, ``env_steps``, ``robot_steps``;
+* ``rng``: numpy global, torch (and CUDA) states, and every world generator's bit_generator state;
+* ``env``: the full world state and sensed arrays (numpy arrays as tensors);
+* ``rollout``: the last observation, recurrent hidden state, reset flags and per-row episode
+  accumulators, so training continues exactly where it stopped;
+* ``stats``: episode statistics accumulated since the last log line.
+
+    policy, cfg = load_policy("runs/NAME")             # or a .pt file
+    action, _, _, h = policy.act(obs, h, reset, deterministic=True)
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from multiprox.utils import atomic_write_bytes
+
+FORMAT = "multiprox-checkpoint"
+VERSION = 1
+LATEST = "checkpoint.pt"
+FINAL = "final.pt"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable, or does not match the configuration."""
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+    """Serialise ``payload`` (tensors and plain Python values) and write it atomically."""
+    payload = {"format": FORMAT, "version": VERSION, **payload}
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
+    """Load a checkpoint written by :func:`save_checkpoint` (safe unpickler: weights only)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # truncated zip, garbage bytes, foreign pickles ...
+        raise CheckpointError(f"cannot read checkpoint {path} (corrupt or not a multiprox "
+                              f"checkpoint): {type(e).__name__}: {e}") from e
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a multiprox checkpoint (no format={FORMAT!r} key)")
+    if ckpt.get("version") != VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {ckpt.get('version')!r} is not "
+                              f"supported (expected {VERSION})")
+    for key in ("config", "network", "model"):
+        if key not in ckpt:
+            raise CheckpointError(f"{path}: checkpoint has no {key!r} entry")
+    return ckpt
+
+
+def resolve_checkpoint(run_dir_or_ckpt: str | os.PathLike, prefer: str = FINAL) -> Path:
+    """A .pt file as given, or in a run folder ``prefer`` (final.pt) else checkpoint.pt."""
+    p = Path(run_dir_or_ckpt)
+    if p.is_dir():
+        for name in (prefer, LATEST, FINAL):
+            if (p / name).is_file():
+                return p / name
+        raise CheckpointError(f"no checkpoint ({FINAL} or {LATEST}) in run folder {p}")
+    if not p.exists():
+        raise CheckpointError(f"run folder or checkpoint not found: {p}")
+    return p
+
+
+def check_architecture(ckpt: dict, net, path: str | os.PathLike = "checkpoint") -> None:
+    """Raise :class:`CheckpointError` naming the differing keys if ``net`` is not the saved
+    architecture."""
+    saved = ckpt["network"]
+    if saved.get("name") != net.name:
+        raise CheckpointError(f"{path}: network mismatch: checkpoint holds {saved.get('name')!r}, "
+                              f"the config builds {net.name!r} (policy.network)")
+    a, b = dict(saved.get("config", {})), net.config()
+    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    if diff:
+        desc = ", ".join(f"{k}: checkpoint {a.get(k)!r} vs config {b.get(k)!r}" for k in diff)
+        raise CheckpointError(f"{path}: architecture mismatch for {net.name} ({desc})")
+
+
+def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device = "cpu"):
+    """Rebuild the trained policy of a run folder (final.pt, else checkpoint.pt) or a .pt file.
+
+    Returns ``(policy, cfg)``: a :class:`multiprox.mappo.policy.Policy` in eval mode on
+    ``device`` and the run's :class:`multiprox.config.Config`. Use
+    ``policy.act(obs, h, reset, deterministic=True)``; a centralised critic's state argument
+    may be omitted for acting.
+    """
+    from multiprox.config import load_config
+    from multiprox.graph import make_network
+    from multiprox.mappo.policy import Policy
+
+    path = resolve_checkpoint(run_dir_or_ckpt)
+    ckpt = load_checkpoint(path, map_location=device)
+    cfg = load_config(ckpt["config"])
+    net = make_network(ckpt["network"]["name"], **ckpt["network"]["config"])
+    try:
+        net.load_state_dict(ckpt["model"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: model weights do not fit the saved architecture: {e}") from e
+    policy = Policy(net).to(device)
+    policy.eval()
+    return policy, cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# numpy <-> checkpoint-safe values
+# ---------------------------------------------------------------------------------------------
+
+
+def arrays_to_tensors(d: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(np.ascontiguousarray(v).copy()) for k, v in d.items()}
+
+
+def tensors_to_arrays(d: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
+    return {k: v.cpu().numpy().copy() for k, v in d.items()}
+
+
+def numpy_rng_state() -> dict:
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+            "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+
+
+def set_numpy_rng_state(s: dict) -> None:
+    np.random.set_state((s["name"], s["keys"].numpy().astype(np.uint32), s["pos"],
+                         s["has_gauss"], s["cached_gaussian"]))

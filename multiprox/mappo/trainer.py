@@ -1,0 +1,510 @@
+"""Training loop: rollouts on a :class:`VectorEnv`, PPO/MAPPO updates, logs and checkpoints.
+
+    summary = train(cfg, "runs/NAME")                 # fresh run (the folder must not hold one)
+    summary = train(cfg, "runs/NAME", resume=True)    # continue from runs/NAME/checkpoint.pt
+
+    multiprox train CONFIG --out runs/NAME [--set key=value ...]
+    multiprox train --resume runs/NAME [--set train.total_steps=...]
+
+Counting. ``train.total_steps`` counts *environment (world) steps summed over worlds*: one vector
+step of B worlds is B steps, whatever the number of robots per world; ``robot_steps`` (logged)
+counts the acting robot-steps. One update collects ``num_worlds * rollout_steps`` env steps;
+the run does ``ceil(total_steps / (num_worlds * rollout_steps))`` updates.
+
+Outputs in the run folder: ``config.yaml`` (the resolved config, written at start),
+``progress.csv`` (one row per ``log_every`` updates), ``tb/`` (TensorBoard, when enabled and
+installed), ``checkpoint.pt`` (latest, every ``checkpoint_every`` updates and at the end),
+``final.pt`` (at the end), ``summary.json``.
+
+Resuming. A checkpoint holds everything the next update depends on -- parameters, optimiser,
+value normaliser, all RNG states (numpy, torch, every world's generator), the full world state,
+the last observation, hidden states and reset flags -- so on CPU a run that is killed and resumed
+ends with bit-identical parameters to an uninterrupted run of the same config. Keys that do not
+change the computation (``train.total_steps`` to extend a run, ``train.progress_bar``,
+``train.tensorboard``, ``train.log_every``, ``train.checkpoint_every``, ``train.device``,
+``train.torch_threads``) may differ on resume; any other difference is an error. (Changing
+``total_steps`` changes the schedules that depend on it: MultiSoc's temperature and anneal_lr.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import csv
+import io
+import json
+import math
+import os
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from multiprox.config import Config, ConfigError, load_config, save_config
+from multiprox.mappo.buffer import RolloutBuffer
+from multiprox.mappo.checkpoint import (FINAL, LATEST, CheckpointError, arrays_to_tensors,
+                                        check_architecture, load_checkpoint, numpy_rng_state,
+                                        save_checkpoint, set_numpy_rng_state, tensors_to_arrays)
+from multiprox.mappo.policy import Policy, build_network, obs_to_torch
+from multiprox.mappo.ppo import ValueNormalizer, ppo_update
+from multiprox.utils import atomic_write_text
+
+# Config keys that may differ between a run and its resumption (they do not change the result,
+# except total_steps, which extends or shortens the run).
+RESUMABLE_KEYS = ("train.total_steps", "train.progress_bar", "train.tensorboard", "train.log_every",
+                  "train.checkpoint_every", "train.device", "train.torch_threads")
+
+CSV_BASE = ["update", "env_steps", "robot_steps", "time_s", "steps_per_s", "episodes",
+            "mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length",
+            "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm",
+            "explained_variance", "lr", "action_std"]
+WINDOW = 100  # episodes in the progress bar's running means
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("train.device is 'cuda' but no CUDA device is available")
+    return torch.device(name)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict) and key != "policy.sizes" and not key.startswith("reward.proxemic.zones"):
+            out.update(_flat(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+def config_differences(a: dict, b: dict, ignore=RESUMABLE_KEYS) -> list[str]:
+    """Dotted keys whose values differ between two plain config dicts."""
+    fa, fb = _flat(a), _flat(b)
+    return sorted(k for k in set(fa) | set(fb) if k not in ignore and fa.get(k) != fb.get(k))
+
+
+class Trainer:
+    """Holds the env, the policy and the rollout state; ``run()`` trains until total_steps."""
+
+    def __init__(self, cfg: Config, out_dir: str | os.PathLike, resume: bool = False):
+        from multiprox.env.vector_env import VectorEnv
+
+        self.cfg, self.tc = cfg, cfg.train
+        self.out = Path(out_dir)
+        tc = self.tc
+        if tc.torch_threads > 0:
+            torch.set_num_threads(tc.torch_threads)
+        self.device = resolve_device(tc.device)
+
+        ckpt = None
+        if resume:
+            ckpt = self._load_for_resume()
+        else:
+            if (self.out / LATEST).exists() or (self.out / FINAL).exists():
+                raise FileExistsError(f"{self.out} already holds a run ({LATEST}); resume it "
+                                      "(resume=True / --resume) or choose a new output folder")
+            self.out.mkdir(parents=True, exist_ok=True)
+
+        # seeding: numpy's and torch's global generators, then the network's initialisation
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        self.env = VectorEnv(tc.num_worlds, cfg)
+        self.B, self.K = self.env.num_worlds, self.env.num_robots
+        self.N = self.B * self.K
+        self.net = build_network(cfg, self.env.state_dim)
+        self.policy = Policy(self.net).to(self.device)
+        self.policy.train()
+        self.centralised = self.policy.centralised
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=tc.lr, eps=1e-5)
+        self.value_norm = ValueNormalizer().to(self.device) if tc.value_norm else None
+
+        self.steps_per_update = self.B * tc.rollout_steps
+        self.num_updates = math.ceil(tc.total_steps / self.steps_per_update)
+
+        # rollout state
+        self.obs = self.env.reset(seed=cfg.seed)
+        self.h = self.policy.initial_hidden(self.N, self.device)
+        self.reset = torch.ones(self.N, dtype=torch.bool, device=self.device)
+        self.ep_return = np.zeros(self.N)
+        self.ep_len = np.zeros(self.N, dtype=np.int64)
+        self.update = 0
+        self.env_steps = 0
+        self.robot_steps = 0
+        self.elapsed = 0.0
+        self.window = collections.deque(maxlen=WINDOW)  # (return, success) of recent episodes
+        self._reset_log_stats()
+        self.term_names: list[str] | None = None
+
+        obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype)
+                    for k, v in self.obs.items()}
+        self.buffer = RolloutBuffer(tc.rollout_steps, self.N, obs_spec, self.policy.hidden_size,
+                                    tc.chunk_len, self.env.state_dim if self.centralised else 0,
+                                    self.device)
+        if ckpt is not None:
+            self._restore(ckpt)
+        save_config(cfg, self.out / "config.yaml")
+
+    # ------------------------------------------------------------------------------------------
+    # the loop
+    # ------------------------------------------------------------------------------------------
+    def run(self, max_updates: int | None = None) -> dict:
+        """Train until ``num_updates``; ``max_updates`` stops this call earlier *without* the
+        final save, exactly as if the process were killed there (used by the resume tests)."""
+        tc = self.tc
+        bar = self._progress_bar()
+        writer = self._tensorboard()
+        t_log = time.perf_counter()
+        steps_log = self.env_steps
+        done_here = 0
+        try:
+            while self.update < self.num_updates:
+                if max_updates is not None and done_here >= max_updates:
+                    return self.summary(completed=False)
+                t0 = time.perf_counter()
+                lr = tc.lr * (1.0 - self.update / self.num_updates) if tc.anneal_lr else tc.lr
+                for g in self.optimizer.param_groups:
+                    g["lr"] = lr
+                self.net.set_progress(min(self.env_steps / tc.total_steps, 1.0))
+
+                self.policy.train()
+                self.collect_rollout()
+                losses = ppo_update(self.policy, self.optimizer, self.buffer, tc, self.value_norm)
+
+                self.update += 1
+                done_here += 1
+                self.elapsed += time.perf_counter() - t0
+                bar.update(self.steps_per_update)
+
+                if self.update % tc.log_every == 0 or self.update == self.num_updates:
+                    now = time.perf_counter()
+                    sps = (self.env_steps - steps_log) / max(now - t_log, 1e-9)
+                    t_log, steps_log = now, self.env_steps
+                    row = self._log_row(losses, lr, sps)
+                    self._write_csv(row)
+                    if writer is not None:
+                        for k, v in row.items():
+                            if k != "update" and isinstance(v, float) and math.isfinite(v):
+                                writer.add_scalar(f"train/{k}", v, self.env_steps)
+                    rets = [r for r, _ in self.window]
+                    bar.set_postfix(sps=f"{sps:.0f}", ret=f"{np.mean(rets):.2f}" if rets else "-",
+                                    succ=f"{np.mean([s for _, s in self.window]):.2f}" if rets else "-")
+                if self.update % tc.checkpoint_every == 0 and self.update < self.num_updates:
+                    self.save(self.out / LATEST)
+            self.save(self.out / LATEST)
+            self.save(self.out / FINAL)
+            summary = self.summary(completed=True)
+            atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2))
+            return summary
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
+
+    def collect_rollout(self) -> None:
+        """``rollout_steps`` vector steps into the buffer, then GAE with bootstrapping."""
+        B, K, T, dev = self.B, self.K, self.tc.rollout_steps, self.device
+        buf, policy = self.buffer, self.policy
+        no_reset = torch.zeros(self.N, dtype=torch.bool, device=dev)
+        for t in range(T):
+            obs_t = obs_to_torch(self.obs, dev)
+            state_t = self._row_state(self.env.state()) if self.centralised else None
+            h_in = self.h
+            action, log_prob, v_raw, h_out = policy.act(obs_t, h_in, self.reset, state_t)
+            buf.insert_policy_step(t, obs_t, state_t, h_in, self.reset, action, log_prob,
+                                   self._denorm(v_raw), v_raw)
+
+            # raw Gaussian samples go to the env, which clips their norm to v_pref
+            a = action.reshape(B, K, 2).cpu().numpy().astype(np.float64)
+            obs, rew, term, trunc, infos = self.env.step(a)
+            acting = infos["acting"].reshape(-1)
+            term, trunc = term.reshape(-1), trunc.reshape(-1)
+            rew = rew.reshape(-1)
+
+            # bootstrap value of time-limited robots: V(final_obs) continuing their recurrence
+            final_value = torch.zeros(self.N, device=dev)
+            if trunc.any():
+                f_obs = obs_to_torch(infos["final_obs"], dev)
+                f_state = self._row_state(infos["final_state"]) if self.centralised else None
+                fv = self._denorm(policy.value(f_obs, h_out, no_reset, f_state))
+                final_value = torch.where(torch.as_tensor(trunc, device=dev), fv, final_value)
+            buf.insert_env_step(t, torch.as_tensor(rew, dtype=torch.float32, device=dev),
+                                torch.as_tensor(acting, device=dev),
+                                torch.as_tensor(term, device=dev),
+                                torch.as_tensor(trunc, device=dev), final_value)
+
+            # the next step: worlds that auto-reset start new episodes on all their rows
+            self.obs, self.h = obs, h_out
+            self.reset = torch.as_tensor(np.repeat(infos["world_done"], K), device=dev)
+            self.env_steps += B
+            self.robot_steps += int(acting.sum())
+            self._record(rew, acting, term | trunc, infos["outcome"].reshape(-1),
+                         infos["reward_terms"])
+
+        obs_t = obs_to_torch(self.obs, dev)
+        state_t = self._row_state(self.env.state()) if self.centralised else None
+        next_value = self._denorm(policy.value(obs_t, self.h, self.reset, state_t))
+        buf.compute_returns(next_value, self.tc.gamma, self.tc.gae_lambda)
+
+    # ------------------------------------------------------------------------------------------
+    # helpers
+    # ------------------------------------------------------------------------------------------
+    def _row_state(self, state: np.ndarray) -> torch.Tensor:
+        """(B, S) world states -> (N, S), one copy per robot row."""
+        return torch.as_tensor(np.repeat(state, self.K, axis=0), device=self.device)
+
+    def _denorm(self, v: torch.Tensor) -> torch.Tensor:
+        return v if self.value_norm is None else self.value_norm.denormalize(v)
+
+    def _reset_log_stats(self) -> None:
+        self.stats = {"episodes": 0, "return": 0.0, "length": 0, "success": 0, "collision": 0,
+                      "timeout": 0, "term_sums": {}, "term_count": 0}
+
+    def _record(self, rew, acting, done, outcome, terms) -> None:
+        s = self.stats
+        self.ep_return += rew
+        self.ep_len += acting
+        if self.term_names is None:
+            self.term_names = sorted(terms)
+        s["term_count"] += int(acting.sum())
+        for name in self.term_names:
+            s["term_sums"][name] = s["term_sums"].get(name, 0.0) + float(
+                np.asarray(terms[name]).reshape(-1)[acting].sum())
+        for n in np.flatnonzero(done):
+            ret, success = float(self.ep_return[n]), int(outcome[n] == 1)
+            s["episodes"] += 1
+            s["return"] += ret
+            s["length"] += int(self.ep_len[n])
+            s["success"] += success
+            s["collision"] += int(outcome[n] == 2)
+            s["timeout"] += int(outcome[n] == 3)
+            self.window.append((ret, success))
+            self.ep_return[n] = 0.0
+            self.ep_len[n] = 0
+
+    def _log_row(self, losses: dict, lr: float, sps: float) -> dict:
+        s = self.stats
+        n = s["episodes"]
+        nan = float("nan")
+        row = {"update": self.update, "env_steps": self.env_steps, "robot_steps": self.robot_steps,
+               "time_s": round(self.elapsed, 3), "steps_per_s": round(sps, 1), "episodes": n,
+               "mean_return": s["return"] / n if n else nan,
+               "success_rate": s["success"] / n if n else nan,
+               "collision_rate": s["collision"] / n if n else nan,
+               "timeout_rate": s["timeout"] / n if n else nan,
+               "episode_length": s["length"] / n if n else nan,
+               "lr": lr, "action_std": float(self.net.log_std.detach().exp().mean())}
+        for k in CSV_BASE:
+            if k in losses:
+                row[k] = float(losses[k])
+        for name in self.term_names or []:
+            row[f"r_{name}"] = s["term_sums"].get(name, 0.0) / max(s["term_count"], 1)
+        self._reset_log_stats()
+        return row
+
+    def _csv_columns(self) -> list[str]:
+        return CSV_BASE + [f"r_{n}" for n in (self.term_names or [])]
+
+    def _write_csv(self, row: dict) -> None:
+        path = self.out / "progress.csv"
+        cols = self._csv_columns()
+        new = not path.exists()
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k, "") for k in cols})
+
+    def _truncate_csv(self, update: int) -> None:
+        """Drop log rows written after the checkpoint (by a run that was killed later)."""
+        path = self.out / "progress.csv"
+        if not path.exists():
+            return
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows:
+            return
+        keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= update]
+        buf = io.StringIO()
+        csv.writer(buf).writerows(keep)
+        atomic_write_text(path, buf.getvalue())
+
+    def _progress_bar(self):
+        from tqdm import tqdm
+
+        return tqdm(total=self.num_updates * self.steps_per_update,
+                    initial=self.update * self.steps_per_update, unit="step", unit_scale=True,
+                    disable=not self.tc.progress_bar, dynamic_ncols=True, mininterval=2.0)
+
+    def _tensorboard(self):
+        if not self.tc.tensorboard:
+            return None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except Exception:  # tensorboard not installed
+            warnings.warn("train.tensorboard is on but tensorboard is not installed; "
+                          "logging to progress.csv only")
+            return None
+        return SummaryWriter(str(self.out / "tb"),
+                             purge_step=self.env_steps + 1 if self.update else None)
+
+    def summary(self, completed: bool) -> dict:
+        rets = [r for r, _ in self.window]
+        return {"out_dir": str(self.out), "completed": completed, "updates": self.update,
+                "num_updates": self.num_updates, "env_steps": self.env_steps,
+                "robot_steps": self.robot_steps, "time_s": round(self.elapsed, 2),
+                "steps_per_s": round(self.env_steps / max(self.elapsed, 1e-9), 1),
+                "recent_mean_return": float(np.mean(rets)) if rets else None,
+                "recent_success_rate": float(np.mean([s for _, s in self.window])) if rets else None,
+                "checkpoint": str(self.out / (FINAL if completed else LATEST))}
+
+    # ------------------------------------------------------------------------------------------
+    # checkpoints
+    # ------------------------------------------------------------------------------------------
+    def save(self, path: Path) -> None:
+        w = self.env.world
+        payload = {
+            "config": self.cfg.to_dict(),
+            "network": {"name": self.net.name, "config": self.net.config()},
+            "model": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "value_normalizer": None if self.value_norm is None else self.value_norm.state_dict(),
+            "update": self.update, "env_steps": self.env_steps, "robot_steps": self.robot_steps,
+            "elapsed": self.elapsed,
+            "rng": {"numpy": numpy_rng_state(), "torch": torch.get_rng_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+                    "env": [g.bit_generator.state for g in w.rngs]},
+            "env": {"state": arrays_to_tensors(vars(w.state)),
+                    "sensed": arrays_to_tensors(vars(w.sensed))},
+            "rollout": {"obs": arrays_to_tensors(self.obs), "h": self.h.cpu(),
+                        "reset": self.reset.cpu(),
+                        "ep_return": torch.from_numpy(self.ep_return.copy()),
+                        "ep_len": torch.from_numpy(self.ep_len.copy())},
+            "stats": {"log": self.stats, "window": [list(x) for x in self.window],
+                      "term_names": self.term_names},
+        }
+        save_checkpoint(path, payload)
+
+    def _load_for_resume(self) -> dict:
+        if not self.out.is_dir():
+            raise CheckpointError(f"cannot resume: run folder {self.out} does not exist")
+        path = self.out / LATEST
+        if not path.is_file():
+            raise CheckpointError(f"cannot resume: no {LATEST} in run folder {self.out}")
+        return load_checkpoint(path)
+
+    def _restore(self, ckpt: dict) -> None:
+        from multiprox.env.world import Sensed, WorldState
+
+        path = self.out / LATEST
+        check_architecture(ckpt, self.net, path)
+        diff = config_differences(ckpt["config"], self.cfg.to_dict())
+        if diff:
+            fa, fb = _flat(ckpt["config"]), _flat(self.cfg.to_dict())
+            desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
+            raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's "
+                              f"({desc})")
+        try:
+            self.net.load_state_dict(ckpt["model"])
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+            if self.value_norm is not None:
+                self.value_norm.load_state_dict(ckpt["value_normalizer"])
+            self.update, self.env_steps = int(ckpt["update"]), int(ckpt["env_steps"])
+            self.robot_steps, self.elapsed = int(ckpt["robot_steps"]), float(ckpt["elapsed"])
+            w = self.env.world
+            w.state = WorldState(**tensors_to_arrays(ckpt["env"]["state"]))
+            w.sensed = Sensed(**tensors_to_arrays(ckpt["env"]["sensed"]))
+            rng = ckpt["rng"]
+            if len(rng["env"]) != len(w.rngs):
+                raise CheckpointError(f"{path}: {len(rng['env'])} world generators saved, "
+                                      f"{len(w.rngs)} worlds now")
+            for g, s in zip(w.rngs, rng["env"]):
+                g.bit_generator.state = s
+            set_numpy_rng_state(rng["numpy"])
+            torch.set_rng_state(rng["torch"])
+            if rng["cuda"] and torch.cuda.is_available():
+                torch.cuda.set_rng_state_all(rng["cuda"])
+            ro = ckpt["rollout"]
+            self.obs = tensors_to_arrays(ro["obs"])
+            self.h = ro["h"].to(self.device)
+            self.reset = ro["reset"].to(self.device)
+            self.ep_return = ro["ep_return"].numpy().copy()
+            self.ep_len = ro["ep_len"].numpy().copy()
+            st = ckpt["stats"]
+            self.stats = st["log"]
+            self.window.extend(tuple(x) for x in st["window"])
+            self.term_names = st["term_names"]
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            if isinstance(e, CheckpointError):
+                raise
+            raise CheckpointError(f"{path}: incomplete or inconsistent checkpoint "
+                                  f"({type(e).__name__}: {e})") from e
+        self._truncate_csv(self.update)
+
+
+def train(cfg: Config, out_dir: str | os.PathLike, resume: bool = False,
+          max_updates: int | None = None) -> dict:
+    """Train ``cfg`` into ``out_dir``; returns a summary dict (see :class:`Trainer`).
+
+    ``resume=True`` continues from ``out_dir/checkpoint.pt`` (errors name the missing folder or
+    file, a corrupt checkpoint, an architecture or config mismatch). ``max_updates`` stops after
+    that many updates in this call without the final save, as a kill would.
+    """
+    return Trainer(cfg, out_dir, resume=resume).run(max_updates=max_updates)
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["key=value", ...]`` -> dict, values parsed as YAML scalars; numbers YAML 1.1 leaves as
+    strings (``3e-4``) are read as floats."""
+    import yaml
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value")
+        k, v = item.split("=", 1)
+        val = yaml.safe_load(v)
+        if isinstance(val, str):
+            try:
+                val = float(val)
+            except ValueError:
+                pass
+        out[k.strip()] = val
+    return out
+
+
+def main_train(argv: list[str] | None = None) -> int:
+    """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``."""
+    p = argparse.ArgumentParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
+    p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
+    p.add_argument("--out", help="run folder to create, e.g. runs/NAME")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
+    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[],
+                   metavar="KEY=VALUE", help="dotted config overrides, e.g. train.lr=3e-4")
+    args = p.parse_args(argv)
+    try:
+        overrides = parse_overrides(args.overrides)
+        if args.resume:
+            if args.config:
+                p.error("give either CONFIG --out DIR or --resume DIR, not both")
+            run = Path(args.resume)
+            if args.out and Path(args.out) != run:
+                p.error("--out must be omitted (or equal the run folder) with --resume")
+            if not (run / "config.yaml").is_file():
+                raise CheckpointError(f"cannot resume: no config.yaml in run folder {run}")
+            cfg = load_config(run / "config.yaml", overrides)
+            summary = train(cfg, run, resume=True)
+        else:
+            if not args.config or not args.out:
+                p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
+            cfg = load_config(args.config, overrides)
+            summary = train(cfg, args.out)
+    except (ConfigError, CheckpointError, FileExistsError) as e:
+        print(f"multiprox train: error: {e}", file=__import__("sys").stderr)
+        return 2
+    print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,167 @@
+"""Trainer integration tests: tiny runs, bit-exact resume, errors, multi-robot, CLI."""
+
+import csv
+
+import pytest
+import torch
+
+from multiprox.config import ConfigError, load_config
+from multiprox.mappo.checkpoint import CheckpointError, load_checkpoint, load_policy
+from multiprox.mappo.policy import obs_to_torch
+from multiprox.mappo.trainer import main_train, train
+
+TINY = {
+    "seed": 3,
+    "env.num_humans": 3,
+    "env.time_limit": 20,
+    "train.num_worlds": 2,
+    "train.rollout_steps": 16,
+    "train.chunk_len": 8,
+    "train.total_steps": 2 * 16 * 4,  # 4 updates
+    "train.lr": 1e-3,
+    "train.checkpoint_every": 2,
+    "train.log_every": 1,
+    "train.tensorboard": False,
+    "train.progress_bar": False,
+    "train.torch_threads": 1,
+    "policy.sizes": {"hidden_size": 16, "head_hidden": 16},
+}
+
+
+def tiny(**extra):
+    return load_config(None, {**TINY, **extra})
+
+
+def params(path):
+    return load_checkpoint(path)["model"]
+
+
+def assert_same_params(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), f"parameter {k} differs"
+
+
+def csv_rows(run):
+    with open(run / "progress.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+DETERMINISTIC_COLS = ("update", "env_steps", "robot_steps", "episodes", "mean_return",
+                      "success_rate", "loss", "policy_loss", "value_loss", "approx_kl")
+
+
+@pytest.mark.parametrize("extra", [
+    {},
+    {"policy.network": "multisoc", "env.num_robots": 2, "train.critic": "centralised",
+     "train.value_norm": True, "train.anneal_lr": True},
+], ids=["attngraph", "multisoc-central-vnorm"])
+def test_killed_and_resumed_run_is_bit_exact(tmp_path, extra):
+    cfg = tiny(**extra)
+    full = train(cfg, tmp_path / "full")
+    assert full["completed"] and full["updates"] == 4
+    # "kill" after 3 updates: the last checkpoint is at update 2, update 3 is lost and redone
+    part = train(cfg, tmp_path / "killed", max_updates=3)
+    assert not part["completed"]
+    assert load_checkpoint(tmp_path / "killed" / "checkpoint.pt")["update"] == 2
+    assert not (tmp_path / "killed" / "final.pt").exists()
+    resumed = train(cfg, tmp_path / "killed", resume=True)
+    assert resumed["completed"] and resumed["env_steps"] == full["env_steps"]
+    assert_same_params(params(tmp_path / "full" / "final.pt"), params(tmp_path / "killed" / "final.pt"))
+    # the log is continued without duplicate rows and with identical numbers
+    a, b = csv_rows(tmp_path / "full"), csv_rows(tmp_path / "killed")
+    assert [r["update"] for r in b] == ["1", "2", "3", "4"]
+    for ra, rb in zip(a, b):
+        assert {k: ra[k] for k in DETERMINISTIC_COLS} == {k: rb[k] for k in DETERMINISTIC_COLS}
+
+
+def test_extending_total_steps_on_resume_matches_a_longer_run(tmp_path):
+    cfg = tiny()
+    train(cfg, tmp_path / "full")
+    train(tiny(**{"train.total_steps": 2 * 16 * 2}), tmp_path / "short")
+    train(cfg, tmp_path / "short", resume=True)
+    assert_same_params(params(tmp_path / "full" / "final.pt"), params(tmp_path / "short" / "final.pt"))
+    # resuming a finished run is a no-op
+    s = train(cfg, tmp_path / "short", resume=True)
+    assert s["completed"] and s["updates"] == 4
+
+
+def test_run_folder_contents_and_checkpoint_loads_weights_only(tmp_path):
+    run = tmp_path / "run"
+    train(tiny(), run)
+    for name in ("config.yaml", "progress.csv", "checkpoint.pt", "final.pt", "summary.json"):
+        assert (run / name).is_file(), name
+    ck = torch.load(run / "final.pt", weights_only=True)
+    for key in ("model", "optimizer", "rng", "env", "rollout", "config", "network", "update"):
+        assert key in ck
+    assert len(ck["rng"]["env"]) == 2
+    rows = csv_rows(run)
+    for col in ("success_rate", "collision_rate", "timeout_rate", "episode_length", "entropy",
+                "clip_frac", "steps_per_s", "r_potential"):
+        assert col in rows[0], col
+    assert load_config(run / "config.yaml").to_dict() == tiny().to_dict()
+
+
+def test_errors_name_the_problem(tmp_path):
+    cfg = tiny(**{"train.total_steps": 32})
+    with pytest.raises(CheckpointError, match="does not exist"):
+        train(cfg, tmp_path / "nope", resume=True)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match="no checkpoint.pt"):
+        train(cfg, tmp_path / "empty", resume=True)
+
+    run = tmp_path / "run"
+    train(cfg, run)
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        train(cfg, run)
+    with pytest.raises(CheckpointError, match="architecture mismatch.*hidden_size"):
+        train(tiny(**{"train.total_steps": 32, "policy.sizes": {"hidden_size": 8, "head_hidden": 16}}),
+              run, resume=True)
+    with pytest.raises(CheckpointError, match="network mismatch"):
+        train(tiny(**{"train.total_steps": 32, "policy.network": "multisoc"}), run, resume=True)
+    with pytest.raises(ConfigError, match="env.num_humans"):
+        train(tiny(**{"train.total_steps": 32, "env.num_humans": 4}), run, resume=True)
+
+    data = (run / "checkpoint.pt").read_bytes()
+    (run / "checkpoint.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        train(cfg, run, resume=True)
+    (run / "final.pt").write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="final.pt"):
+        load_policy(run / "final.pt")
+    with pytest.raises(CheckpointError, match="not found"):
+        load_policy(tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("network", ["attngraph", "multisoc"])
+@pytest.mark.parametrize("critic", ["local", "centralised"])
+def test_three_robot_run_and_load_policy(tmp_path, network, critic):
+    cfg = tiny(**{"env.num_robots": 3, "policy.network": network, "train.critic": critic,
+                  "train.total_steps": 2 * 16 * 2, "train.value_norm": critic == "centralised"})
+    s = train(cfg, tmp_path / "run")
+    assert s["completed"] and s["robot_steps"] > s["env_steps"]
+    policy, cfg2 = load_policy(tmp_path / "run")
+    assert cfg2.env.num_robots == 3 and not policy.training
+    from multiprox.env.vector_env import VectorEnv
+
+    env = VectorEnv(2, cfg2)
+    obs = obs_to_torch(env.reset(seed=1))
+    h = policy.initial_hidden(6)
+    a, lp, v, h = policy.act(obs, h, torch.ones(6, dtype=torch.bool), deterministic=True)
+    assert a.shape == (6, 2) and torch.isfinite(a).all()
+    env.step(a.reshape(2, 3, 2).numpy())
+
+
+def test_cli_train_and_resume(tmp_path, capsys):
+    import yaml
+
+    cfgfile = tmp_path / "c.yaml"
+    cfgfile.write_text(yaml.safe_dump(tiny(**{"train.total_steps": 32}).to_dict()))
+    run = tmp_path / "runs" / "cli"
+    assert main_train([str(cfgfile), "--out", str(run), "--set", "train.lr=2e-4", "seed=5"]) == 0
+    cfg = load_config(run / "config.yaml")
+    assert cfg.train.lr == 2e-4 and cfg.seed == 5
+    assert main_train(["--resume", str(run), "--set", "train.total_steps=64"]) == 0
+    assert load_checkpoint(run / "final.pt")["update"] == 2
+    assert main_train(["--resume", str(tmp_path / "runs" / "none")]) == 2
+    assert "no config.yaml" in capsys.readouterr().err

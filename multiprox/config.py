@@ -113,7 +113,7 @@ class CorridorConfig:
     width: float = 8.5  # free width between the walls (x in [-w/2, w/2])
     length: float = 17.0  # walls span y in [-length/2, length/2]
     wall_thickness: float = 0.5
-    band: float = 3.0  # depth of the start/goal bands at each end (inside the corridor)
+    band: float = 5.0  # depth of the start/goal bands at each end (inside the corridor)
 
     def validate(self, p: str) -> None:
         _positive(self.width, f"{p}.width")

@@ -13,7 +13,7 @@ Geometry (all in metres, world frame):
   Robots: start and goal ~ U[-6, 6]^2 with ``|start - goal| >= 8``.
 * ``corridor`` (MultiSoc-like): a vertical corridor of free width ``width`` (8.5) between two
   wall rectangles (``wall_thickness`` 0.5) spanning y in [-length/2, length/2] (17 m). Humans
-  start in the top band (y in [L/2 - band, L/2]) and walk to the bottom band; on arrival their new
+  start in the top band (y in [L/2 - band, L/2], band 5 m) and walk to the bottom band; on arrival their new
   goal is drawn in the band at the other end, so they walk back (humans never teleport). Robots
   start in the bottom band and walk to the top band, against the initial flow.
 
@@ -26,10 +26,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from multiprox.config import EnvConfig
 
-_MAX_TRIES = 2000
+_BATCH = 16
+_MAX_BATCHES = 200
 
 
 @dataclass
@@ -60,10 +62,14 @@ class Scenario:
         raise NotImplementedError
 
     # --- sampling ----------------------------------------------------------------------------
-    def _robot_start_goal(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    # Candidates are drawn in batches and checked with one array operation each, so a reset costs
+    # a few numpy calls per agent (resets happen often during training).
+    def _robot_candidates(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n candidate (start, goal) pairs for a robot, each (n, 2), already satisfying the
+        scenario's own rules (e.g. the minimum start-goal distance)."""
         raise NotImplementedError
 
-    def _human_start_goal(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def _human_candidates(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
     def new_human_goals(self, rng: np.random.Generator, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -80,45 +86,69 @@ class Scenario:
         else:
             human_vpref = np.full(H, hc.v_pref)
             human_radius = np.full(H, hc.radius)
-        r_robot = cfg.robots.radius
-        gap = cfg.spawn_gap
-        starts: list[np.ndarray] = []
-        start_r: list[float] = []
-        goals: list[np.ndarray] = []
-        goal_r: list[float] = []
+        radii = np.concatenate([np.full(K, cfg.robots.radius), human_radius])
+        out_s = np.empty((K + H, 2))
+        out_g = np.empty((K + H, 2))
+        placed = 0
+        for _ in range(_MAX_BATCHES):
+            # a batch of candidates for every agent still to place, then one greedy pass in order
+            todo = K + H - placed
+            n_r = max(K - placed, 0)
+            cs = np.empty((todo, _BATCH, 2))
+            cg = np.empty((todo, _BATCH, 2))
+            if n_r:
+                a, b = self._robot_candidates(rng, n_r * _BATCH)
+                cs[:n_r], cg[:n_r] = a.reshape(n_r, _BATCH, 2), b.reshape(n_r, _BATCH, 2)
+            if todo > n_r:
+                a, b = self._human_candidates(rng, (todo - n_r) * _BATCH)
+                cs[n_r:], cg[n_r:] = a.reshape(-1, _BATCH, 2), b.reshape(-1, _BATCH, 2)
+            placed = _greedy_place(cs, cg, radii, K, cfg.spawn_gap, out_s, out_g, placed)
+            if placed == K + H:
+                return Spawn(out_s[:K], out_g[:K], out_s[K:], out_g[K:], human_radius, human_vpref)
+        who = f"robot {placed}" if placed < K else f"human {placed - K}"
+        raise RuntimeError(f"{self.name}: could not place {who} after {_MAX_BATCHES * _BATCH} tries; "
+                           f"the scene is too crowded for its spawn area (num_humans={H}, num_robots={K})")
 
-        def ok(p, r, pts, rads):
-            if not pts:
-                return True
-            d = np.linalg.norm(np.asarray(pts) - p, axis=1)
-            return bool(np.all(d >= np.asarray(rads) + r + gap))
 
-        robot_pos = np.zeros((K, 2))
-        robot_goal = np.zeros((K, 2))
-        for k in range(K):
-            for _ in range(_MAX_TRIES):
-                s, g = self._robot_start_goal(rng)
-                if ok(s, r_robot, starts, start_r) and ok(g, r_robot, goals, goal_r):
+@njit(cache=True)
+def _greedy_place(cs, cg, radii, K, gap, out_s, out_g, placed):
+    """Place agents ``placed, placed+1, ...`` in order, each at its first candidate that keeps
+    clear of everything placed so far (robot starts of robot starts and robot goals of robot
+    goals; human starts and goals of every start and goal). Stops at the first agent with no
+    valid candidate; returns the number of agents placed."""
+    n_todo, n_cand = cs.shape[0], cs.shape[1]
+    for a in range(n_todo):
+        i = placed + a
+        r = radii[i]
+        robot = i < K
+        found = -1
+        for c in range(n_cand):
+            ok = True
+            for j in range(i):
+                dmin = radii[j] + r + gap
+                dmin2 = dmin * dmin
+                for which in range(4):  # (candidate start|goal) x (placed start|goal)
+                    cand_goal = which >= 2
+                    other_goal = (which % 2) == 1
+                    if robot and cand_goal != other_goal:
+                        continue  # robots: starts vs starts, goals vs goals
+                    px = cg[a, c, 0] if cand_goal else cs[a, c, 0]
+                    py = cg[a, c, 1] if cand_goal else cs[a, c, 1]
+                    qx = out_g[j, 0] if other_goal else out_s[j, 0]
+                    qy = out_g[j, 1] if other_goal else out_s[j, 1]
+                    if (px - qx) ** 2 + (py - qy) ** 2 < dmin2:
+                        ok = False
+                        break
+                if not ok:
                     break
-            else:
-                raise RuntimeError(f"{self.name}: could not place robot {k} after {_MAX_TRIES} tries; "
-                                   "the scene is too crowded for its spawn rules")
-            robot_pos[k], robot_goal[k] = s, g
-            starts.append(s), start_r.append(r_robot), goals.append(g), goal_r.append(r_robot)
-        human_pos = np.zeros((H, 2))
-        human_goal = np.zeros((H, 2))
-        for j in range(H):
-            r = float(human_radius[j])
-            for _ in range(_MAX_TRIES):
-                s, g = self._human_start_goal(rng)
-                if ok(s, r, starts + goals, start_r + goal_r) and ok(g, r, starts + goals, start_r + goal_r):
-                    break
-            else:
-                raise RuntimeError(f"{self.name}: could not place human {j} after {_MAX_TRIES} tries; "
-                                   f"num_humans={H} is too many for this scenario's spawn area")
-            human_pos[j], human_goal[j] = s, g
-            starts.append(s), start_r.append(r), goals.append(g), goal_r.append(r)
-        return Spawn(robot_pos, robot_goal, human_pos, human_goal, human_radius, human_vpref)
+            if ok:
+                found = c
+                break
+        if found < 0:
+            return i
+        out_s[i, 0], out_s[i, 1] = cs[a, found, 0], cs[a, found, 1]
+        out_g[i, 0], out_g[i, 1] = cg[a, found, 0], cg[a, found, 1]
+    return placed + n_todo
 
 
 class CircleCrossing(Scenario):
@@ -128,13 +158,17 @@ class CircleCrossing(Scenario):
         R = self.cfg.circle_crossing.circle_radius + 1.5
         return (-R, R, -R, R)
 
-    def _robot_start_goal(self, rng):
+    def _robot_candidates(self, rng, n):
         c = self.cfg.circle_crossing
-        while True:
-            s = rng.uniform(-c.robot_square, c.robot_square, size=2)
-            g = rng.uniform(-c.robot_square, c.robot_square, size=2)
-            if np.linalg.norm(s - g) >= c.min_start_goal:
-                return s, g
+        outs, outg, have = np.empty((n, 2)), np.empty((n, 2)), 0
+        while have < n:
+            s = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
+            g = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
+            far = ((s - g) ** 2).sum(-1) >= c.min_start_goal ** 2
+            take = min(int(far.sum()), n - have)
+            outs[have:have + take], outg[have:have + take] = s[far][:take], g[far][:take]
+            have += take
+        return outs, outg
 
     def _circle_point(self, rng, n):
         c = self.cfg.circle_crossing
@@ -142,8 +176,8 @@ class CircleCrossing(Scenario):
         noise = rng.uniform(-c.position_noise, c.position_noise, size=(n, 2))
         return c.circle_radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1) + noise
 
-    def _human_start_goal(self, rng):
-        s = self._circle_point(rng, 1)[0]
+    def _human_candidates(self, rng, n):
+        s = self._circle_point(rng, n)
         return s, -s
 
     def new_human_goals(self, rng, pos, goal):
@@ -174,13 +208,13 @@ class Corridor(Scenario):
         y = y if top else -y
         return np.stack([x, y], axis=-1)
 
-    def _robot_start_goal(self, rng):
+    def _robot_candidates(self, rng, n):
         r = self.cfg.robots.radius
-        return self._band_point(rng, 1, False, r)[0], self._band_point(rng, 1, True, r)[0]
+        return self._band_point(rng, n, False, r), self._band_point(rng, n, True, r)
 
-    def _human_start_goal(self, rng):
+    def _human_candidates(self, rng, n):
         r = self.cfg.humans.radius_range[1] if self.cfg.humans.randomize_attributes else self.cfg.humans.radius
-        return self._band_point(rng, 1, True, r)[0], self._band_point(rng, 1, False, r)[0]
+        return self._band_point(rng, n, True, r), self._band_point(rng, n, False, r)
 
     def new_human_goals(self, rng, pos, goal):
         r = self.cfg.humans.radius_range[1] if self.cfg.humans.randomize_attributes else self.cfg.humans.radius

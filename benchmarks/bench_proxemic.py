@@ -1,0 +1,111 @@
+"""Benchmark: proxemic cost per robot-step, numba kernel vs the float64 numpy reference.
+
+    /work/venv/bin/python benchmarks/bench_proxemic.py [--rows 256] [--humans 15] [--repeats 15]
+
+15 detected humans per robot row (uniform in the 5 m disk), 101 x 101 grid, a batch of
+``--rows`` robot rows for the kernel and ``--ref-rows`` for the reference (it is ~100x
+slower).  Times are the minimum over repeats (robust to other load on the machine), both
+wall clock and process CPU time; the kernel is measured single-thread and with all numba
+threads; the ratio compares single-thread kernel to the (single-threaded numpy) reference
+measured in the same run.  Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numba
+import numpy as np
+
+from multiprox.reward.proxemic import (
+    ProxemicParams,
+    proxemic_cost,
+    proxemic_cost_reference,
+    proxemic_tables,
+)
+
+
+def _crowd(rng, B, H, R):
+    r = R * np.sqrt(rng.uniform(0, 1, (B, H)))
+    th = rng.uniform(-np.pi, np.pi, (B, H))
+    return np.stack([r * np.cos(th), r * np.sin(th)], -1), np.ones((B, H), bool)
+
+
+def _time(fn, repeats):
+    wall = cpu = float("inf")
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return wall, cpu
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", type=int, default=256)
+    ap.add_argument("--ref-rows", type=int, default=16)
+    ap.add_argument("--humans", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--anisotropic", action="store_true")
+    args = ap.parse_args()
+
+    p = ProxemicParams()
+    rng = np.random.default_rng(0)
+    xy, mask = _crowd(rng, args.rows, args.humans, p.fov_range)
+    vel = rng.normal(0, 1, xy.shape) if args.anisotropic else None
+    kw = {"human_vel": vel, "anisotropic": args.anisotropic}
+    proxemic_tables(p)
+    t0 = time.perf_counter()
+    c = proxemic_cost(xy, mask, p, **kw)  # compile / load the cache
+    first_call = time.perf_counter() - t0
+    nr = min(args.ref_rows, args.rows)
+    ref = proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw)
+    max_err = float(np.abs(c[:nr] - ref).max())
+
+    n_threads = numba.config.NUMBA_NUM_THREADS
+    res = {}
+    for rep in range(2):  # interleave kernel and reference measurements
+        numba.set_num_threads(1)
+        w1, c1 = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
+        numba.set_num_threads(n_threads)
+        wa, _ca = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
+        wr, cr = _time(lambda: proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw),
+                       max(3, args.repeats // 5))  # fmt: skip
+        for key, val in [("k1_wall", w1 / args.rows), ("k1_cpu", c1 / args.rows),
+                         ("kall_wall", wa / args.rows), ("ref_wall", wr / nr),
+                         ("ref_cpu", cr / nr)]:  # fmt: skip
+            res[key] = min(res.get(key, float("inf")), val)
+    us = 1e6
+    out = {
+        "benchmark": "proxemic_cost per robot-step",
+        "anisotropic": args.anisotropic,
+        "grid": f"{p.grid_side}x{p.grid_side}",
+        "humans_detected": args.humans,
+        "rows": args.rows,
+        "ref_rows": nr,
+        "kernel_us_per_robot_step_1thread": round(res["k1_wall"] * us, 2),
+        "kernel_cpu_us_per_robot_step_1thread": round(res["k1_cpu"] * us, 2),
+        "kernel_us_per_robot_step_all_threads": round(res["kall_wall"] * us, 2),
+        "threads": n_threads,
+        "reference_us_per_robot_step": round(res["ref_wall"] * us, 1),
+        "reference_cpu_us_per_robot_step": round(res["ref_cpu"] * us, 1),
+        "speedup_1thread_vs_reference": round(res["ref_wall"] / res["k1_wall"], 1),
+        "speedup_1thread_vs_reference_cpu": round(res["ref_cpu"] / res["k1_cpu"], 1),
+        "speedup_all_threads_vs_reference": round(res["ref_wall"] / res["kall_wall"], 1),
+        "max_abs_diff_vs_reference": max_err,
+        "first_call_s": round(first_call, 2),
+        "cpu": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "numba": numba.__version__,
+        "numpy": np.__version__,
+    }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,226 @@
+"""Baseline terms, base reward and the social-term registry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from multiprox.reward.base import base_reward
+from multiprox.reward.baselines import distance_reward, velocity_reward
+from multiprox.reward.proxemic import proxemic_cost
+from multiprox.reward.terms import (
+    SOCIAL_TERMS,
+    DistanceParams,
+    ProxemicParams,
+    SocialInputs,
+    VelocityParams,
+    make_social_term,
+)
+
+
+def _inputs(pos, vel=None, rvel=None, radius=0.3, detected=None, present=None):
+    pos = np.asarray(pos, dtype=float)
+    M, H = pos.shape[:2]
+    vel = np.zeros((M, H, 2)) if vel is None else np.asarray(vel, float)
+    rvel = np.zeros((M, 2)) if rvel is None else np.asarray(rvel, float)
+    sd = np.linalg.norm(pos, axis=-1) - 2 * radius
+    det = np.ones((M, H), bool) if detected is None else detected
+    pre = np.ones((M, H), bool) if present is None else present
+    return SocialInputs(pos, vel, rvel, sd, det, pre)
+
+
+# ----------------------------------------------------------------------------- base
+def test_base_reward():
+    r = base_reward(np.array([True, True, False, False]), np.array([True, False, True, False]),
+                    np.array([5.0, 5.0, 5.0, 5.0]), np.array([4.0, 4.0, 4.0, 4.7]))  # fmt: skip
+    np.testing.assert_allclose(r, [-10.0, -10.0, 10.0, 0.3])
+    r = base_reward(np.array([False]), np.array([False]), np.array([2.0]), np.array([2.5]),
+                    potential_weight=2.0)  # fmt: skip
+    assert r[0] == pytest.approx(-1.0)
+    with pytest.raises(ValueError):
+        base_reward(np.array([False]), np.array([False, True]), np.zeros(1), np.zeros(1))
+
+
+# ----------------------------------------------------------------------------- R_d
+def test_distance_reward_hand_cases():
+    d = np.array([[1.0, 0.1, 0.5], [0.3, 0.26, 2.0], [-0.05, 1.0, 1.0], [0.1, 0.2, 0.3]])
+    present = np.array([[1, 1, 1], [1, 1, 1], [1, 1, 1], [0, 0, 1]], bool)
+    r = distance_reward(d, present)
+    # d_min: 0.1 -> 2.5 * (0.1 - 0.25) = -0.375; 0.26 -> 0; -0.05 -> -0.75; 0.3 (others absent)
+    np.testing.assert_allclose(r, [-0.375, 0.0, -0.75, 0.0])
+    np.testing.assert_allclose(distance_reward(d, present, d_disc=0.5, k_d=1.0),
+                               [-0.4, -0.24, -0.55, -0.2])  # fmt: skip
+    assert distance_reward(np.zeros((2, 0))).tolist() == [0.0, 0.0]
+    assert distance_reward(d, np.zeros_like(present)).tolist() == [0.0] * 4
+
+
+# ----------------------------------------------------------------------------- R_v
+def test_velocity_reward_hand_cases():
+    # robot moving +x at 1 m/s; human straight ahead, static, surface distance 0.6
+    pos = np.array([[[1.2, 0.0]]])
+    rv = np.array([[1.0, 0.0]])
+    sd = np.array([[0.6]])
+    r = velocity_reward(pos, np.zeros((1, 1, 2)), rv, sd)
+    assert r[0] == pytest.approx(-0.5 * 1.0 * (1 - 0.6 / 1.2))  # -0.25
+    # human coming towards the robot at 0.5 m/s: closing 1.5
+    r = velocity_reward(pos, np.array([[[-0.5, 0.0]]]), rv, sd)
+    assert r[0] == pytest.approx(-0.5 * 1.5 * 0.5)
+    # moving away: no penalty; beyond d_p: no penalty
+    assert velocity_reward(pos, np.array([[[2.0, 0.0]]]), rv, sd)[0] == 0.0
+    assert velocity_reward(pos, np.zeros((1, 1, 2)), rv, np.array([[1.3]]))[0] == 0.0
+    # diagonal human, two humans summed, one absent
+    pos = np.array([[[1.0, 1.0], [0.0, -1.0], [0.5, 0.0]]])
+    sd = np.array([[0.2, 0.4, 0.1]])
+    present = np.array([[True, True, False]])
+    rv = np.array([[1.0, -1.0]])
+    c1 = (1.0 * 1 + (-1.0) * 1) / math.sqrt(2)  # 0 -> no closing
+    c2 = 1.0  # (1,-1).(0,-1) = 1
+    expected = -0.5 * (max(c1, 0) * (1 - 0.2 / 1.2) + c2 * (1 - 0.4 / 1.2))
+    r = velocity_reward(pos, np.zeros((1, 3, 2)), rv, sd, present)
+    assert r[0] == pytest.approx(expected)
+    # params
+    r = velocity_reward(pos, np.zeros((1, 3, 2)), rv, sd, present, d_p=2.0, k_v=1.0)
+    assert r[0] == pytest.approx(-(c2 * (1 - 0.4 / 2.0)))
+    assert velocity_reward(np.zeros((3, 0, 2)), np.zeros((3, 0, 2)), np.zeros((3, 2)),
+                           np.zeros((3, 0))).tolist() == [0.0] * 3  # fmt: skip
+    # a human at the robot's centre has no direction
+    assert velocity_reward(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), rv[:, :], np.array([[-0.6]]))[0] == 0.0
+
+
+# ----------------------------------------------------------------------------- registry
+def test_registry_names_and_errors():
+    assert set(SOCIAL_TERMS) == {"base", "distance", "velocity", "proxemic", "proxemic_anisotropic"}
+    with pytest.raises(ValueError, match="unknown social term 'prox'"):
+        make_social_term("prox")
+    with pytest.raises(ValueError):
+        make_social_term(None)
+    with pytest.raises(TypeError):
+        make_social_term("distance", VelocityParams())
+    with pytest.raises(TypeError):
+        make_social_term("base", DistanceParams())
+    assert isinstance(make_social_term("distance").params, DistanceParams)
+    assert isinstance(make_social_term("velocity").params, VelocityParams)
+    assert make_social_term("proxemic").params == ProxemicParams()
+    assert make_social_term("proxemic_anisotropic").params == ProxemicParams()
+    assert make_social_term("base").params is None
+    t = make_social_term("distance", DistanceParams(d_disc=0.5, k_d=1.0))
+    assert t.params.d_disc == 0.5
+
+
+def test_terms_match_the_functions():
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(-3, 3, (5, 6, 2))
+    vel = rng.normal(0, 1, (5, 6, 2))
+    rv = rng.normal(0, 1, (5, 2))
+    present = rng.uniform(size=(5, 6)) < 0.8
+    inp = _inputs(pos, vel, rv, present=present)
+    for name, fn in [("distance", lambda i: distance_reward(i.surface_dist, i.present)),
+                     ("velocity", lambda i: velocity_reward(i.human_rel_pos, i.human_rel_vel,
+                                                            i.robot_vel, i.surface_dist,
+                                                            i.present))]:  # fmt: skip
+        term = make_social_term(name)
+        carry = term.init(inp)
+        assert carry.tolist() == [0.0] * 5
+        r, carry2 = term(inp, carry)
+        np.testing.assert_allclose(r, fn(inp))
+        assert carry2.tolist() == [0.0] * 5
+    r, _ = make_social_term("base")(inp, np.zeros(5))
+    assert r.tolist() == [0.0] * 5
+
+
+def test_proxemic_temporal_difference():
+    term = make_social_term("proxemic")
+    p0 = np.array([[[2.0, 0.0], [0.0, 3.0]], [[4.0, 1.0], [1.0, 1.0]]])
+    p1 = p0 * 0.8  # humans closer: cost up, reward negative
+    det = np.array([[True, True], [True, False]])
+    i0, i1 = _inputs(p0, detected=det), _inputs(p1, detected=det)
+    c0 = term.init(i0)
+    np.testing.assert_allclose(c0, proxemic_cost(p0, det))
+    r, c1 = term(i1, c0)
+    np.testing.assert_allclose(c1, proxemic_cost(p1, det))
+    np.testing.assert_allclose(r, -15.0 * (c1 - c0))
+    assert np.all(r < 0)
+    # going back: the reward is the exact negative (telescoping)
+    r_back, c2 = term(i0, c1)
+    np.testing.assert_allclose(r_back, -r, atol=1e-15)
+    np.testing.assert_allclose(c2, c0)
+    # lam is the params' one; only detected humans count
+    term2 = make_social_term("proxemic", ProxemicParams(lam=2.0))
+    r2, _ = term2(i1, c0)
+    np.testing.assert_allclose(r2, -2.0 * (c1 - c0))
+    undetected = _inputs(p1, detected=np.zeros((2, 2), bool))
+    assert term.init(undetected).tolist() == [0.0, 0.0]
+    # the carry is not mutated
+    c0_copy = c0.copy()
+    term(i1, c0)
+    np.testing.assert_array_equal(c0, c0_copy)
+
+
+def test_proxemic_anisotropic_term_uses_velocities():
+    pos = np.array([[[1.0, 0.0]]])
+    still = _inputs(pos)
+    moving = _inputs(pos, vel=np.array([[[-1.5, 0.0]]]))  # walking towards the robot
+    iso = make_social_term("proxemic").init(moving)
+    an_still = make_social_term("proxemic_anisotropic").init(still)
+    an_moving = make_social_term("proxemic_anisotropic").init(moving)
+    assert an_still[0] == pytest.approx(iso[0], abs=1e-15)
+    assert an_moving[0] > iso[0]  # the stretched front covers the robot's side
+
+
+def test_reset_rows():
+    term = make_social_term("proxemic")
+    rng = np.random.default_rng(1)
+    pos_a = rng.uniform(-4, 4, (4, 5, 2))
+    pos_b = rng.uniform(-4, 4, (4, 5, 2))
+    carry = term.init(_inputs(pos_a))
+    new_inputs = _inputs(pos_b)
+    rows = np.array([False, True, False, True])
+    out = term.reset_rows(carry, rows, new_inputs)
+    full_b = term.init(new_inputs)
+    np.testing.assert_allclose(out[[1, 3]], full_b[[1, 3]])
+    np.testing.assert_array_equal(out[[0, 2]], carry[[0, 2]])
+    assert not np.shares_memory(out, carry)
+    np.testing.assert_allclose(term.reset_rows(carry, [3, 1], new_inputs), out)
+    np.testing.assert_array_equal(term.reset_rows(carry, np.zeros(4, bool), new_inputs), carry)
+    # the next step after a reset measures C_1 - C_0 within the new episode
+    r, _ = term(new_inputs, out)
+    assert r[1] == pytest.approx(0.0, abs=1e-12) and r[3] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError):
+        term.reset_rows(carry, np.ones(3, bool), new_inputs)
+    z = make_social_term("distance").reset_rows(np.zeros(4), [0], new_inputs)
+    assert z.tolist() == [0.0] * 4
+
+
+def test_inputs_validation_and_take():
+    inp = _inputs(np.zeros((3, 2, 2)))
+    assert inp.n_rows == 3 and inp.n_humans == 2
+    sub = inp.take([2, 0])
+    assert sub.n_rows == 2 and sub.detected.dtype == bool
+    with pytest.raises(ValueError):
+        SocialInputs(np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.zeros((3, 2)),
+                     np.zeros((3, 3)), np.ones((3, 2), bool), np.ones((3, 2), bool))  # fmt: skip
+    with pytest.raises(ValueError):
+        make_social_term("proxemic")(inp, np.zeros(2))
+    # zero humans
+    empty = _inputs(np.zeros((2, 0, 2)))
+    for name in SOCIAL_TERMS:
+        term = make_social_term(name)
+        r, _c = term(empty, term.init(empty))
+        assert r.tolist() == [0.0, 0.0]
+
+
+def test_reward_package_is_a_leaf():
+    import ast
+    import pathlib
+
+    import multiprox.reward as pkg
+
+    for f in pathlib.Path(pkg.__file__).parent.glob("*.py"):
+        tree = ast.parse(f.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                mod = node.module or ""
+                assert "env" not in mod.split("."), f"{f.name} imports {mod}"
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    assert not a.name.startswith("multiprox.env"), f"{f.name} imports {a.name}"

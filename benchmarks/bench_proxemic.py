@@ -59,12 +59,13 @@ def main() -> None:
     xy, mask = _crowd(rng, args.rows, args.humans, p.fov_range)
     vel = rng.normal(0, 1, xy.shape) if args.anisotropic else None
     kw = {"human_vel": vel, "anisotropic": args.anisotropic}
+    nr = min(args.ref_rows, args.rows)
+    kw_ref = {"human_vel": None if vel is None else vel[:nr], "anisotropic": args.anisotropic}
     proxemic_tables(p)
     t0 = time.perf_counter()
     c = proxemic_cost(xy, mask, p, **kw)  # compile / load the cache
     first_call = time.perf_counter() - t0
-    nr = min(args.ref_rows, args.rows)
-    ref = proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw)
+    ref = proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw_ref)
     max_err = float(np.abs(c[:nr] - ref).max())
 
     n_threads = numba.config.NUMBA_NUM_THREADS
@@ -74,7 +75,7 @@ def main() -> None:
         w1, c1 = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
         numba.set_num_threads(n_threads)
         wa, _ca = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
-        wr, cr = _time(lambda: proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw),
+        wr, cr = _time(lambda: proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw_ref),
                        max(3, args.repeats // 5))  # fmt: skip
         for key, val in [("k1_wall", w1 / args.rows), ("k1_cpu", c1 / args.rows),
                          ("kall_wall", wa / args.rows), ("ref_wall", wr / nr),

@@ -377,9 +377,8 @@ class World:
 def social_params(cfg: Config):
     """The reward term's parameter object built from the config (FOV from the sensing config)."""
     from multiprox.reward.baselines import DistanceParams, VelocityParams
-    from multiprox.reward.proxemic import ProxemicParams
 
-    rc, sc = cfg.reward, cfg.env.sensing
+    rc = cfg.reward
     name = rc.social
     if name == "distance":
         return DistanceParams(d_disc=rc.distance.d_disc, k_d=rc.distance.k_d)
@@ -391,10 +390,10 @@ def social_params(cfg: Config):
 
 
 def proxemic_params(cfg: Config):
-    from multiprox.reward.proxemic import ProxemicParams
+    from multiprox.reward.proxemic import ProxemicParams, ProxemicZone
 
     p, sc = cfg.reward.proxemic, cfg.env.sensing
-    zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in p.zones.values())
+    zones = tuple(ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items())
     return ProxemicParams(zones=zones, fov_range=sc.fov_range, fov_angle=math.radians(sc.fov_angle),
                           resolution=p.resolution, kernel_sigma=p.kernel_sigma, lam=p.lam,
                           aniso_speed_threshold=p.aniso_speed_threshold)

@@ -1,0 +1,664 @@
+"""``multiprox sweep EXPERIMENT.yaml``: train every run of an experiment grid that is not complete,
+evaluate every run on the experiment's shared episode set, and write the experiment's table and
+figures.
+
+Layout of a sweep folder (``output.dir``, or ``--out``)::
+
+    SWEEP/sweep.json                 manifest: every run, its overrides, status, timings, errors
+    SWEEP/runs/NAME/                 one trainer run folder per run (config.yaml, checkpoint.pt,
+                                     final.pt, progress.csv, summary.json)
+    SWEEP/runs/NAME/eval/sweep-e{EPISODES}-s{SEED}.json   cached evaluation of final.pt
+    SWEEP/results.json               per-run aggregates, table rows, figure data
+    SWEEP/table.{csv,md,tex}         Table I layout, one row per group (run without its seed)
+    SWEEP/figures/*.png              curves (metric vs parameter) or SR/MD heatmaps
+
+The run folders, not the manifest, are the truth: a run with ``final.pt`` is complete and is not
+trained again; one with ``checkpoint.pt`` but no ``final.pt`` was interrupted and is resumed
+(``train(cfg, dir, resume=True)``); anything else is trained from scratch. An evaluation is
+reused when its cache file matches the episode count, the episode seed and the ``final.pt`` it
+was computed from (size and mtime). So re-running the same command after a crash, a kill or a
+lost cluster node picks up exactly the work that is left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from collections import OrderedDict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from multiprox.config import ConfigError, load_config
+from multiprox.experiments.grid import (
+    Experiment,
+    ExperimentError,
+    Run,
+    expand,
+    format_value,
+    load_experiment,
+)
+from multiprox.utils import atomic_write_text
+
+FINAL = "final.pt"
+LATEST = "checkpoint.pt"
+EVAL_FORMAT = "multiprox-sweep-eval"
+#: Config keys that do not change what a run computes; a finished run whose saved config differs
+#: from the requested one only in these still counts as the requested run.
+RUNTIME_KEYS = ("train.progress_bar", "train.tensorboard", "train.log_every",
+                "train.checkpoint_every", "train.device", "train.torch_threads")
+IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
+TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
+
+# ----------------------------------------------------------------------------------------------
+# one run: train (or resume, or skip), then evaluate (or reuse the cached evaluation)
+# ----------------------------------------------------------------------------------------------
+
+
+def run_state(run_dir: str | os.PathLike) -> str:
+    """``complete`` (final.pt), ``interrupted`` (checkpoint.pt only) or ``new``."""
+    d = Path(run_dir)
+    if (d / FINAL).is_file():
+        return "complete"
+    if (d / LATEST).is_file():
+        return "interrupted"
+    return "new"
+
+
+def _trainer() -> Callable:
+    spec = os.environ.get(TRAINER_ENV)
+    if spec:
+        import importlib
+
+        mod, _, fn = spec.partition(":")
+        return getattr(importlib.import_module(mod), fn or "train")
+    from multiprox.mappo.trainer import train
+
+    return train
+
+
+def _policy_for(run_dir: str, device: str):
+    from multiprox.eval.runner import LearnedPolicy
+
+    return LearnedPolicy(run_dir, device=device)
+
+
+def _suite(cfg, policy, episodes: int, seed: int) -> dict:
+    from multiprox.eval.runner import run_suite
+
+    return run_suite(cfg, policy, episodes=episodes, seed=seed, record=False)
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict) and key not in ("policy.sizes", "reward.proxemic.zones"):
+            out.update(_flat(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
+    """Differences ``key: saved -> requested`` between a run folder's ``config.yaml`` and the
+    requested config, ignoring :data:`RUNTIME_KEYS` and ``eval.*``; [] if none or no file."""
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        return []
+    try:
+        saved = load_config(path).to_dict()
+    except (ConfigError, yaml.YAMLError) as e:
+        return [f"config.yaml unreadable ({e})"]
+    a, b = _flat(saved), _flat(load_config(cfg_dict).to_dict())
+    keys = sorted(k for k in set(a) | set(b)
+                  if k not in RUNTIME_KEYS and not k.startswith("eval.") and a.get(k) != b.get(k))
+    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys]
+
+
+def _stamp(path: Path) -> dict:
+    st = path.stat()
+    return {"file": path.name, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:
+    return Path(run_dir) / "eval" / f"sweep-e{episodes}-s{seed}.json"
+
+
+def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> dict | None:
+    """The cached evaluation of ``run_dir/final.pt`` on (episodes, seed), or None when missing or
+    stale (final.pt rewritten since)."""
+    p = eval_cache_path(run_dir, episodes, seed)
+    final = Path(run_dir) / FINAL
+    if not p.is_file() or not final.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    if (data.get("format") != EVAL_FORMAT or data.get("episodes") != episodes
+            or data.get("seed") != seed or data.get("checkpoint") != _stamp(final)):
+        return None
+    return data
+
+
+def evaluate_run(run_dir: str | os.PathLike, cfg, episodes: int, seed: int,
+                 device: str = "cpu") -> tuple[dict, bool]:
+    """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached)."""
+    hit = cached_evaluation(run_dir, episodes, seed)
+    if hit is not None:
+        return hit, True
+    final = Path(run_dir) / FINAL
+    stamp = _stamp(final)
+    policy = _policy_for(str(run_dir), device)
+    t0 = time.perf_counter()
+    out = _suite(cfg, policy, episodes, seed)
+    data = {"format": EVAL_FORMAT, "episodes": episodes, "seed": seed, "checkpoint": stamp,
+            "seconds": round(time.perf_counter() - t0, 2),
+            "aggregate": jsonable(out["aggregate"]), "per_episode": jsonable(out["episodes"])}
+    atomic_write_text(eval_cache_path(run_dir, episodes, seed), json.dumps(data, indent=1))
+    return data, False
+
+
+def jsonable(x):
+    """Plain JSON types; non-finite floats become None."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if x is None or isinstance(x, (int, str)):
+        return x
+    return str(x)
+
+
+def make_task(run: Run, run_dir: Path, episodes: int, seed: int, device: str, quiet: bool) -> dict:
+    """Everything a worker needs to execute one run (plain, picklable data)."""
+    return {"name": run.name, "group": run.group, "run_dir": str(run_dir),
+            "config": run.config.to_dict(), "episodes": episodes, "eval_seed": seed,
+            "eval_device": device, "quiet": quiet}
+
+
+def _result(task: dict, **kw) -> dict:
+    base = {"name": task["name"], "status": "failed", "stage": None, "error": None,
+            "traceback": None, "trained": None, "train_seconds": None, "evaluated": None,
+            "eval_seconds": None, "aggregate": None, "summary": None, "host": os.uname().nodename}
+    base.update(kw)
+    return base
+
+
+def cached_result(task: dict) -> dict | None:
+    """The result of a run that needs no work (complete, same config, evaluation cached)."""
+    d = task["run_dir"]
+    if run_state(d) != "complete" or config_mismatch(d, task["config"]):
+        return None
+    hit = cached_evaluation(d, task["episodes"], task["eval_seed"])
+    if hit is None:
+        return None
+    return _result(task, status="done", trained="skipped", evaluated="cached",
+                   aggregate=hit["aggregate"])
+
+
+def execute_run(task: dict) -> dict:
+    """Train (or resume, or skip) and evaluate one run; never raises for a failure of the run
+    itself: the returned dict has ``status`` "done" or "failed" with ``stage``, ``error`` and
+    ``traceback``; ``run_dir/error.txt`` holds the traceback of the last failure (except for a
+    refused config, which leaves the folder untouched)."""
+    run_dir = Path(task["run_dir"])
+    stage = "config"
+    t_train = None
+    try:
+        cfg = load_config(task["config"])
+        state = run_state(run_dir)
+        if state in ("complete", "interrupted"):
+            diff = config_mismatch(run_dir, task["config"])
+            if diff:
+                raise ConfigError(
+                    f"run folder {run_dir} holds a {state} run of a different config ("
+                    + "; ".join(diff) + "); choose another --out (e.g. a --steps budget gets its "
+                    "own folder) or delete that run folder")
+        stage = "train"
+        if state == "complete":
+            trained = "skipped"
+        else:
+            run_cfg = load_config(cfg, {"train.progress_bar": False}) if task.get("quiet") else cfg
+            t0 = time.perf_counter()
+            summary = _trainer()(run_cfg, str(run_dir), resume=(state == "interrupted"))
+            t_train = round(time.perf_counter() - t0, 2)
+            trained = "resumed" if state == "interrupted" else "new"
+            if not (run_dir / FINAL).is_file():
+                raise RuntimeError(f"the trainer returned without writing {run_dir / FINAL}")
+        stage = "eval"
+        t0 = time.perf_counter()
+        data, was_cached = evaluate_run(run_dir, cfg, task["episodes"], task["eval_seed"],
+                                        task.get("eval_device", "cpu"))
+        (run_dir / "error.txt").unlink(missing_ok=True)
+        return _result(task, status="done", trained=trained, train_seconds=t_train,
+                       evaluated="cached" if was_cached else "computed",
+                       eval_seconds=None if was_cached else round(time.perf_counter() - t0, 2),
+                       aggregate=data["aggregate"],
+                       summary=jsonable(summary) if trained != "skipped" else None)
+    except Exception as e:  # noqa: BLE001 -- one run's failure must not stop the sweep
+        tb = traceback.format_exc()
+        if stage != "config":  # a refused run's folder (maybe a finished run) is left untouched
+            try:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                atomic_write_text(run_dir / "error.txt", f"stage: {stage}\n{tb}")
+            except OSError:
+                pass
+        return _result(task, stage=stage, error=f"{type(e).__name__}: {e}", traceback=tb,
+                       train_seconds=t_train)
+
+
+def failed_result(task: dict, stage: str, exc: BaseException) -> dict:
+    """A result for a run whose worker died (pool broken, Ray worker lost, ...)."""
+    return _result(task, stage=stage, error=f"{type(exc).__name__}: {exc}",
+                   traceback="".join(traceback.format_exception(exc)))
+
+
+# ----------------------------------------------------------------------------------------------
+# local backend
+# ----------------------------------------------------------------------------------------------
+
+
+def _init_worker(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], workers: int = 1,
+              on_start: Callable[[dict], None] | None = None) -> None:
+    """Execute ``tasks`` in this process (``workers=1``) or in a pool of ``workers`` spawned
+    processes (each with ``cpu_count // workers`` torch threads)."""
+    if workers <= 1 or len(tasks) <= 1:
+        for t in tasks:
+            if on_start:
+                on_start(t)
+            on_result(t, execute_run(t))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=_init_worker, initargs=(threads,)) as pool:
+        futures = {}
+        for t in tasks:
+            futures[pool.submit(execute_run, t)] = t
+            if on_start:
+                on_start(t)
+        for fut in as_completed(futures):
+            t = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as e:  # noqa: BLE001 -- the worker process died (BrokenProcessPool)
+                res = failed_result(t, "worker", e)
+            on_result(t, res)
+
+
+# ----------------------------------------------------------------------------------------------
+# the manifest
+# ----------------------------------------------------------------------------------------------
+
+
+class Manifest:
+    """``sweep.json``: the runs of the sweep and their status, rewritten atomically on every
+    change (a reader never sees a half-written file)."""
+
+    def __init__(self, path: Path, exp: Experiment, runs: list[Run], run_dirs: dict[str, Path],
+                 info: dict):
+        self.path = path
+        self.data = {"format": "multiprox-sweep", "experiment": exp.name, "source": exp.source,
+                     "description": exp.description, **info,
+                     "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "updated": None,
+                     "runs": OrderedDict()}
+        for r in runs:
+            self.data["runs"][r.name] = {"group": r.group, "seed": r.seed,
+                                         "overrides": jsonable(r.overrides),
+                                         "dir": str(run_dirs[r.name]), "status": "pending"}
+
+    def update(self, run_name: str, /, **kw) -> None:
+        self.data["runs"][run_name].update(jsonable(kw))
+        self.write()
+
+    def write(self) -> None:
+        self.data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+        counts: dict[str, int] = {}
+        for r in self.data["runs"].values():
+            counts[r["status"]] = counts.get(r["status"], 0) + 1
+        self.data["counts"] = counts
+        atomic_write_text(self.path, json.dumps(self.data, indent=1))
+
+
+# ----------------------------------------------------------------------------------------------
+# outputs: results.json, the table, the figures
+# ----------------------------------------------------------------------------------------------
+
+
+def _display(v) -> str:
+    try:
+        from multiprox.eval.tables import _NAMES_MD
+    except ImportError:  # pragma: no cover
+        _NAMES_MD = {}
+    return _NAMES_MD.get(v, format_value(v)) if isinstance(v, str) else format_value(v)
+
+
+def _row_label(exp: Experiment, run: Run) -> str:
+    """The table's "reward" cell: the reward plus any grid values that are not scenario, method
+    or reward (``proxemic, num_humans=10``), so ablation rows stay distinct."""
+    extra = []
+    for a in exp.axes:
+        if any(k in IDENTITY_KEYS for k in a.keys):
+            continue
+        extra.append(f"{a.name.split('.')[-1]}={format_value(run.params[a.name])}")
+    return ", ".join([run.config.reward.social] + extra)
+
+
+def _metric_stats(aggs: list[dict], metric: str) -> tuple[float, float]:
+    vals = np.array([np.nan if a.get(metric) is None else float(a[metric]) for a in aggs], float)
+    vals = vals[np.isfinite(vals)]
+    if not vals.size:
+        return float("nan"), float("nan")
+    return float(vals.mean()), float(vals.std())
+
+
+def _facets(exp: Experiment, name: str | None) -> list:
+    if name is None:
+        return [None]
+    a = exp.axis(name)
+    return [a.label(i) for i in range(len(a.values))]
+
+
+def _axis_labels(exp: Experiment, name: str) -> list:
+    a = exp.axis(name)
+    return [a.label(i) for i in range(len(a.values))]
+
+
+def _axis_name(exp: Experiment, ref: str | None) -> str | None:
+    return None if ref is None else exp.axis(ref).name
+
+
+def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_dir: Path) -> dict:
+    """Draw the experiment's figure (curves or heatmaps) from per-run aggregates; returns the
+    plotted numbers (for results.json) keyed by figure file."""
+    fig = exp.figure
+    if fig.kind == "table":
+        return {}
+    from multiprox.eval import plots  # matplotlib Figure objects, no pyplot state
+
+    fdir = out_dir / "figures"
+    fdir.mkdir(parents=True, exist_ok=True)
+
+    def select(**want) -> list[dict]:
+        return [aggs[r.name] for r in runs if r.name in aggs
+                and all(k is None or r.params[k] == v for k, v in want.items())]
+
+    data = {}
+    if fig.kind == "curves":
+        xk, sk, fk = (_axis_name(exp, fig.x), _axis_name(exp, fig.series), _axis_name(exp, fig.facet))
+        xs = _axis_labels(exp, xk)
+        series = _facets(exp, sk)
+        for fv in _facets(exp, fk):
+            metric_curves = {}
+            for m in fig.metrics:
+                curves = {}
+                for sv in series:
+                    st = [_metric_stats(select(**{xk: x, **({sk: sv} if sk else {}),
+                                                  **({fk: fv} if fk else {})}), m) for x in xs]
+                    label = _display(sv) if sk else m
+                    curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
+                metric_curves[m] = curves
+            fname = f"curves_{format_value(fv)}.png" if fk else "curves.png"
+            title = fig.title or exp.description or exp.name
+            if fk:
+                title = f"{title} ({_display(fv)})"
+            plots.plot_metrics_vs_param(xs, metric_curves, str(fdir / fname),
+                                        xlabel=fig.xlabel or xk, title=title)
+            data[f"figures/{fname}"] = {"x": xs, "metrics": {
+                m: {lab: {"mean": c[0].tolist(), "std": c[1].tolist()} for lab, c in cs.items()}
+                for m, cs in metric_curves.items()}}
+    elif fig.kind == "heatmaps":
+        rk, ck, fk = (_axis_name(exp, fig.rows), _axis_name(exp, fig.cols), _axis_name(exp, fig.facet))
+        rows, cols = _axis_labels(exp, rk), _axis_labels(exp, ck)
+        for fv in _facets(exp, fk):
+            grids = {m: np.full((len(rows), len(cols), 2), np.nan) for m in ("SR", "MD")}
+            for i, rv in enumerate(rows):
+                for j, cv in enumerate(cols):
+                    sel = select(**{rk: rv, ck: cv, **({fk: fv} if fk else {})})
+                    for m, g in grids.items():
+                        g[i, j] = _metric_stats(sel, m)
+            fname = f"heatmaps_{format_value(fv)}.png" if fk else "heatmaps.png"
+            title = fig.title or exp.description or exp.name
+            if fk:
+                title = f"{title} ({_display(fv)})"
+            # rows are FOV apertures in degrees; plot_heatmaps takes radians
+            angles = [math.radians(float(v)) for v in rows]
+            plots.plot_heatmaps(angles, [float(c) for c in cols], grids["SR"][..., 0],
+                                grids["MD"][..., 0], str(fdir / fname), sr_std=grids["SR"][..., 1],
+                                md_std=grids["MD"][..., 1], title=title)
+            data[f"figures/{fname}"] = {"rows": rows, "cols": cols, **{
+                m: {"mean": g[..., 0].tolist(), "std": g[..., 1].tolist()} for m, g in grids.items()}}
+    return jsonable(data)
+
+
+def write_outputs(exp: Experiment, runs: list[Run], results: dict[str, dict], out_dir: Path,
+                  episodes: int, seed: int) -> dict:
+    """results.json, table.{csv,md,tex} and figures from the runs that have an aggregate."""
+    from multiprox.eval.tables import summarise_seeds, write_tables
+
+    aggs = {n: r["aggregate"] for n, r in results.items() if r.get("aggregate") is not None}
+    groups: OrderedDict[str, list[Run]] = OrderedDict()
+    for r in runs:
+        groups.setdefault(r.group, []).append(r)
+    rows = []
+    for g, rs in groups.items():
+        have = [aggs[r.name] for r in rs if r.name in aggs]
+        if not have:
+            continue
+        r0 = rs[0]
+        row = summarise_seeds(have, scenario=r0.config.env.scenario, method=r0.config.policy.network,
+                              reward=_row_label(exp, r0))
+        row["group"] = g
+        rows.append(row)
+    title = exp.figure.title or f"{exp.name}: {episodes} episodes (seed {seed}), mean ± std over seeds"
+    md = write_tables(rows, str(out_dir), title=title) if rows else ""
+    figs = make_figures(exp, runs, aggs, out_dir) if aggs else {}
+    doc = {"experiment": exp.name, "source": exp.source, "episodes": episodes, "seed": seed,
+           "runs": [{"name": r.name, "group": r.group, "seed": r.seed,
+                     "overrides": r.overrides, "params": r.params,
+                     "scenario": r.config.env.scenario, "method": r.config.policy.network,
+                     "reward": r.config.reward.social,
+                     "status": results.get(r.name, {}).get("status", "missing"),
+                     "aggregate": aggs.get(r.name)} for r in runs],
+           "rows": rows, "figures": figs,
+           "missing": [r.name for r in runs if r.name not in aggs]}
+    atomic_write_text(out_dir / "results.json", json.dumps(jsonable(doc), indent=1))
+    return {"markdown": md, "rows": rows, "figures": sorted(figs)}
+
+
+# ----------------------------------------------------------------------------------------------
+# the command
+# ----------------------------------------------------------------------------------------------
+
+
+def _resolve_experiment_path(arg: str) -> str:
+    if os.path.exists(arg):
+        return arg
+    root = Path(__file__).resolve().parents[2] / "configs" / "experiments"
+    for cand in (root / arg, root / f"{arg}.yaml"):
+        if cand.is_file():
+            return str(cand)
+    return arg
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ExperimentError(f"--set {item!r} must look like key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="multiprox sweep",
+        description="Train, evaluate and tabulate every run of an experiment grid "
+                    "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
+                    "runs are skipped, interrupted ones resumed, cached evaluations reused.")
+    ap.add_argument("experiment", help="experiment YAML (or the name of one in configs/experiments/)")
+    ap.add_argument("--backend", choices=("local", "ray"), default="local")
+    ap.add_argument("--address", default=None,
+                    help="Ray cluster address (auto | HOST:PORT); default: start a local Ray instance")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="override train.total_steps for every run (the sweep folder gets a "
+                         "-steps<N> suffix unless --out is given)")
+    ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per run")
+    ap.add_argument("--eval-seed", type=int, default=None, help="seed of the evaluation episode set")
+    ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for every run (not a grid key), e.g. train.device=cuda")
+    ap.add_argument("--only", action="append", default=[], metavar="SUBSTRING",
+                    help="only the runs whose name contains SUBSTRING (repeatable: any of them)")
+    ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="local: parallel worker processes (1 = in this process); ray: CPUs of the "
+                         "local Ray instance started without --address (default: all)")
+    return ap
+
+
+def main_sweep(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error("--workers must be >= 1")
+    if args.episodes is not None and args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if args.address and args.backend != "ray":
+        ap.error("--address needs --backend ray")
+    try:
+        exp = load_experiment(_resolve_experiment_path(args.experiment))
+        runs = expand(exp, _parse_set(args.overrides), steps=args.steps)
+    except ConfigError as e:
+        print(f"multiprox sweep: error: {e}", file=sys.stderr)
+        return 2
+    selected = [r for r in runs if not args.only or any(s in r.name for s in args.only)]
+    if args.only and not selected:
+        print(f"multiprox sweep: error: no run name contains {' or '.join(map(repr, args.only))} "
+              f"(e.g. {runs[0].name})", file=sys.stderr)
+        return 2
+    suffix = f"-steps{args.steps}" if args.steps else ""
+    out_dir = Path(args.out or (exp.out_dir + suffix))
+    # run folders: <sweep>/runs, or the experiment's output.runs (shared between experiments)
+    runs_root = out_dir / "runs" if (args.out or not exp.runs_dir) else Path(exp.runs_dir + suffix)
+    run_dirs = {r.name: runs_root / r.name for r in runs}
+    episodes = args.episodes or exp.eval_episodes or runs[0].config.eval.episodes
+    eseed = (args.eval_seed if args.eval_seed is not None else
+             exp.eval_seed if exp.eval_seed is not None else runs[0].config.eval.seed)
+
+    if args.dry_run:
+        for r in selected:
+            print(f"{r.name}  [{run_state(run_dirs[r.name])}]  {r.describe()}")
+        print(f"# {len(selected)} of {len(runs)} runs of {exp.name}; sweep folder {out_dir}; "
+              f"eval {episodes} episodes, seed {eseed}; nothing trained (--dry-run)",
+              file=sys.stderr)
+        return 0
+
+    quiet = args.backend == "ray" or args.workers > 1
+    tasks = [make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet) for r in selected]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = Manifest(out_dir / "sweep.json", exp, runs, run_dirs,
+                        {"sweep_dir": str(out_dir), "backend": args.backend,
+                         "argv": list(argv) if argv is not None else sys.argv[1:],
+                         "eval": {"episodes": episodes, "seed": eseed}})
+    results: dict[str, dict] = {}
+    pending = []
+    for r, t in zip(selected, tasks):
+        hit = cached_result(t)
+        if hit is not None:
+            results[r.name] = hit
+            manifest.data["runs"][r.name].update(status="done", trained="skipped", evaluated="cached")
+        else:
+            pending.append(t)
+    selected_names = {r.name for r in selected}
+    for r in runs:  # runs outside --only: report (and tabulate) what their folders already hold
+        if r.name in selected_names:
+            continue
+        t = make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet)
+        hit = cached_result(t)
+        if hit is not None:
+            results[r.name] = hit
+        manifest.data["runs"][r.name]["status"] = "done" if hit else "not_selected"
+    manifest.write()
+    print(f"multiprox sweep {exp.name}: {len(runs)} runs, {len(selected)} selected, "
+          f"{len(selected) - len(pending)} already done, {len(pending)} to run "
+          f"({args.backend}); folder {out_dir}", flush=True)
+
+    done_count = [0]
+
+    def on_start(task):
+        manifest.update(task["name"], status="running", started=time.strftime("%Y-%m-%dT%H:%M:%S"))
+
+    def on_result(task, res):
+        done_count[0] += 1
+        results[task["name"]] = res
+        manifest.update(task["name"], **{k: v for k, v in res.items() if k != "aggregate"},
+                        finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
+        head = f"[{done_count[0]}/{len(pending)}] {task['name']}"
+        if res["status"] == "done":
+            a = res["aggregate"] or {}
+            tr = res["trained"] + (f" {res['train_seconds']:.1f}s" if res["train_seconds"] is not None else "")
+            print(f"{head}: trained {tr}, eval {res['evaluated']}: SR={_f(a.get('SR'))} "
+                  f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}", flush=True)
+        else:
+            print(f"{head}: FAILED in {res['stage']}: {res['error']}", file=sys.stderr, flush=True)
+
+    if pending:
+        if args.backend == "ray":
+            from multiprox.experiments.ray_backend import run_ray
+
+            try:
+                run_ray(pending, on_result, address=args.address, resources=exp.resources,
+                        num_cpus=args.workers if args.workers > 1 else None, on_start=on_start)
+            except RuntimeError as e:  # ray missing, impossible resource request
+                print(f"multiprox sweep: error: {e}", file=sys.stderr)
+                return 2
+        else:
+            run_local(pending, on_result, workers=args.workers, on_start=on_start)
+
+    out = write_outputs(exp, runs, results, out_dir, episodes, eseed)
+    if out["markdown"]:
+        print("\n" + out["markdown"])
+    failed = [n for n in (r.name for r in selected) if results.get(n, {}).get("status") != "done"]
+    print(f"wrote {out_dir}/results.json, table.{{csv,md,tex}}"
+          + (f", {', '.join(out['figures'])}" if out["figures"] else "") + ", sweep.json")
+    if failed:
+        print(f"multiprox sweep: {len(failed)} of {len(selected)} runs FAILED:", file=sys.stderr)
+        for n in failed:
+            res = results.get(n, {})
+            where = run_dirs[n] / "error.txt"
+            hint = f" (see {where})" if where.is_file() else ""
+            print(f"  {n}: {res.get('stage')}: {res.get('error')}{hint}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _f(v) -> str:
+    return "-" if v is None or not math.isfinite(float(v)) else f"{float(v):.2f}"

@@ -1,0 +1,439 @@
+"""Experiment grids and the sweep runner (multiprox/experiments/).
+
+Fast tests drive the sweep with a fake trainer and a fake evaluation (no simulation); the
+integration tests train tiny real runs (local backend, and Ray when it is installed)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from multiprox.config import ConfigError
+from multiprox.experiments import sweep
+from multiprox.experiments.grid import ExperimentError, expand, load_experiment
+from multiprox.experiments.sweep import main_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+EXP = ROOT / "configs" / "experiments"
+
+TINY_BASE = {
+    "env": {"scenario": "circle_crossing", "num_humans": 2, "num_robots": 1, "time_limit": 20},
+    "policy": {"network": "attngraph", "preset": "small"},
+    "train": {"total_steps": 64, "num_worlds": 2, "rollout_steps": 16, "chunk_len": 8,
+              "checkpoint_every": 1, "tensorboard": False, "progress_bar": False},
+}
+
+
+def write_exp(tmp_path, **kw) -> Path:
+    data = {"name": "tiny", "base": TINY_BASE, "grid": {"reward.social": ["base", "proxemic"]},
+            "seeds": [0], "eval": {"episodes": 4, "seed": 7},
+            "output": {"dir": str(tmp_path / "sweep")}}
+    data.update(kw)
+    p = tmp_path / "tiny.yaml"
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
+# ----------------------------------------------------------------------------------------------
+# grids
+# ----------------------------------------------------------------------------------------------
+
+
+def test_table1_dry_run_lists_48_unique_runs(capsys, tmp_path):
+    rc = main_sweep([str(EXP / "table1.yaml"), "--dry-run", "--out", str(tmp_path / "t1")])
+    assert rc == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 48
+    names = [ln.split()[0] for ln in lines]
+    assert len(set(names)) == 48
+    assert "circle_crossing-attngraph-proxemic-s0" in names
+    assert "corridor-multisoc-velocity-s2" in names
+    line = lines[names.index("corridor-multisoc-velocity-s2")]
+    assert "env.num_robots=3" in line and "seed=2" in line and "[new]" in line
+    assert not (tmp_path / "t1").exists()  # a dry run writes nothing
+
+
+def test_table1_runs_match_the_paper_configs():
+    runs = expand(load_experiment(EXP / "table1.yaml"))
+    assert {(r.config.env.scenario, r.config.policy.network, r.config.reward.social)
+            for r in runs} == {(s, n, w) for s in ("circle_crossing", "corridor")
+                               for n in ("attngraph", "multisoc")
+                               for w in ("base", "distance", "velocity", "proxemic")}
+    for r in runs:
+        assert r.config.env.num_robots == {"attngraph": 1, "multisoc": 3}[r.config.policy.network]
+        assert r.config.seed == r.seed and r.name == f"{r.group}-s{r.seed}"
+        assert r.config.train.lr == 5e-5 and r.config.policy.preset == "paper"  # from configs/paper
+        assert Path(r.base).name == (f"{r.config.env.scenario}_{r.config.policy.network}_"
+                                     f"{r.config.reward.social}.yaml")
+    assert len({r.group for r in runs}) == 16
+    assert [r.name for r in runs] == [r.name for r in expand(load_experiment(EXP / "table1.yaml"))]
+
+
+def test_ablation_grids():
+    crowd = expand(load_experiment(EXP / "crowd_size.yaml"))
+    assert len(crowd) == 2 * 2 * 5 * 3
+    assert sorted({r.config.env.num_humans for r in crowd}) == [5, 10, 15, 20, 25]
+    assert {r.config.reward.social for r in crowd} == {"base", "proxemic"}
+    assert "multisoc-proxemic-nh25-s2" in {r.name for r in crowd}
+
+    lam = expand(load_experiment(EXP / "lambda.yaml"))
+    assert len(lam) == 2 * 6 * 3
+    assert sorted({r.config.reward.proxemic.lam for r in lam}) == [0, 5, 10, 15, 20, 30]
+    assert {r.config.reward.social for r in lam} == {"proxemic"}
+    assert "attngraph-proxemic-lam0-s1" in {r.name for r in lam}
+
+    fov = expand(load_experiment(EXP / "fov.yaml"))
+    assert len(fov) == 2 * 4 * 4 * 3
+    assert {(r.config.env.sensing.fov_angle, r.config.env.sensing.fov_range) for r in fov} == {
+        (a, d) for a in (90.0, 180.0, 270.0, 360.0) for d in (2.0, 3.0, 4.0, 5.0)}
+    assert "multisoc-fov270-r4-s0" in {r.name for r in fov}
+
+    iso = expand(load_experiment(EXP / "iso_aniso.yaml"))
+    assert len(iso) == 12
+    assert {r.config.env.scenario for r in iso} == {"circle_crossing"}
+    assert {r.config.reward.social for r in iso} == {"proxemic", "proxemic_anisotropic"}
+    for runs in (crowd, lam, fov, iso):
+        assert len({r.name for r in runs}) == len(runs)
+        for r in runs:
+            assert r.config.env.num_robots == (1 if r.config.policy.network == "attngraph" else 3)
+
+
+def test_steps_and_set_apply_to_every_run():
+    exp = load_experiment(EXP / "iso_aniso.yaml")
+    runs = expand(exp, {"train.num_worlds": 4}, steps=1000)
+    assert {(r.config.train.total_steps, r.config.train.num_worlds) for r in runs} == {(1000, 4)}
+    with pytest.raises(ExperimentError, match="reward.social"):
+        expand(exp, {"reward.social": "base"})  # a grid key
+    with pytest.raises(ExperimentError, match="train.bogus"):
+        expand(exp, {"train.bogus": 1})
+
+
+@pytest.mark.parametrize("change, key", [
+    ({"grdi": {}}, "grdi"),
+    ({"grid": {"env.num_humanz": [1, 2]}}, "env.num_humanz"),
+    ({"grid": {"env.num_humans": [-1, 2]}}, "env.num_humans"),  # config validation, per run
+    ({"grid": {"env.num_humans": []}}, "grid.env.num_humans"),
+    ({"grid": {"net": {"policy.network": ["attngraph", "multisoc"], "env.num_robots": [1]}}},
+     "grid.net"),
+    ({"grid": {"env": [1, 2]}}, "grid.env"),  # a section, not a value
+    ({"seeds": [0, 0]}, "seeds"),
+    ({"seeds": ["a"]}, "seeds[0]"),
+    ({"eval": {"episodes": 0}}, "eval.episodes"),
+    ({"eval": {"epsiodes": 3}}, "eval.epsiodes"),
+    ({"output": {"name": "{env.num_humans}"}}, "output.name"),
+    ({"output": {"nmae": "x"}}, "output.nmae"),
+    ({"figure": {"kind": "curves", "x": "env.num_humans"}}, "figure.x"),
+    ({"figure": {"kind": "curves", "x": "reward.social"}}, "figure.x"),  # not numeric
+    ({"figure": {"kind": "bars"}}, "figure.kind"),
+    ({"figure": {"kind": "heatmaps", "rows": "reward.social"}}, "figure.cols"),
+    ({"resources": {"num_gpu": 1}}, "resources.num_gpu"),
+    ({"overrides": {"reward.social": "base"}}, "overrides.reward.social"),
+    ({"base": "missing_{reward.social}.yaml"}, "base"),
+    ({"base": {"env": {"num_humans": "many"}}}, "env.num_humans"),
+])
+def test_schema_errors_name_the_key(tmp_path, change, key):
+    p = write_exp(tmp_path, **change)
+    with pytest.raises(ConfigError) as e:
+        expand(load_experiment(p))
+    assert key in str(e.value)
+    assert "tiny.yaml" in str(e.value)
+
+
+def test_schema_error_exit_code(tmp_path, capsys):
+    p = write_exp(tmp_path, grid={"env.num_humanz": [1]})
+    assert main_sweep([str(p), "--dry-run"]) == 2
+    assert "env.num_humanz" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------------
+# the sweep with a fake trainer (no simulation)
+# ----------------------------------------------------------------------------------------------
+
+
+class Fake:
+    """Stands in for the trainer and the evaluation; records calls."""
+
+    def __init__(self, fail: str | None = None, interrupt: str | None = None):
+        self.train_calls, self.eval_calls = [], []
+        self.fail, self.interrupt = fail, interrupt
+
+    def train(self, cfg, out_dir, resume=False):
+        from multiprox.config import save_config
+
+        out = Path(out_dir)
+        self.train_calls.append((out.name, resume))
+        if resume:
+            assert (out / "checkpoint.pt").is_file()
+        elif (out / "checkpoint.pt").exists():
+            raise FileExistsError(out)
+        out.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, out / "config.yaml")
+        if self.fail and self.fail in out.name:
+            raise RuntimeError("boom in " + out.name)
+        (out / "checkpoint.pt").write_bytes(b"ckpt")
+        if self.interrupt and self.interrupt in out.name:
+            raise KeyboardInterrupt  # never caught by the sweep: the process 'dies' here
+        (out / "final.pt").write_bytes(b"final")
+        return {"completed": True}
+
+    def suite(self, cfg, policy, episodes, seed):
+        self.eval_calls.append((cfg.reward.social, cfg.env.num_humans, episodes, seed))
+        sr = 0.5 + 0.01 * cfg.env.num_humans + (0.1 if cfg.reward.social == "proxemic" else 0)
+        agg = {"SR": sr, "CR": 1 - sr, "TO": 0.0, "TL": 10.0, "TT": 11.0, "MD": 0.3 + cfg.seed / 10,
+               "SC_0.25": 1.0, "SC_0.45": 5.0, "SC_0.45_front": 50.0, "SC_0.45_back": 50.0,
+               "TTC": float("nan"), "JE": 2.0, "n_episodes": episodes}
+        return {"aggregate": agg, "episodes": [{"outcome": "success"}] * episodes}
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    f = Fake()
+    monkeypatch.setattr(sweep, "_trainer", lambda: f.train)
+    monkeypatch.setattr(sweep, "_suite", f.suite)
+    monkeypatch.setattr(sweep, "_policy_for", lambda run_dir, device: None)
+    return f
+
+
+def _manifest(d):
+    return json.loads((d / "sweep.json").read_text())
+
+
+def test_fake_sweep_outputs_and_rerun_skips_everything(tmp_path, fake, capsys):
+    p = write_exp(tmp_path, seeds=[0, 1])
+    out = tmp_path / "sweep"
+    assert main_sweep([str(p)]) == 0
+    assert sorted(fake.train_calls) == [("base-s0", False), ("base-s1", False),
+                                        ("proxemic-s0", False), ("proxemic-s1", False)]
+    assert len(fake.eval_calls) == 4 and all(c[2:] == (4, 7) for c in fake.eval_calls)
+    man = _manifest(out)
+    assert man["counts"] == {"done": 4}
+    assert man["runs"]["base-s1"]["overrides"] == {"reward.social": "base", "seed": 1}
+    res = json.loads((out / "results.json").read_text())
+    assert [r["group"] for r in res["rows"]] == ["base", "proxemic"]
+    assert res["rows"][0]["n_seeds"] == 2 and res["rows"][0]["MD"] == pytest.approx(0.35)
+    assert res["rows"][0]["MD_std"] == pytest.approx(0.05)
+    for f in ("table.md", "table.csv", "table.tex"):
+        assert (out / f).is_file()
+    assert (out / "runs" / "base-s0" / "eval" / "sweep-e4-s7.json").is_file()
+
+    fake.train_calls.clear(), fake.eval_calls.clear()
+    assert main_sweep([str(p)]) == 0
+    assert fake.train_calls == [] and fake.eval_calls == []  # nothing redone
+    assert "4 already done, 0 to run" in capsys.readouterr().out
+    # another episode set: re-evaluated, not retrained
+    assert main_sweep([str(p), "--episodes", "3"]) == 0
+    assert fake.train_calls == [] and len(fake.eval_calls) == 4
+
+
+def test_fake_failure_is_reported_and_the_sweep_goes_on(tmp_path, fake, capsys):
+    p = write_exp(tmp_path)
+    out = tmp_path / "sweep"
+    fake.fail = "base"
+    assert main_sweep([str(p)]) == 1
+    err = capsys.readouterr().err
+    assert "1 of 2 runs FAILED" in err and "base-s0: train: RuntimeError: boom in base-s0" in err
+    man = _manifest(out)
+    assert man["runs"]["base-s0"]["status"] == "failed"
+    assert man["runs"]["base-s0"]["stage"] == "train"
+    assert "boom" in (out / "runs" / "base-s0" / "error.txt").read_text()
+    assert man["runs"]["proxemic-s0"]["status"] == "done"
+    res = json.loads((out / "results.json").read_text())
+    assert res["missing"] == ["base-s0"] and [r["group"] for r in res["rows"]] == ["proxemic"]
+
+    fake.fail = None
+    fake.train_calls.clear()
+    assert main_sweep([str(p)]) == 0
+    assert fake.train_calls == [("base-s0", False)]  # only the failed run again
+    assert not (out / "runs" / "base-s0" / "error.txt").exists()
+
+
+def test_fake_interrupted_run_is_resumed(tmp_path, fake):
+    p = write_exp(tmp_path)
+    out = tmp_path / "sweep"
+    fake.interrupt = "proxemic"
+    with pytest.raises(KeyboardInterrupt):
+        main_sweep([str(p)])
+    assert _manifest(out)["runs"]["proxemic-s0"]["status"] == "running"
+    done = out / "runs" / "base-s0"
+    stamps = {f.name: f.stat().st_mtime_ns for f in done.rglob("*") if f.is_file()}
+    fake.interrupt = None
+    fake.train_calls.clear()
+    assert main_sweep([str(p), "--only", "s0"]) == 0
+    assert fake.train_calls == [("proxemic-s0", True)]
+    assert {f.name: f.stat().st_mtime_ns for f in done.rglob("*") if f.is_file()} == stamps
+
+
+def test_fake_changed_config_is_refused(tmp_path, fake, capsys):
+    p = write_exp(tmp_path)
+    assert main_sweep([str(p)]) == 0
+    fake.train_calls.clear()
+    assert main_sweep([str(p), "--set", "train.lr=0.01"]) == 1
+    assert fake.train_calls == []
+    assert "train.lr: 5e-05 -> 0.01" in capsys.readouterr().err
+    assert not (tmp_path / "sweep" / "runs" / "base-s0" / "error.txt").exists()
+    # runtime-only keys do not count as a different run
+    assert main_sweep([str(p), "--set", "train.log_every=5"]) == 0
+    # a --steps budget gets its own folder
+    assert main_sweep([str(p), "--steps", "32", "--dry-run"]) == 0
+    assert "sweep-steps32" in capsys.readouterr().err
+
+
+def test_fake_shared_runs_folder(tmp_path, fake, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    a = write_exp(tmp_path, name="a", output={"dir": "A", "runs": "shared"})
+    assert main_sweep([str(a)]) == 0
+    b = tmp_path / "b.yaml"
+    b.write_text(yaml.safe_dump({"name": "b", "base": TINY_BASE, "seeds": [0],
+                                 "grid": {"reward.social": ["proxemic", "velocity"]},
+                                 "eval": {"episodes": 4, "seed": 7},
+                                 "output": {"dir": "B", "runs": "shared"}}))
+    fake.train_calls.clear()
+    assert main_sweep([str(b)]) == 0
+    assert fake.train_calls == [("velocity-s0", False)]  # proxemic-s0 came from experiment a
+    assert sorted(p.name for p in (tmp_path / "shared").iterdir()) == [
+        "base-s0", "proxemic-s0", "velocity-s0"]
+    assert (tmp_path / "B" / "table.md").is_file() and not (tmp_path / "B" / "runs").exists()
+
+
+def test_fake_only_filters_runs(tmp_path, fake, capsys):
+    p = write_exp(tmp_path)
+    assert main_sweep([str(p), "--only", "prox"]) == 0
+    assert fake.train_calls == [("proxemic-s0", False)]
+    assert _manifest(tmp_path / "sweep")["runs"]["base-s0"]["status"] == "not_selected"
+    assert main_sweep([str(p), "--only", "nothing-matches"]) == 2
+
+
+def test_fake_curves_and_heatmaps(tmp_path, fake):
+    p = write_exp(tmp_path, grid={"reward.social": ["base", "proxemic"], "env.num_humans": [2, 4]},
+                  seeds=[0, 1], figure={"kind": "curves", "x": "env.num_humans",
+                                        "series": "reward.social", "metrics": ["SR", "MD", "SC045"]})
+    assert main_sweep([str(p)]) == 0
+    out = tmp_path / "sweep"
+    assert (out / "figures" / "curves.png").stat().st_size > 1000
+    res = json.loads((out / "results.json").read_text())
+    fig = res["figures"]["figures/curves.png"]
+    assert fig["x"] == [2, 4]
+    assert fig["metrics"]["SR"]["R_p"]["mean"] == pytest.approx([0.62, 0.64])
+    assert fig["metrics"]["MD"]["Base"]["std"] == pytest.approx([0.05, 0.05])
+    assert {r["reward"] for r in res["rows"]} == {"base, num_humans=2", "base, num_humans=4",
+                                                  "proxemic, num_humans=2", "proxemic, num_humans=4"}
+
+    p = write_exp(tmp_path, name="fovtiny", output={"dir": str(tmp_path / "fov")},
+                  grid={"env.sensing.fov_angle": [90, 360], "env.sensing.fov_range": [2, 3, 4]},
+                  figure={"kind": "heatmaps", "rows": "env.sensing.fov_angle",
+                          "cols": "env.sensing.fov_range"})
+    assert main_sweep([str(p)]) == 0
+    res = json.loads((tmp_path / "fov" / "results.json").read_text())
+    hm = res["figures"]["figures/heatmaps.png"]
+    assert len(hm["SR"]["mean"]) == 2 and len(hm["SR"]["mean"][0]) == 3
+    assert (tmp_path / "fov" / "figures" / "heatmaps.png").is_file()
+
+
+def test_ray_missing_is_a_clear_error(tmp_path, fake, monkeypatch, capsys):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *a, **k):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    assert main_sweep([str(write_exp(tmp_path)), "--backend", "ray"]) == 2
+    assert "multiprox[ray]" in capsys.readouterr().err
+
+
+def test_ray_task_options():
+    from multiprox.experiments.ray_backend import task_options
+
+    t = {"name": "x", "config": {"train": {"device": "cuda"}}}
+    assert task_options(t, {}, {"CPU": 8})["num_gpus"] == 1
+    t["config"]["train"]["device"] = "auto"
+    assert task_options(t, {}, {"CPU": 8, "GPU": 2})["num_gpus"] == 1
+    assert task_options(t, {}, {"CPU": 8})["num_gpus"] == 0
+    o = task_options(t, {"num_cpus": 4, "num_gpus": 0.5, "memory_gb": 2, "max_retries": 0}, {})
+    assert (o["num_cpus"], o["num_gpus"], o["memory"], o["max_retries"]) == (4, 0.5, 2**31, 0)
+
+
+# ----------------------------------------------------------------------------------------------
+# integration: tiny real runs
+# ----------------------------------------------------------------------------------------------
+
+
+def _real_stack():
+    try:
+        import multiprox.eval.runner
+        import multiprox.mappo.trainer  # noqa: F401
+    except ImportError as e:
+        pytest.skip(f"trainer/simulator not importable: {e}")
+
+
+def _files(d: Path) -> dict:
+    return {str(f.relative_to(d)): f.stat().st_mtime_ns for f in d.rglob("*") if f.is_file()}
+
+
+@pytest.mark.slow
+def test_tiny_sweep_local_end_to_end_and_resume(tmp_path, monkeypatch):
+    _real_stack()
+    from multiprox.mappo import trainer
+
+    p = write_exp(tmp_path, seeds=[0])
+    out = tmp_path / "sweep"
+    # first sweep: the proxemic run is 'killed' after one of its 2 updates (checkpoint.pt, no final)
+    real_train = trainer.train
+
+    def killed_train(cfg, out_dir, resume=False):
+        if "proxemic" in str(out_dir):
+            real_train(cfg, out_dir, resume=resume, max_updates=1)
+            raise KeyboardInterrupt
+        return real_train(cfg, out_dir, resume=resume)
+
+    monkeypatch.setattr(sweep, "_trainer", lambda: killed_train)
+    with pytest.raises(KeyboardInterrupt):
+        main_sweep([str(p)])
+    base, prox = out / "runs" / "base-s0", out / "runs" / "proxemic-s0"
+    assert sweep.run_state(base) == "complete" and sweep.run_state(prox) == "interrupted"
+    assert sweep.eval_cache_path(base, 4, 7).is_file()
+    before = _files(base)
+
+    calls = []
+
+    def spy(cfg, out_dir, resume=False):
+        calls.append((Path(out_dir).name, resume))
+        return real_train(cfg, out_dir, resume=resume)
+
+    monkeypatch.setattr(sweep, "_trainer", lambda: spy)
+    assert main_sweep([str(p)]) == 0
+    assert calls == [("proxemic-s0", True)]
+    assert _files(base) == before  # the finished run was not touched
+    assert sweep.run_state(prox) == "complete"
+    res = json.loads((out / "results.json").read_text())
+    assert [r["group"] for r in res["rows"]] == ["base", "proxemic"]
+    assert all(r["n_episodes"] == 4 for r in res["rows"])
+    assert 0.0 <= res["rows"][0]["SR"] <= 1.0
+    assert "Circle crossing" in (out / "table.md").read_text()
+
+    calls.clear()
+    after = _files(out / "runs")
+    assert main_sweep([str(p)]) == 0  # everything cached: no training, no evaluation
+    assert calls == [] and _files(out / "runs") == after
+
+
+@pytest.mark.slow
+def test_tiny_sweep_ray(tmp_path):
+    pytest.importorskip("ray")
+    _real_stack()
+    p = write_exp(tmp_path, seeds=[0], resources={"num_cpus": 1})
+    out = tmp_path / "sweep"
+    assert main_sweep([str(p), "--backend", "ray", "--workers", "2"]) == 0
+    man = _manifest(out)
+    assert man["counts"] == {"done": 2} and man["backend"] == "ray"
+    assert all(r["trained"] == "new" for r in man["runs"].values())
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["rows"]) == 2
+    for name in ("base-s0", "proxemic-s0"):
+        assert (out / "runs" / name / "final.pt").is_file()

@@ -1,0 +1,82 @@
+"""Evaluation suites end to end: reference policies, the fixed episode set, the eval command."""
+
+import json
+
+import numpy as np
+import pytest
+
+from multiprox.config import load_config
+from multiprox.eval.runner import OrcaPolicy, StraightPolicy, main_eval, run_suite
+
+
+def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
+    cfg = load_config(None, {"env.num_humans": 0})
+    out = run_suite(cfg, StraightPolicy(), episodes=6, seed=3)
+    agg = out["aggregate"]
+    assert agg["SR"] == 1.0
+    for ep, tr in zip(out["episodes"], out["trajectories"]):
+        start, goal = tr["robot_xy"][0], tr["goal"]
+        # a straight line, stopping inside the goal radius
+        assert ep["TL"] == pytest.approx(np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1]),
+                                         abs=1e-9)
+        assert np.linalg.norm(goal - tr["robot_xy"][-1]) < 0.3
+
+
+def test_episode_set_is_fixed_and_prefix_consistent():
+    cfg = load_config(None, {"env.num_humans": 5})
+    a = run_suite(cfg, StraightPolicy(), episodes=8, seed=11)
+    b = run_suite(cfg, StraightPolicy(), episodes=4, seed=11)
+    for ea, eb in zip(a["trajectories"][:4], b["trajectories"]):
+        np.testing.assert_array_equal(ea["robot_xy"], eb["robot_xy"])
+        np.testing.assert_array_equal(ea["human_xy"], eb["human_xy"])
+    c = run_suite(cfg, StraightPolicy(), episodes=4, seed=12)
+    assert not np.array_equal(c["trajectories"][0]["human_xy"][0], b["trajectories"][0]["human_xy"][0])
+
+
+def test_orca_robot_avoids_better_than_straight():
+    cfg = load_config(None, {"env.num_humans": 10})
+    s = run_suite(cfg, StraightPolicy(), episodes=40, seed=0, record=False)["aggregate"]
+    o = run_suite(cfg, OrcaPolicy(), episodes=40, seed=0, record=False)["aggregate"]
+    assert o["CR"] < s["CR"]
+
+
+def test_multi_robot_suite_counts_robot_episodes():
+    cfg = load_config(None, {"env.num_humans": 3, "env.num_robots": 3})
+    out = run_suite(cfg, OrcaPolicy(), episodes=4, seed=0, record=False)
+    assert len(out["episodes"]) == 12
+    assert out["aggregate"]["n_episodes"] == 12
+
+
+def test_eval_command_writes_tables(tmp_path, capsys):
+    out = tmp_path / "ev"
+    rc = main_eval(["--policy", "straight", "--policy", "orca", "--episodes", "4", "--out", str(out),
+                    "--set", "env.num_humans=4"])
+    assert rc == 0
+    for f in ("results.json", "table.csv", "table.md", "table.tex"):
+        assert (out / f).exists(), f
+    res = json.loads((out / "results.json").read_text())
+    assert {(r["scenario"], r["method"]) for r in res["runs"]} == {
+        (sc, m) for sc in ("circle_crossing", "corridor") for m in ("straight", "orca")}
+    printed = capsys.readouterr().out
+    assert "Corridor" in printed and "orca" in printed
+
+
+def test_eval_of_a_trained_checkpoint(tmp_path):
+    from multiprox.mappo.trainer import train
+
+    cfg = load_config(None, {"env.num_humans": 2, "train.total_steps": 64, "train.num_worlds": 2,
+                             "train.rollout_steps": 16, "train.chunk_len": 8, "train.progress_bar": False,
+                             "train.tensorboard": False, "reward.social": "proxemic"})
+    run = tmp_path / "run"
+    train(cfg, str(run))
+    out = tmp_path / "ev"
+    assert main_eval([str(run), "--episodes", "3", "--out", str(out), "--figures"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["runs"][0]["method"] == "attngraph" and res["runs"][0]["reward"] == "proxemic"
+    assert (out / "trajectories_circle_crossing.png").exists()
+    assert (out / "episode_circle_crossing.gif").exists()
+
+
+def test_eval_missing_run_is_a_clear_error(tmp_path):
+    with pytest.raises(Exception, match="missing|not found|No such|does not exist"):
+        main_eval([str(tmp_path / "nope"), "--episodes", "2"])

@@ -322,14 +322,19 @@ def test_fake_curves_and_heatmaps(tmp_path, fake):
                                                   "proxemic, num_humans=2", "proxemic, num_humans=4"}
 
     p = write_exp(tmp_path, name="fovtiny", output={"dir": str(tmp_path / "fov")},
-                  grid={"env.sensing.fov_angle": [90, 360], "env.sensing.fov_range": [2, 3, 4]},
+                  grid={"network": {"policy.network": ["attngraph", "multisoc"],
+                                    "env.num_robots": [1, 3]},
+                        "env.sensing.fov_angle": [90, 360], "env.sensing.fov_range": [2, 3, 4]},
                   figure={"kind": "heatmaps", "rows": "env.sensing.fov_angle",
-                          "cols": "env.sensing.fov_range"})
+                          "cols": "env.sensing.fov_range", "facet": "network"})
     assert main_sweep([str(p)]) == 0
     res = json.loads((tmp_path / "fov" / "results.json").read_text())
-    hm = res["figures"]["figures/heatmaps.png"]
+    assert sorted(res["figures"]) == ["figures/heatmaps_attngraph.png", "figures/heatmaps_multisoc.png"]
+    hm = res["figures"]["figures/heatmaps_multisoc.png"]
     assert len(hm["SR"]["mean"]) == 2 and len(hm["SR"]["mean"][0]) == 3
-    assert (tmp_path / "fov" / "figures" / "heatmaps.png").is_file()
+    assert (tmp_path / "fov" / "figures" / "heatmaps_attngraph.png").is_file()
+    assert "multisoc-fov_angle360-fov_range4-s0" in {r["name"] for r in res["runs"]}
+    assert {r["method"] for r in res["rows"]} == {"attngraph", "multisoc"}
 
 
 def test_ray_missing_is_a_clear_error(tmp_path, fake, monkeypatch, capsys):

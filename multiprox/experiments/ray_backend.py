@@ -69,7 +69,7 @@ def _check_fits(opts: dict, cluster: dict, name: str, local: bool) -> None:
 
 def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None], address: str | None = None,
             resources: dict | None = None, num_cpus: int | None = None,
-            on_start: Callable[[dict], None] | None = None) -> None:
+            on_start: Callable[..., None] | None = None) -> None:
     """Run :func:`multiprox.experiments.sweep.execute_run` for every task as a Ray task and call
     ``on_result(task, result)`` as each finishes (in completion order). A task that Ray reports as
     failed (worker crash after its retries, cancelled, ...) becomes a failed result; the others go
@@ -97,7 +97,7 @@ def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None], address:
             _check_fits(opts, cluster, t["name"], local)
             pending[remote.options(**opts).remote(t)] = t
             if on_start:
-                on_start(t)
+                on_start(t, "submitted")
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:

@@ -283,7 +283,7 @@ def _init_worker(threads: int) -> None:
 
 
 def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], workers: int = 1,
-              on_start: Callable[[dict], None] | None = None) -> None:
+              on_start: Callable[..., None] | None = None) -> None:
     """Execute ``tasks`` in this process (``workers=1``) or in a pool of ``workers`` spawned
     processes (each with ``cpu_count // workers`` torch threads)."""
     if workers <= 1 or len(tasks) <= 1:
@@ -302,7 +302,7 @@ def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], worker
         for t in tasks:
             futures[pool.submit(execute_run, t)] = t
             if on_start:
-                on_start(t)
+                on_start(t, "submitted")
         for fut in as_completed(futures):
             t = futures[fut]
             try:
@@ -613,8 +613,8 @@ def main_sweep(argv: list[str] | None = None) -> int:
 
     done_count = [0]
 
-    def on_start(task):
-        manifest.update(task["name"], status="running", started=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    def on_start(task, status="running"):
+        manifest.update(task["name"], status=status, started=time.strftime("%Y-%m-%dT%H:%M:%S"))
 
     def on_result(task, res):
         done_count[0] += 1

@@ -96,7 +96,7 @@ def test_goal_reached_and_success_reward():
 def test_time_limit_truncates():
     w = make_world(**{"env.num_humans": 0, "env.time_limit": 5})
     place(w, [[0.0, 0.0]], [[9.0, 0.0]], np.zeros((0, 2)))
-    for t in range(5):
+    for _ in range(5):
         res = w.step(np.zeros((1, 1, 2)))
     assert res.truncated[0, 0] and not res.terminated[0, 0] and res.outcome[0, 0] == OUTCOME_TIMEOUT
     assert w.episode_done()[0]

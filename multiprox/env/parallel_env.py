@@ -8,8 +8,6 @@ where every remaining robot is truncated. Observations are flat float32 vectors 
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -59,11 +57,9 @@ class MultiproxParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_dim,), np.float32)
         self._viewer = None
 
-    @functools.lru_cache(maxsize=None)
     def observation_space(self, agent):
-        return self._obs_space
+        return self._obs_space  # one shared space object: identical for every robot
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent):
         return self._act_space
 

@@ -274,7 +274,11 @@ class TrainConfig:
     value_norm: bool = False
     anneal_lr: bool = False
     device: str = "cpu"  # "cpu" | "cuda" | "auto"
-    torch_threads: int = 0  # 0: leave torch's default
+    # torch intra-op threads. 1 by default: the policy networks work on small matrices, where
+    # OpenMP threads cost more than they give (measured: a 16x64 linear layer takes 13 us on one
+    # thread and up to 8 ms on two when the other core is busy, e.g. with numba kernels).
+    # 0: leave torch's default.
+    torch_threads: int = 1
     checkpoint_every: int = 10  # updates
     log_every: int = 1  # updates
     tensorboard: bool = True

@@ -1,11 +1,12 @@
 """Training throughput: env (world) steps per second including the PPO updates.
 
-    python benchmarks/bench_train.py [--worlds 32] [--rollout 64] [--updates 2] [--humans 5]
+    python benchmarks/bench_train.py [--worlds 32] [--rollout 64] [--updates 3] [--humans 5]
                                      [--robots 1] [--threads 0] [--quick]
 
 For each network (attngraph, multisoc) x preset (small, paper) x reward (base, proxemic) it runs
 one warm-up update (numba / torch warm-up), then times ``--updates`` full updates (rollout + PPO)
-and reports steps/s, the split rollout/update time, and the ratio to the first case
+and reports the steps/s of the fastest one (robust to other processes on a shared machine) and
+of the median one, the rollout / update split, and the ratio to the first case
 (attngraph/small/base) measured in the same run. Prints JSON.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 import tempfile
 import time
 
@@ -36,28 +38,32 @@ def bench_case(network: str, preset: str, social: str, args) -> dict:
         tr = Trainer(cfg, d)
         tr.collect_rollout()
         ppo_update(tr.policy, tr.optimizer, tr.buffer, cfg.train, tr.value_norm)
-        t_roll = t_upd = 0.0
+        rolls, upds = [], []
         for _ in range(args.updates):
             t0 = time.perf_counter()
             tr.collect_rollout()
             t1 = time.perf_counter()
             ppo_update(tr.policy, tr.optimizer, tr.buffer, cfg.train, tr.value_norm)
             t2 = time.perf_counter()
-            t_roll += t1 - t0
-            t_upd += t2 - t1
-    steps = args.updates * tr.steps_per_update
+            rolls.append(t1 - t0)
+            upds.append(t2 - t1)
+    # best of the timed updates: robust to other processes on a shared machine
+    steps = tr.steps_per_update
+    i = min(range(len(rolls)), key=lambda j: rolls[j] + upds[j])
+    med = statistics.median(r + u for r, u in zip(rolls, upds))
     return {"network": network, "preset": preset, "reward": social,
             "params": tr.net.num_parameters(),
-            "steps_per_s": round(steps / (t_roll + t_upd), 1),
-            "rollout_steps_per_s": round(steps / t_roll, 1),
-            "update_s": round(t_upd / args.updates, 3), "rollout_s": round(t_roll / args.updates, 3)}
+            "steps_per_s": round(steps / (rolls[i] + upds[i]), 1),
+            "steps_per_s_median": round(steps / med, 1),
+            "rollout_steps_per_s": round(steps / min(rolls), 1),
+            "rollout_s": round(min(rolls), 3), "update_s": round(min(upds), 3)}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--worlds", type=int, default=32)
     p.add_argument("--rollout", type=int, default=64)
-    p.add_argument("--updates", type=int, default=2)
+    p.add_argument("--updates", type=int, default=3)
     p.add_argument("--humans", type=int, default=5)
     p.add_argument("--robots", type=int, default=1)
     p.add_argument("--threads", type=int, default=0)

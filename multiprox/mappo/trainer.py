@@ -347,7 +347,7 @@ class Trainer:
             from torch.utils.tensorboard import SummaryWriter
         except Exception:  # tensorboard not installed
             warnings.warn("train.tensorboard is on but tensorboard is not installed; "
-                          "logging to progress.csv only")
+                          "logging to progress.csv only", stacklevel=2)
             return None
         return SummaryWriter(str(self.out / "tb"),
                              purge_step=self.env_steps + 1 if self.update else None)

@@ -11,14 +11,16 @@ policy:
   network: attngraph
   preset: small
 train:
-  total_steps: 30000
-  num_worlds: 16
+  # the small preset's training settings (docs/training.md); the paper's are in configs/paper/
+  total_steps: 150000
+  num_worlds: 32
   rollout_steps: 64
   chunk_len: 16
   lr: 3.0e-4
-  epochs: 3
-  minibatches: 2
-  clip: 0.1
+  clip: 0.2
+  epochs: 4
+  minibatches: 4
+  value_norm: true
   progress_bar: true
   tensorboard: false
 eval:

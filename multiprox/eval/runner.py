@@ -343,7 +343,8 @@ def main_quickstart(argv=None) -> int:
     """Train a small AttnGraph with R_p on circle crossing (5 humans) for a short budget, then
     evaluate it beside the straight and ORCA reference policies and print the table."""
     ap = argparse.ArgumentParser(prog="multiprox quickstart")
-    ap.add_argument("--steps", type=int, default=30_000, help="environment steps to train")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="environment steps to train (default: configs/quickstart.yaml, 150k)")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--out", default="runs/quickstart")
     args = ap.parse_args(argv)
@@ -351,7 +352,9 @@ def main_quickstart(argv=None) -> int:
 
     root = Path(__file__).resolve().parents[2] / "configs"
     src = root / "quickstart.yaml"
-    cfg = load_config(src if src.exists() else None, {"train.total_steps": args.steps})
+    ov = {} if args.steps is None else {"train.total_steps": args.steps}
+    cfg = load_config(src if src.exists() else None, ov)
+    args.steps = cfg.train.total_steps
     train(cfg, args.out, resume=os.path.exists(os.path.join(args.out, "checkpoint.pt")))
     models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
     for name in ("straight", "orca"):

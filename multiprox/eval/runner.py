@@ -89,6 +89,8 @@ class LearnedPolicy:
 
         self.torch = torch
         self.policy, self.cfg = load_policy(path, device=device)
+        if self.cfg.train.torch_threads > 0:  # small matrices: threads cost more than they give
+            torch.set_num_threads(self.cfg.train.torch_threads)
         self.device = torch.device(device)
         self.deterministic = deterministic
         self.name = Path(path).name

@@ -268,6 +268,7 @@ class TrainConfig:
     minibatches: int = 2
     chunk_len: int = 16  # recurrent PPO sequence chunk length
     value_coef: float = 0.5
+    clip_value_loss: bool = False  # PPO-style clipped value loss (off: clip is in reward units)
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
     critic: str = "local"  # "local" | "centralised"
@@ -368,13 +369,14 @@ def load_config(source: ConfigLike = None, overrides: dict[str, Any] | list[str]
         if not isinstance(data, dict):
             raise ConfigError(f"config file {path} must hold a mapping at the top level")
     data.pop("_meta", None)
-    for key, value in _parse_overrides(overrides).items():
+    for key, value in parse_overrides(overrides).items():
         _set_dotted(data, key, value)
     cfg = _from_dict(Config, data, "")
     return cfg.validate()
 
 
-def _parse_overrides(overrides) -> dict[str, Any]:
+def parse_overrides(overrides) -> dict[str, Any]:
+    """A dict of dotted keys, or ``["key=value", ...]`` parsed with :func:`parse_scalar`."""
     if overrides is None:
         return {}
     if isinstance(overrides, dict):
@@ -384,8 +386,20 @@ def _parse_overrides(overrides) -> dict[str, Any]:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
         k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+        out[k.strip()] = parse_scalar(v)
     return out
+
+
+def parse_scalar(text: str) -> Any:
+    """A command-line value as YAML, except that numbers YAML 1.1 leaves as strings (``3e-4``,
+    ``1e7``) become floats."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def _set_dotted(data: dict, key: str, value: Any) -> None:

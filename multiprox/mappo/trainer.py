@@ -173,7 +173,8 @@ class Trainer:
 
                 self.policy.train()
                 self.collect_rollout()
-                losses = ppo_update(self.policy, self.optimizer, self.buffer, tc, self.value_norm)
+                losses = ppo_update(self.policy, self.optimizer, self.buffer, tc, self.value_norm,
+                                    clip_value_loss=tc.clip_value_loss)
 
                 self.update += 1
                 done_here += 1
@@ -458,23 +459,10 @@ def train(cfg: Config, out_dir: str | os.PathLike, resume: bool = False,
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """``["key=value", ...]`` -> dict, values parsed as YAML scalars; numbers YAML 1.1 leaves as
-    strings (``3e-4``) are read as floats."""
-    import yaml
+    """``["key=value", ...]`` -> dict (see :func:`multiprox.config.parse_overrides`)."""
+    from multiprox.config import parse_overrides as _parse
 
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like key=value")
-        k, v = item.split("=", 1)
-        val = yaml.safe_load(v)
-        if isinstance(val, str):
-            try:
-                val = float(val)
-            except ValueError:
-                pass
-        out[k.strip()] = val
-    return out
+    return _parse(items)
 
 
 def main_train(argv: list[str] | None = None) -> int:

@@ -60,12 +60,7 @@ class CrowdNavEnv(gym.Env):
         return obs, float(res.reward[0, 0]), term, trunc, agent_info(res, 0, 0, self.world)
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        from multiprox.env.render import render_frame, show_frame
+        from multiprox.env.render import render_mode_output
 
-        frame = render_frame(self.world, 0)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._viewer = show_frame(frame, self._viewer)
-        return None
+        out, self._viewer = render_mode_output(self.world, self.render_mode, self._viewer)
+        return out

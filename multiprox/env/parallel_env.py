@@ -111,15 +111,10 @@ class MultiproxParallelEnv(ParallelEnv):
         return self.world.global_state()[0]
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        from multiprox.env.render import render_frame, show_frame
+        from multiprox.env.render import render_mode_output
 
-        frame = render_frame(self.world, 0)
-        if self.render_mode == "rgb_array":
-            return frame
-        self._viewer = show_frame(frame, self._viewer)
-        return None
+        out, self._viewer = render_mode_output(self.world, self.render_mode, self._viewer)
+        return out
 
     def close(self):
         if self._viewer is not None:

@@ -83,6 +83,17 @@ def show_frame(frame: np.ndarray, viewer=None):
     return viewer
 
 
+def render_mode_output(world, render_mode, viewer):
+    """What a shell's ``render()`` returns for ``render_mode`` (None, "rgb_array" or "human")
+    for world 0, and the (possibly new) viewer handle."""
+    if render_mode is None:
+        return None, viewer
+    frame = render_frame(world, 0)
+    if render_mode == "rgb_array":
+        return frame, viewer
+    return None, show_frame(frame, viewer)
+
+
 def save_costmap_figure(world, path, b: int = 0, k: int = 0, anisotropic: bool | None = None) -> dict:
     """The paper's Figure 2 for robot ``k`` of world ``b``: its cost map M_t, kernel and FOV."""
     import matplotlib

@@ -403,9 +403,12 @@ class Trainer:
 
         path = self.out / LATEST
         check_architecture(ckpt, self.net, path)
-        diff = config_differences(ckpt["config"], self.cfg.to_dict())
+        # the saved config through today's loader: keys added since the run was started take
+        # their defaults instead of counting as differences
+        saved = load_config(ckpt["config"]).to_dict()
+        diff = config_differences(saved, self.cfg.to_dict())
         if diff:
-            fa, fb = _flat(ckpt["config"]), _flat(self.cfg.to_dict())
+            fa, fb = _flat(saved), _flat(self.cfg.to_dict())
             desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
             raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's "
                               f"({desc})")

@@ -354,8 +354,11 @@ def main_quickstart(argv=None) -> int:
 
     root = Path(__file__).resolve().parents[2] / "configs"
     src = root / "quickstart.yaml"
+    if not src.exists():
+        raise FileNotFoundError(f"{src} not found: the quick start reads configs/ from the source "
+                                "tree; install with `pip install -e .` from a checkout")
     ov = {} if args.steps is None else {"train.total_steps": args.steps}
-    cfg = load_config(src if src.exists() else None, ov)
+    cfg = load_config(src, ov)
     args.steps = cfg.train.total_steps
     train(cfg, args.out, resume=os.path.exists(os.path.join(args.out, "checkpoint.pt")))
     models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]

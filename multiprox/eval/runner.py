@@ -14,6 +14,7 @@ that reached their goal). Social metrics use successful robot-episodes only (pap
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -71,8 +72,6 @@ class OrcaPolicy:
         compute = np.zeros((B, K + H), dtype=bool)
         compute[:, :K] = s.robot_active
         neigh = np.concatenate([s.robot_active, np.ones((B, H), dtype=bool)], axis=1)
-        import dataclasses
-
         params = dataclasses.replace(world.orca_params, max_neighbors=max(K + H - 1, 0))
         v = compute_velocities(pos, vel, pref, rad, vmax, params=params, dt=world.dt,
                                obstacles=world.obstacles, compute_mask=compute, neighbor_mask=neigh)
@@ -104,12 +103,8 @@ class LearnedPolicy:
             self.h = self.policy.initial_hidden(N).to(self.device)
         t_obs = {k: torch.as_tensor(v.reshape(N, *v.shape[2:])).to(self.device) for k, v in obs.items()}
         reset = torch.as_tensor(first.reshape(N)).to(self.device)
-        state = None
-        if getattr(self.policy, "centralised", False):
-            st = np.repeat(world.global_state(), K, axis=0)
-            state = torch.as_tensor(st).to(self.device)
-        with torch.no_grad():
-            out = self.policy.act(t_obs, self.h, reset, deterministic=self.deterministic, state=state)
+        with torch.no_grad():  # acting never reads the critic's global state
+            out = self.policy.act(t_obs, self.h, reset, deterministic=self.deterministic)
         action, self.h = out[0], out[-1]
         return action.cpu().numpy().reshape(B, K, 2).astype(np.float64)
 

@@ -64,10 +64,39 @@ def test_kernel_error_is_far_below_the_bound():
     c = proxemic_cost(xy, mask)
     ref = proxemic_cost_reference(xy, mask)
     bound = proxemic_error_bound(DEFAULT, 15)
-    assert bound < 2e-7
-    assert np.abs(c - ref).max() <= bound
+    assert bound < 0.5 * TOL  # the budget: 15 humans x (2e-8 interpolation + 1e-8 cut-off)
+    assert np.abs(c - ref).max() <= 1e-3 * bound  # measured ~1e-10: errors cancel
     t = proxemic_tables(DEFAULT)
-    assert t.interp_measured <= t.interp_bound * 1.01 and t.interp_bound <= 4.01e-9
+    assert t.interp_measured <= t.interp_bound <= 2e-8
+    assert t.octave_bits == 6 and t.T.size == 4 * (t.T.size // 4)
+
+
+def test_table_matches_G_in_every_octave():
+    """Evaluate the table the way the kernel does (bits of s) on random s, against G."""
+    t = proxemic_tables(DEFAULT)
+    rng = np.random.default_rng(7)
+    s = np.concatenate([10.0 ** rng.uniform(-18, np.log10(t.s_cut), 20000),
+                        [t.s_min, 0.25, 1.0, 2.0, 4.0, t.s_cut * 0.999]])  # fmt: skip
+    bits = np.clip(s, t.s_min, t.s_cut).view(np.uint64)
+    idx = ((bits >> np.uint64(t.shift)) - np.uint64(t.base)).astype(np.int64) * 4
+    w = (bits & np.uint64((1 << t.shift) - 1)).astype(np.float64) * t.frac
+    approx = t.T[idx] + w * (t.T[idx + 1] + w * t.T[idx + 2])
+    exact = np.exp(-proxemic_field(np.sqrt(s)))
+    assert np.abs(approx - exact).max() <= t.interp_bound
+    # at and beyond the cut-off the table is exactly 1, and the true G is within eps_cut of 1
+    b = np.array([t.s_cut]).view(np.uint64)
+    i = int(((b >> np.uint64(t.shift)) - np.uint64(t.base))[0]) * 4
+    assert t.T[i : i + 3].tolist() == [1.0, 0.0, 0.0]
+    assert 1.0 - np.exp(-proxemic_field(t.d_cut)) <= t.cut_bound
+
+
+def test_human_exactly_on_a_cell_centre_and_far_outside():
+    # s = 0 at the cell under the human (clamped to s_min), and humans beyond d_cut of
+    # every cell contribute nothing
+    xy = np.array([[[0.0, 0.0], [1.2, -0.7]], [[30.0, 0.0], [0.0, -40.0]]])
+    mask = np.ones((2, 2), bool)
+    c, ref = _check(xy, mask)
+    assert c[1] == 0.0
 
 
 def test_empty_crowds():

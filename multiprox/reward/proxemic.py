@@ -32,32 +32,37 @@ How the kernel is fast and still exact to 1e-6
   and one table look-up per (cell, human) pair.  Each G is in (0, 1], so per-pair errors add:
   ``|dM| <= sum_j |dG_j|`` and, since K sums to 1, ``|dC| <= H * eps_pair``.
 * Only the Omega cells are visited (compact runs per row, precomputed once per params and
-  cached together with the normalised kernel and the tables).
-* Separability: d^2 = a_i + b_k with ``a_i = (x_i - px)^2`` (a 1D array per human) and
-  ``b_k = (y_k - py)^2`` (a scalar per row); the far field is tabulated directly in s = d^2,
-  which avoids a square root per pair.
-* Tables (linear interpolation, built from the params, values and slopes interleaved):
-  far field ``f(s) = G(sqrt(s))`` on s >= s0 = d0^2 (d0 = 0.5 m, s0 a power of two); every
-  octave [2^e, 2^(e+1)) of s holds 2^p equal intervals, so the table index and the
-  interpolation weight are integer shifts/masks of the float64 bits of s (computed in
-  vectorised sweeps, no log, no sqrt, no division); p is the smallest with
-  ``2^e / 2^p <= sqrt(8 eps / max|f''|)`` on every octave (p = 12 for the defaults, 44k
-  nodes, 0.7 MB).  Near field (d < d0, where f(s) has the sqrt(s) cusp of the mixture at the
-  human) tabulated in d with ``h = sqrt(8 eps / max|G''|)``; those cells are a contiguous
-  stretch of each row and are the only ones that take a square root.  The second
-  derivatives are evaluated analytically on a dense sampling of every octave (x1.2 safety),
-  and the interpolation error of the finished table is then *measured* at 7 points inside
-  every interval; both numbers are kept in ``proxemic_tables(params)``.  eps = 4e-9 per pair.
+  cached together with the normalised kernel and the table).
+* One table in s = d^2 for every distance, no square root anywhere: ``f(s) = G(sqrt(s))``
+  is tabulated per octave ``[2^e, 2^(e+1))`` of s with 2^p equal intervals, from
+  ``s_min = 2^-60`` (d = 1e-9 m) up to the cut-off.
+  The table index and the position ``w`` inside the interval are integer shifts/masks of
+  the float64 bits of s.  Every octave has the same relative resolution, so the sqrt cusp
+  of the mixture at the human (d -> 0) is resolved as well as the far field.  Each
+  interval holds the quadratic through f at its three Chebyshev points
+  (``c0 + c1 w + c2 w^2``): p = 6 (64 intervals per octave; 14 kB for the octaves a 5 m
+  FOV visits, so the table stays in L1) reaches 1.4e-8, where linear interpolation needed
+  44k nodes (0.7 MB, an L2 miss per pair).  p is the smallest with the analytic bound
+  ``max|d3f/ds3| h^3 / 192 <= eps_interp`` on every octave (the third derivative from the
+  closed-form derivatives of the mixture, sampled densely, x1.2 safety); the error of the
+  finished table is also *measured* at 9 points inside every interval.  Both are kept in
+  ``proxemic_tables(params)``.  eps_interp = 2e-8 per pair.
 * Provable cut-off: G = 1 is used where d >= d_cut with
-  ``d_cut = max_k mu_k + sigma_k sqrt(2 ln(n_zones A_k / eps_cut))``, eps_cut = 2e-9; beyond
-  max mu_k every zone term decreases, so ``1 - G <= phi <= eps_cut`` there.  Whole rows and
-  the ends of rows beyond d_cut are skipped.
-* float64 everywhere, no fastmath.  Worst-case bound: ``|C_kernel - C_reference| <=
-  H * (eps_interp + eps_cut) + rounding`` = 9e-8 for 15 humans (the measured difference is
-  ~1e-10, errors of linear interpolation of a smooth table largely cancel in the weighted sum).
+  ``d_cut = max_k mu_k + sigma_k sqrt(2 ln(n_zones A_k / eps_cut))``, eps_cut = 1e-8; beyond
+  max mu_k every zone term decreases, so ``1 - G <= phi <= eps_cut`` there.  d_cut^2 is
+  moved up to the next table node, whose interval is the constant 1; s is clamped to it,
+  so cells beyond the cut-off give exactly 1 whether their row is skipped or swept.
+* Humans are processed four at a time per row: four vectorised sweeps write the bits of s,
+  then one scalar loop does the four look-ups per cell and one multiply into P.  That
+  quarters the load/store traffic on P (the look-up loop is bound by the load ports).
+* float64 everywhere (fused multiply-add allowed, no other fast-math).  Worst-case bound:
+  ``|C_kernel - C_reference| <= H * (eps_interp + eps_cut) + rounding`` = 4.5e-7 for 15
+  humans (the measured difference is ~1e-10: interpolation errors largely cancel in the
+  weighted sum).
 
-The anisotropic kernel uses the same tables (G is a function of s = d^2 in the stretched
-metric) with a per-cell branch for the near field; it is not tuned for speed.
+The anisotropic kernel is the same kernel with another sweep: s is the squared distance in
+the human's stretched metric (G is a function of that s), computed per cell from the rotated
+offsets; its per-row cut-off uses the stretched reach ``f^2 d_cut^2``.
 """
 
 from __future__ import annotations
@@ -81,11 +86,11 @@ __all__ = [
     "proxemic_tables",
 ]
 
-EPS_INTERP = 4e-9  # per (cell, human) table interpolation target
-EPS_CUT = 2e-9  # per (cell, human) cut-off bound
-NEAR_RADIUS = 0.5  # d0: below it G is tabulated in d, above it in s = d^2
+EPS_INTERP = 2e-8  # per (cell, human) table interpolation target
+EPS_CUT = 1e-8  # per (cell, human) cut-off bound
+S_MIN_EXP = -60  # s < 2^-60 m^2 (d < 1e-9 m) is evaluated at s = 2^-60
 _OMEGA_TOL = 1e-9
-_MAX_TABLE = 4_000_000
+_MAX_OCTAVE_BITS = 14
 
 
 @dataclass(frozen=True)
@@ -203,24 +208,31 @@ def proxemic_field(d: np.ndarray, params: ProxemicParams = ProxemicParams()) -> 
 
 
 def _phi_derivs(d: np.ndarray, params: ProxemicParams):
+    """phi and its first three derivatives in d (closed form)."""
     mu, sg, amp = params.zone_arrays()
     d = np.asarray(d, dtype=np.float64)[..., None]
-    e = amp * np.exp(-((d - mu) ** 2) / (2.0 * sg**2))
+    u = (d - mu) / sg
+    e = amp * np.exp(-0.5 * u * u)
     p0 = e.sum(-1)
-    p1 = (-e * (d - mu) / sg**2).sum(-1)
-    p2 = (e * ((d - mu) ** 2 / sg**4 - 1.0 / sg**2)).sum(-1)
-    return p0, p1, p2
+    p1 = (-e * u / sg).sum(-1)
+    p2 = (e * (u * u - 1.0) / sg**2).sum(-1)
+    p3 = (-e * (u**3 - 3.0 * u) / sg**3).sum(-1)
+    return p0, p1, p2, p3
 
 
 def _G(d, params):
     return np.exp(-proxemic_field(d, params))
 
 
-def _G_second_derivs(d, params):
-    """G, G', G'' of G(d) = exp(-phi(d))."""
-    p0, p1, p2 = _phi_derivs(d, params)
+def _f_third_deriv(s: np.ndarray, params: ProxemicParams) -> np.ndarray:
+    """d^3/ds^3 of f(s) = G(sqrt(s)), G = exp(-phi), for s > 0."""
+    d = np.sqrt(s)
+    p0, p1, p2, p3 = _phi_derivs(d, params)
     g = np.exp(-p0)
-    return g, -g * p1, g * (p1 * p1 - p2)
+    g1 = -p1 * g
+    g2 = (p1 * p1 - p2) * g
+    g3 = (-(p1**3) + 3.0 * p1 * p2 - p3) * g
+    return (g3 - 3.0 * g2 / d + 3.0 * g1 / (d * d)) / (8.0 * d**3)
 
 
 # --------------------------------------------------------------------------- tables
@@ -232,34 +244,36 @@ class _Tables:
     run_i1: np.ndarray
     run_off: np.ndarray
     kern: np.ndarray  # normalised K on the Omega cells, in run order
-    TT: np.ndarray  # (n, 2): node value G and slope G[m+1] - G[m], interleaved
-    near_inv: float
-    near_n: int
-    far_base: int  # table index = (bits(s) >> far_shift) - far_base
-    far_shift: int
-    far_frac: float  # w = (bits(s) & (2^far_shift - 1)) * far_frac
+    T: np.ndarray  # (n_intervals + 1) * 4: c0, c1, c2, 0 per interval; the last is f = 1
     octave_bits: int  # p: 2^p intervals per octave of s
-    s0: float
-    s_cut: float
+    shift: int  # interval index = (bits(s) >> shift) - base
+    base: int
+    frac: float  # w = (bits(s) & (2^shift - 1)) * frac, in [0, 1)
+    s_min: float
+    s_cut: float  # d_cut^2, a table node: its interval is the constant 1, s is clamped to it
     d_cut: float
-    interp_bound: float  # analytic h^2/8 max|f''| bound (x1.2 safety on the sampled max)
-    interp_measured: float  # max error measured at 7 points inside every interval
+    interp_bound: float  # analytic max|d3f/ds3| h^3 / 192 (x1.2 safety on the sampled max)
+    interp_measured: float  # max error measured at 9 points inside every interval
     cut_bound: float
 
 
 def _cut_distance(params: ProxemicParams) -> float:
     mu, sg, amp = params.zone_arrays()
     nz = max(len(amp), 1)
-    d = NEAR_RADIUS * 1.01
+    d = 0.0
     for m, s, a in zip(mu, sg, amp):
         if a > 0:
             d = max(d, m + s * math.sqrt(2.0 * max(math.log(a * nz / EPS_CUT), 0.0)))
-    return d
+    return max(d, params.resolution)
+
+
+_CHEB3 = 0.5 - 0.5 * np.cos((2 * np.arange(3) + 1) * np.pi / 6)  # Chebyshev points on [0, 1]
+_VANDER3_INV = np.linalg.inv(np.vander(_CHEB3, 3, increasing=True))
 
 
 @lru_cache(maxsize=64)
 def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
-    """Everything that depends only on the params (cached): Omega runs, K, look-up tables."""
+    """Everything that depends only on the params (cached): Omega runs, K, look-up table."""
     xs = _grid(params)
     omega = _omega_mask(params)
     kmap = _kernel_map(params, omega)
@@ -281,67 +295,44 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
             kern.append(kmap[k, i0 : i1 + 1])
             off += i1 - i0 + 1
 
-    d0 = NEAR_RADIUS
-    s0 = 2.0 ** math.floor(math.log2(d0 * d0))  # a power of two (0.25 for d0 = 0.5)
-    d0 = math.sqrt(s0)
     d_cut = _cut_distance(params)
-    s_cut = d_cut * d_cut
-    t0_parts, t1_parts = [], []
-    interp_bound = 0.0
-    measured = 0.0
-
-    def _add(nodes_x, nodes_v, exact_fn):
-        nonlocal measured
-        v = np.asarray(nodes_v, dtype=np.float64)
-        t1 = np.r_[np.diff(v), 0.0]
-        # measured error at 7 interior points of every interval
-        for frac in (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875):
-            xm = nodes_x[:-1] + frac * np.diff(nodes_x)
-            approx = v[:-1] + frac * t1[:-1]
-            measured = max(measured, float(np.max(np.abs(approx - exact_fn(xm)))))
-        t0_parts.append(v)
-        t1_parts.append(t1)
-
-    # near table in d on [0, d0]
-    dd = np.linspace(0.0, d0, 200_001)
-    g2max = float(np.max(np.abs(_G_second_derivs(dd, params)[2]))) * 1.2
-    h = math.sqrt(8.0 * EPS_INTERP / max(g2max, 1e-300))
-    n_near = max(math.ceil(d0 / h), 1)
-    interp_bound = max(interp_bound, (d0 / n_near) ** 2 / 8.0 * g2max)
-    nodes = np.linspace(0.0, d0, n_near + 1)
-    _add(nodes, _G(nodes, params), lambda x: _G(x, params))
-    offset = n_near + 1
-
-    # far table in s, indexed by the top bits of the float64 representation of s: octave
-    # [2^e, 2^(e+1)) (e from log2(s0) up) holds 2^p equal intervals, p chosen so that
-    # h_e = 2^e / 2^p <= sqrt(8 eps / max|f''|) on every octave.  The index and the
-    # interpolation weight are then integer shifts/masks of bits(s) (vectorisable).
-    e0 = math.floor(math.log2(s0))
-    e1 = math.floor(math.log2(s_cut))
-    need = 1
-    f2max_oct = []
-    for e in range(e0, e1 + 1):
-        a, b = 2.0**e, 2.0 ** (e + 1)
-        ss = np.linspace(max(a, s0), b, 20_001)
-        dsq = np.sqrt(ss)
-        _g, g1, g2 = _G_second_derivs(dsq, params)
-        f2max = float(np.max(np.abs((g2 * dsq - g1) / (4.0 * dsq**3)))) * 1.2
-        f2max_oct.append(f2max)
-        h = math.sqrt(8.0 * EPS_INTERP / max(f2max, 1e-300))
-        need = max(need, math.ceil((b - a) / h))
-    pbits = max(math.ceil(math.log2(need)), 0)
-    if pbits > 24 or (e1 - e0 + 1) << pbits > _MAX_TABLE:
+    e_min = S_MIN_EXP
+    e_top = math.floor(math.log2(d_cut * d_cut))  # the octave holding d_cut^2
+    octaves = range(e_min, e_top + 1)
+    # analytic bound per octave: max|d3f/ds3| over the octave (dense sampling, x1.2)
+    f3max = []
+    for e in octaves:
+        ss = np.linspace(2.0**e, 2.0 ** (e + 1), 4001)
+        f3max.append(float(np.max(np.abs(_f_third_deriv(ss, params)))) * 1.2)
+    pbits = 0
+    while pbits <= _MAX_OCTAVE_BITS:
+        bound = max((2.0**e / 2**pbits) ** 3 / 192.0 * m for e, m in zip(octaves, f3max))
+        if bound <= EPS_INTERP:
+            break
+        pbits += 1
+    else:
         raise ValueError("proxemic look-up table too large for these zone parameters")
-    nodes = []
-    for e, f2max in zip(range(e0, e1 + 1), f2max_oct):
-        nodes.append(2.0**e * (1.0 + np.arange(2**pbits) / 2.0**pbits))
-        interp_bound = max(interp_bound, (2.0**e / 2**pbits) ** 2 / 8.0 * f2max)
-    nodes.append(np.array([2.0 ** (e1 + 1)]))
-    nodes = np.concatenate(nodes)
-    _add(nodes, _G(np.sqrt(nodes), params), lambda x: _G(np.sqrt(x), params))
-    far_shift = 52 - pbits
-    far_base = ((e0 + 1023) << pbits) - offset
-    TT = np.ascontiguousarray(np.stack([np.concatenate(t0_parts), np.concatenate(t1_parts)], 1))
+    nint = 2**pbits
+    # the cut-off moves up to the next table node s_cut >= d_cut^2; the interval starting
+    # there is the constant 1 and s is clamped to s_cut, so cells at or beyond the cut-off
+    # give G = 1 exactly whether their row is skipped or swept (keeps exact grid symmetries)
+    k_cut = math.ceil((d_cut * d_cut / 2.0**e_top - 1.0) * nint)
+    s_cut = 2.0**e_top * (1.0 + k_cut / nint)
+    coef, measured = [], 0.0
+    wt = (np.arange(9) + 0.5) / 9.0
+    for e in octaves:
+        h = 2.0**e / nint
+        m_e = nint if e < e_top else k_cut
+        lo = 2.0**e + h * np.arange(m_e)
+        vals = _G(np.sqrt(lo[:, None] + h * _CHEB3[None, :]), params)
+        c = vals @ _VANDER3_INV.T  # (m_e, 3): c0 + c1 w + c2 w^2
+        if m_e:
+            approx = c[:, :1] + wt * (c[:, 1:2] + wt * c[:, 2:3])
+            exact = _G(np.sqrt(lo[:, None] + h * wt[None, :]), params)
+            measured = max(measured, float(np.max(np.abs(approx - exact))))
+        coef.append(np.concatenate([c, np.zeros((m_e, 1))], 1))
+    coef.append(np.array([[1.0, 0.0, 0.0, 0.0]]))  # s >= s_cut: G = 1 exactly
+    shift = 52 - pbits
     return _Tables(
         xs=xs,
         run_k=np.asarray(run_k, np.int64),
@@ -349,17 +340,15 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
         run_i1=np.asarray(run_i1, np.int64),
         run_off=np.asarray(run_off, np.int64),
         kern=np.ascontiguousarray(np.concatenate(kern)) if kern else np.zeros(0),
-        TT=TT,
-        near_inv=n_near / d0,
-        near_n=n_near,
-        far_base=far_base,
-        far_shift=far_shift,
-        far_frac=2.0**-far_shift,
+        T=np.ascontiguousarray(np.concatenate(coef).ravel()),
         octave_bits=pbits,
-        s0=s0,
+        shift=shift,
+        base=(e_min + 1023) << pbits,
+        frac=2.0**-shift,
+        s_min=2.0**e_min,
         s_cut=s_cut,
-        d_cut=d_cut,
-        interp_bound=interp_bound,
+        d_cut=math.sqrt(s_cut),
+        interp_bound=bound,
         interp_measured=measured,
         cut_bound=EPS_CUT,
     )
@@ -371,155 +360,154 @@ def proxemic_error_bound(params: ProxemicParams = ProxemicParams(), n_humans: in
     return n_humans * (max(t.interp_bound, t.interp_measured) + t.cut_bound)
 
 
-# --------------------------------------------------------------------------- kernels
-@njit(cache=True, parallel=True)
-def _cost_iso(px, py, mask, xs, run_k, run_i0, run_i1, run_off, kern, TT,
-              near_inv, near_n, far_base, far_shift, far_frac, s0, s_cut):  # fmt: skip
-    B, H = px.shape
-    n = xs.shape[0]
-    N = (n - 1) // 2
-    res = xs[1] - xs[0] if n > 1 else 1.0
-    inv_res = 1.0 / res
-    nrun = run_k.shape[0]
-    ncell = kern.shape[0]
-    out = np.zeros(B)
-    fmask = (np.int64(1) << far_shift) - 1
-    near_max = near_n * 1.0
-    for b in prange(B):
-        P = np.ones(ncell)
-        ax = np.empty(n)
-        sb = np.empty(n)
-        sbits = sb.view(np.int64)
-        mb = np.empty(n, np.int64)
-        wb = np.empty(n)
-        anyh = False
-        for j in range(H):
-            if not mask[b, j]:
+# --------------------------------------------------------------------------- kernel
+def _make_cost_kernel(aniso: bool):
+    """The kernel, compiled once per metric: ``aniso`` is a compile-time constant, so the
+    isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%)."""
+
+    @njit(cache=True, parallel=True, fastmath={"contract"})
+    def cost_kernel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
+                    kern, T, shift, base, frac, s_min, s_cut):  # fmt: skip
+        """C per robot row.  Indices are unsigned so numba emits no negative-index
+        wraparound (which would stop LLVM from vectorising the sweeps)."""
+        B, H = px.shape
+        n = xs.shape[0]
+        N = (n - 1) // 2
+        res = xs[1] - xs[0] if n > 1 else 1.0
+        inv_res = 1.0 / res
+        nrun = run_k.shape[0]
+        ncell = kern.shape[0]
+        out = np.zeros(B)
+        ushift = np.uint64(shift)
+        ubase = np.uint64(base)
+        fmask = np.uint64((np.int64(1) << shift) - 1)
+        u1 = np.uint64(1)
+        u2 = np.uint64(2)
+        un = np.uint64(n)
+        clamp_bits = np.float64(s_cut).view(np.uint64)
+        for b in prange(B):
+            # detected humans with finite coordinates (and their heading frame if anisotropic)
+            hx = np.empty(H)
+            hy = np.empty(H)
+            cu = np.ones(H)
+            su = np.zeros(H)
+            inv_f = np.ones(H)
+            reach = np.full(H, s_cut)
+            stretched = np.zeros(H, np.bool_)
+            nd = 0
+            for j in range(H):
+                if not (mask[b, j] and math.isfinite(px[b, j]) and math.isfinite(py[b, j])):
+                    continue
+                hx[nd] = px[b, j]
+                hy[nd] = py[b, j]
+                if aniso:
+                    ux = vx[b, j]
+                    uy = vy[b, j]
+                    sp = math.sqrt(ux * ux + uy * uy)
+                    if sp >= thr and sp > 0.0:
+                        cu[nd] = ux / sp
+                        su[nd] = uy / sp
+                        f = 1.0 + gain * sp
+                        inv_f[nd] = 1.0 / f
+                        reach[nd] = f * f * s_cut
+                        stretched[nd] = True
+                nd += 1
+            if nd == 0:
                 continue
-            hx = px[b, j]
-            hy = py[b, j]
-            if not (math.isfinite(hx) and math.isfinite(hy)):
-                continue
-            anyh = True
-            for i in range(n):
-                dx = xs[i] - hx
-                ax[i] = dx * dx
+            P = np.ones(ncell)
+            AX = np.empty(nd * n)  # (x_i - hx_j)^2, isotropic sweeps
+            for j in range(nd):
+                for i in range(n):
+                    dx = xs[i] - hx[j]
+                    AX[j * n + i] = dx * dx
+            SB = np.empty(4 * n, np.uint64)  # bits of s for the four humans of a pass
+            act = np.empty(nd, np.int64)
             for r in range(nrun):
-                dy = xs[run_k[r]] - hy
-                by = dy * dy
-                if by >= s_cut:
+                y = xs[run_k[r]]
+                i0 = run_i0[r]
+                i1 = run_i1[r]
+                na = 0
+                lo = i1 + 1
+                hi = i0 - 1
+                for j in range(nd):
+                    dy = y - hy[j]
+                    by = dy * dy
+                    if by >= reach[j]:
+                        continue
+                    rc = math.sqrt(reach[j] - by)
+                    ia = max(i0, math.ceil((hx[j] - rc) * inv_res) + N)
+                    ib = min(i1, math.floor((hx[j] + rc) * inv_res) + N)
+                    if ia > ib:
+                        continue
+                    lo = min(lo, ia)
+                    hi = max(hi, ib)
+                    act[na] = j
+                    na += 1
+                if na == 0:
                     continue
-                rc = math.sqrt(s_cut - by)
-                ia = max(run_i0[r], math.ceil((hx - rc) * inv_res) + N)
-                ib = min(run_i1[r], math.floor((hx + rc) * inv_res) + N)
-                if ia > ib:
-                    continue
-                # zero-based loops over slices: numba then drops the negative-index
-                # wraparound checks and LLVM vectorises the sweeps
-                L = ib - ia + 1
-                axv = ax[ia : ib + 1]
-                # far mapping: index and weight from the float64 bits of s
-                for q in range(L):
-                    sb[q] = min(max(axv[q] + by, s0), s_cut)
-                for q in range(L):
-                    bits = sbits[q]
-                    mb[q] = (bits >> far_shift) - far_base
-                    wb[q] = (bits & fmask) * far_frac
-                # near cells (d < d0): table in d
-                if by < s0:
-                    rn = math.sqrt(s0 - by)
-                    ic = max(ia, math.ceil((hx - rn) * inv_res) + N) - ia
-                    ie = min(ib, math.floor((hx + rn) * inv_res) + N) - ia
-                    for q in range(max(ic, 0), ie + 1):
-                        s = axv[q] + by
-                        if s < s0:
-                            t = min(math.sqrt(s) * near_inv, near_max)
-                            m = np.int64(t)
-                            mb[q] = m
-                            wb[q] = t - m
-                o = run_off[r] + ia - run_i0[r]
-                Pv = P[o : o + L]
-                for q in range(L):
-                    m = mb[q]
-                    Pv[q] *= TT[m, 0] + wb[q] * TT[m, 1]
-        if anyh:
+                L = hi - lo + 1
+                ulo = np.uint64(lo)
+                uo = np.uint64(run_off[r] + lo - i0)
+                for g0 in range(0, na, 4):
+                    for g in range(4):
+                        ug = np.uint64(g) * un
+                        if g0 + g >= na:  # padding: s = s_cut, G = 1 exactly
+                            for q in range(L):
+                                SB[ug + np.uint64(q)] = clamp_bits
+                            continue
+                        j = act[g0 + g]
+                        dy = y - hy[j]
+                        if aniso and stretched[j]:  # moving human, anisotropic metric
+                            ca = cu[j]
+                            sa = su[j]
+                            fi = inv_f[j]
+                            x0 = hx[j]
+                            for q in range(L):
+                                uq = np.uint64(q)
+                                dx = xs[ulo + uq] - x0
+                                xp = ca * dx + sa * dy
+                                yp = ca * dy - sa * dx
+                                xp = xp * fi if xp > 0.0 else xp
+                                s = min(max(xp * xp + yp * yp, s_min), s_cut)
+                                SB[ug + uq] = np.float64(s).view(np.uint64)
+                        else:
+                            by = dy * dy
+                            ua = np.uint64(j) * un + ulo
+                            for q in range(L):
+                                uq = np.uint64(q)
+                                s = min(max(AX[ua + uq] + by, s_min), s_cut)
+                                SB[ug + uq] = np.float64(s).view(np.uint64)
+                    # four look-ups per cell, one multiply into P
+                    for q in range(L):
+                        uq = np.uint64(q)
+                        bt = SB[uq]
+                        a = ((bt >> ushift) - ubase) << u2
+                        w = np.float64(bt & fmask) * frac
+                        g0v = T[a] + w * (T[a + u1] + w * T[a + u2])
+                        bt = SB[un + uq]
+                        a = ((bt >> ushift) - ubase) << u2
+                        w = np.float64(bt & fmask) * frac
+                        g1v = T[a] + w * (T[a + u1] + w * T[a + u2])
+                        bt = SB[un + un + uq]
+                        a = ((bt >> ushift) - ubase) << u2
+                        w = np.float64(bt & fmask) * frac
+                        g2v = T[a] + w * (T[a + u1] + w * T[a + u2])
+                        bt = SB[un + un + un + uq]
+                        a = ((bt >> ushift) - ubase) << u2
+                        w = np.float64(bt & fmask) * frac
+                        g3v = T[a] + w * (T[a + u1] + w * T[a + u2])
+                        P[uo + uq] *= (g0v * g1v) * (g2v * g3v)
             acc = 0.0
             for c in range(ncell):
                 acc += kern[c] * (1.0 - P[c])
             out[b] = acc
-    return out
+        return out
+
+    return cost_kernel
 
 
-@njit(cache=True, parallel=True)
-def _cost_aniso(px, py, vx, vy, mask, xs, run_k, run_i0, run_i1, run_off, kern, TT,
-                near_inv, near_n, far_base, far_shift, far_frac, s0, s_cut, thr, gain):  # fmt: skip
-    B, H = px.shape
-    n = xs.shape[0]
-    N = (n - 1) // 2
-    res = xs[1] - xs[0] if n > 1 else 1.0
-    inv_res = 1.0 / res
-    nrun = run_k.shape[0]
-    ncell = kern.shape[0]
-    out = np.zeros(B)
-    near_max = near_n * 1.0
-    fmask = (np.int64(1) << far_shift) - 1
-    for b in prange(B):
-        P = np.ones(ncell)
-        one = np.empty(1)
-        onebits = one.view(np.int64)
-        anyh = False
-        for j in range(H):
-            if not mask[b, j]:
-                continue
-            hx = px[b, j]
-            hy = py[b, j]
-            if not (math.isfinite(hx) and math.isfinite(hy)):
-                continue
-            anyh = True
-            ux = vx[b, j]
-            uy = vy[b, j]
-            sp = math.sqrt(ux * ux + uy * uy)
-            if sp >= thr and sp > 0.0:
-                ux /= sp
-                uy /= sp
-                inv_f = 1.0 / (1.0 + gain * sp)
-                reach = (1.0 + gain * sp) ** 2 * s_cut
-            else:
-                ux = 1.0
-                uy = 0.0
-                inv_f = 1.0
-                reach = s_cut
-            for r in range(nrun):
-                dy = xs[run_k[r]] - hy
-                if dy * dy >= reach:
-                    continue
-                rc = math.sqrt(reach - dy * dy)
-                ia = max(run_i0[r], math.ceil((hx - rc) * inv_res) + N)
-                ib = min(run_i1[r], math.floor((hx + rc) * inv_res) + N)
-                base = run_off[r] - run_i0[r]
-                for i in range(ia, ib + 1):
-                    dx = xs[i] - hx
-                    xp = ux * dx + uy * dy
-                    yp = -uy * dx + ux * dy
-                    if xp > 0.0:
-                        xp *= inv_f
-                    s = xp * xp + yp * yp
-                    if s < s0:
-                        t = min(math.sqrt(s) * near_inv, near_max)
-                        m = np.int64(t)
-                        w = t - m
-                    else:
-                        one[0] = min(s, s_cut)
-                        bits = onebits[0]
-                        m = (bits >> far_shift) - far_base
-                        w = (bits & fmask) * far_frac
-                    P[base + i] *= TT[m, 0] + w * TT[m, 1]
-        if anyh:
-            acc = 0.0
-            for c in range(ncell):
-                acc += kern[c] * (1.0 - P[c])
-            out[b] = acc
-    return out
+_cost_iso = _make_cost_kernel(False)
+_cost_aniso = _make_cost_kernel(True)
 
 
 # --------------------------------------------------------------------------- public API
@@ -546,8 +534,8 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
 
     human_xy: (B, H, 2) human positions in the robot frame; mask: (B, H) bool (detected);
     human_vel: (B, H, 2) in the robot frame, needed when anisotropic.  H may be 0.
-    Agrees with :func:`proxemic_cost_reference` to ``proxemic_error_bound`` (< 1e-7 for 15
-    humans with the default params).
+    Agrees with :func:`proxemic_cost_reference` to ``proxemic_error_bound`` (4.5e-7 for 15
+    humans with the default params; measured ~1e-10).
     """
     xy, m, vel = _check_inputs(human_xy, mask, human_vel, anisotropic)
     B, H = m.shape
@@ -556,14 +544,15 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
     t = proxemic_tables(params)
     px = np.ascontiguousarray(xy[..., 0])
     py = np.ascontiguousarray(xy[..., 1])
-    common = (t.xs, t.run_k, t.run_i0, t.run_i1, t.run_off, t.kern, t.TT,
-              t.near_inv, t.near_n, t.far_base, t.far_shift, t.far_frac, t.s0, t.s_cut)  # fmt: skip
     if anisotropic:
         vx = np.ascontiguousarray(vel[..., 0])
         vy = np.ascontiguousarray(vel[..., 1])
-        return _cost_aniso(px, py, vx, vy, m, *common, float(params.aniso_speed_threshold),
-                           float(params.aniso_front_gain))  # fmt: skip
-    return _cost_iso(px, py, m, *common)
+    else:
+        vx = vy = np.zeros((0, 0))
+    kernel = _cost_aniso if anisotropic else _cost_iso
+    return kernel(px, py, vx, vy, m, float(params.aniso_speed_threshold),
+                  float(params.aniso_front_gain), t.xs, t.run_k, t.run_i0, t.run_i1,
+                  t.run_off, t.kern, t.T, t.shift, t.base, t.frac, t.s_min, t.s_cut)  # fmt: skip
 
 
 def _distance_grid(X, Y, hx, hy, vx, vy, params, anisotropic):

@@ -245,6 +245,7 @@ class _Tables:
     run_off: np.ndarray
     kern: np.ndarray  # normalised K on the Omega cells, in run order
     T: np.ndarray  # (n_intervals + 1) * 4: c0, c1, c2, 0 per interval; the last is f = 1
+    TK: np.ndarray  # the kernel's copy: row (bits(s) >> shift), c1, c2 scaled by 2^-shift
     octave_bits: int  # p: 2^p intervals per octave of s
     shift: int  # interval index = (bits(s) >> shift) - base
     base: int
@@ -332,7 +333,13 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
             measured = max(measured, float(np.max(np.abs(approx - exact))))
         coef.append(np.concatenate([c, np.zeros((m_e, 1))], 1))
     coef.append(np.array([[1.0, 0.0, 0.0, 0.0]]))  # s >= s_cut: G = 1 exactly
+    coef = np.concatenate(coef)
     shift = 52 - pbits
+    base = (e_min + 1023) << pbits
+    # kernel table: indexed by bits(s) >> shift directly (rows below `base` are never read
+    # and stay untouched zero pages), w unscaled: c1 and c2 carry the powers of 2^-shift
+    TK = np.zeros(4 * (base + coef.shape[0]))
+    TK[4 * base :] = (coef * np.array([1.0, 2.0**-shift, 2.0 ** (-2 * shift), 0.0])).ravel()
     return _Tables(
         xs=xs,
         run_k=np.asarray(run_k, np.int64),
@@ -340,10 +347,11 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
         run_i1=np.asarray(run_i1, np.int64),
         run_off=np.asarray(run_off, np.int64),
         kern=np.ascontiguousarray(np.concatenate(kern)) if kern else np.zeros(0),
-        T=np.ascontiguousarray(np.concatenate(coef).ravel()),
+        T=np.ascontiguousarray(coef.ravel()),
+        TK=TK,
         octave_bits=pbits,
         shift=shift,
-        base=(e_min + 1023) << pbits,
+        base=base,
         frac=2.0**-shift,
         s_min=2.0**e_min,
         s_cut=s_cut,
@@ -367,7 +375,7 @@ def _make_cost_kernel(aniso: bool):
 
     @njit(cache=True, parallel=True, fastmath={"contract"})
     def cost_kernel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
-                    kern, T, shift, base, frac, s_min, s_cut):  # fmt: skip
+                    kern, T, shift, s_min, s_cut):  # fmt: skip
         """C per robot row.  Indices are unsigned so numba emits no negative-index
         wraparound (which would stop LLVM from vectorising the sweeps)."""
         B, H = px.shape
@@ -379,7 +387,6 @@ def _make_cost_kernel(aniso: bool):
         ncell = kern.shape[0]
         out = np.zeros(B)
         ushift = np.uint64(shift)
-        ubase = np.uint64(base)
         fmask = np.uint64((np.int64(1) << shift) - 1)
         u1 = np.uint64(1)
         u2 = np.uint64(2)
@@ -420,6 +427,12 @@ def _make_cost_kernel(aniso: bool):
                 for i in range(n):
                     dx = xs[i] - hx[j]
                     AX[j * n + i] = dx * dx
+            col0 = np.empty(nd, np.int64)
+            col1 = np.empty(nd, np.int64)
+            for j in range(nd):
+                rc = math.sqrt(reach[j])
+                col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
+                col1[j] = math.floor((hx[j] + rc) * inv_res) + N
             SB = np.empty(4 * n, np.uint64)  # bits of s for the four humans of a pass
             act = np.empty(nd, np.int64)
             for r in range(nrun):
@@ -431,12 +444,12 @@ def _make_cost_kernel(aniso: bool):
                 hi = i0 - 1
                 for j in range(nd):
                     dy = y - hy[j]
-                    by = dy * dy
-                    if by >= reach[j]:
+                    if dy * dy >= reach[j]:
                         continue
-                    rc = math.sqrt(reach[j] - by)
-                    ia = max(i0, math.ceil((hx[j] - rc) * inv_res) + N)
-                    ib = min(i1, math.floor((hx[j] + rc) * inv_res) + N)
+                    # columns of the human's cut-off box (no per-row sqrt: cells of the
+                    # box beyond the cut-off are clamped to s_cut and give exactly 1)
+                    ia = max(i0, col0[j])
+                    ib = min(i1, col1[j])
                     if ia > ib:
                         continue
                     lo = min(lo, ia)
@@ -481,20 +494,20 @@ def _make_cost_kernel(aniso: bool):
                     for q in range(L):
                         uq = np.uint64(q)
                         bt = SB[uq]
-                        a = ((bt >> ushift) - ubase) << u2
-                        w = np.float64(bt & fmask) * frac
+                        a = (bt >> ushift) << u2
+                        w = np.float64(bt & fmask)
                         g0v = T[a] + w * (T[a + u1] + w * T[a + u2])
                         bt = SB[un + uq]
-                        a = ((bt >> ushift) - ubase) << u2
-                        w = np.float64(bt & fmask) * frac
+                        a = (bt >> ushift) << u2
+                        w = np.float64(bt & fmask)
                         g1v = T[a] + w * (T[a + u1] + w * T[a + u2])
                         bt = SB[un + un + uq]
-                        a = ((bt >> ushift) - ubase) << u2
-                        w = np.float64(bt & fmask) * frac
+                        a = (bt >> ushift) << u2
+                        w = np.float64(bt & fmask)
                         g2v = T[a] + w * (T[a + u1] + w * T[a + u2])
                         bt = SB[un + un + un + uq]
-                        a = ((bt >> ushift) - ubase) << u2
-                        w = np.float64(bt & fmask) * frac
+                        a = (bt >> ushift) << u2
+                        w = np.float64(bt & fmask)
                         g3v = T[a] + w * (T[a + u1] + w * T[a + u2])
                         P[uo + uq] *= (g0v * g1v) * (g2v * g3v)
             acc = 0.0
@@ -552,7 +565,7 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
     kernel = _cost_aniso if anisotropic else _cost_iso
     return kernel(px, py, vx, vy, m, float(params.aniso_speed_threshold),
                   float(params.aniso_front_gain), t.xs, t.run_k, t.run_i0, t.run_i1,
-                  t.run_off, t.kern, t.T, t.shift, t.base, t.frac, t.s_min, t.s_cut)  # fmt: skip
+                  t.run_off, t.kern, t.TK, t.shift, t.s_min, t.s_cut)  # fmt: skip
 
 
 def _distance_grid(X, Y, hx, hy, vx, vy, params, anisotropic):

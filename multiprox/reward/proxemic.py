@@ -510,10 +510,19 @@ def _make_cost_kernel(aniso: bool):
                         w = np.float64(bt & fmask)
                         g3v = T[a] + w * (T[a + u1] + w * T[a + u2])
                         P[uo + uq] *= (g0v * g1v) * (g2v * g3v)
-            acc = 0.0
-            for c in range(ncell):
-                acc += kern[c] * (1.0 - P[c])
-            out[b] = acc
+            # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
+            # chain of dependent additions, 10 us per robot-step)
+            acc = np.zeros(8)
+            nfull = ncell - ncell % 8
+            for c0 in range(0, nfull, 8):
+                for u in range(8):
+                    acc[u] += kern[c0 + u] * (1.0 - P[c0 + u])
+            tot = 0.0
+            for c in range(nfull, ncell):
+                tot += kern[c] * (1.0 - P[c])
+            for u in range(8):
+                tot += acc[u]
+            out[b] = tot
         return out
 
     return cost_kernel

@@ -89,6 +89,7 @@ __all__ = [
 EPS_INTERP = 2e-8  # per (cell, human) table interpolation target
 EPS_CUT = 1e-8  # per (cell, human) cut-off bound
 S_MIN_EXP = -60  # s < 2^-60 m^2 (d < 1e-9 m) is evaluated at s = 2^-60
+GROUP = 5  # humans per look-up pass over a row (the pass is written out for five)
 _OMEGA_TOL = 1e-9
 _MAX_OCTAVE_BITS = 14
 
@@ -369,6 +370,14 @@ def proxemic_error_bound(params: ProxemicParams = ProxemicParams(), n_humans: in
 
 
 # --------------------------------------------------------------------------- kernel
+@njit(inline="always", fastmath={"contract"})
+def _look(T, bits, ushift, fmask):
+    """G(sqrt(s)) from the bits of s: interval row bits >> shift, position bits & fmask."""
+    a = (bits >> ushift) << np.uint64(2)
+    w = np.float64(bits & fmask)
+    return T[a] + w * (T[a + np.uint64(1)] + w * T[a + np.uint64(2)])
+
+
 def _make_cost_kernel(aniso: bool):
     """The kernel, compiled once per metric: ``aniso`` is a compile-time constant, so the
     isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%)."""
@@ -388,8 +397,6 @@ def _make_cost_kernel(aniso: bool):
         out = np.zeros(B)
         ushift = np.uint64(shift)
         fmask = np.uint64((np.int64(1) << shift) - 1)
-        u1 = np.uint64(1)
-        u2 = np.uint64(2)
         un = np.uint64(n)
         clamp_bits = np.float64(s_cut).view(np.uint64)
         for b in prange(B):
@@ -433,7 +440,7 @@ def _make_cost_kernel(aniso: bool):
                 rc = math.sqrt(reach[j])
                 col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
                 col1[j] = math.floor((hx[j] + rc) * inv_res) + N
-            SB = np.empty(4 * n, np.uint64)  # bits of s for the four humans of a pass
+            SB = np.empty(GROUP * n, np.uint64)  # bits of s for the four humans of a pass
             act = np.empty(nd, np.int64)
             for r in range(nrun):
                 y = xs[run_k[r]]
@@ -461,8 +468,8 @@ def _make_cost_kernel(aniso: bool):
                 L = hi - lo + 1
                 ulo = np.uint64(lo)
                 uo = np.uint64(run_off[r] + lo - i0)
-                for g0 in range(0, na, 4):
-                    for g in range(4):
+                for g0 in range(0, na, GROUP):
+                    for g in range(GROUP):
                         ug = np.uint64(g) * un
                         if g0 + g >= na:  # padding: s = s_cut, G = 1 exactly
                             for q in range(L):
@@ -490,26 +497,13 @@ def _make_cost_kernel(aniso: bool):
                                 uq = np.uint64(q)
                                 s = min(max(AX[ua + uq] + by, s_min), s_cut)
                                 SB[ug + uq] = np.float64(s).view(np.uint64)
-                    # four look-ups per cell, one multiply into P
+                    # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)
-                        bt = SB[uq]
-                        a = (bt >> ushift) << u2
-                        w = np.float64(bt & fmask)
-                        g0v = T[a] + w * (T[a + u1] + w * T[a + u2])
-                        bt = SB[un + uq]
-                        a = (bt >> ushift) << u2
-                        w = np.float64(bt & fmask)
-                        g1v = T[a] + w * (T[a + u1] + w * T[a + u2])
-                        bt = SB[un + un + uq]
-                        a = (bt >> ushift) << u2
-                        w = np.float64(bt & fmask)
-                        g2v = T[a] + w * (T[a + u1] + w * T[a + u2])
-                        bt = SB[un + un + un + uq]
-                        a = (bt >> ushift) << u2
-                        w = np.float64(bt & fmask)
-                        g3v = T[a] + w * (T[a + u1] + w * T[a + u2])
-                        P[uo + uq] *= (g0v * g1v) * (g2v * g3v)
+                        g01 = _look(T, SB[uq], ushift, fmask) * _look(T, SB[un + uq], ushift, fmask)
+                        u = un + un + uq
+                        g23 = _look(T, SB[u], ushift, fmask) * _look(T, SB[u + un], ushift, fmask)
+                        P[uo + uq] *= g01 * g23 * _look(T, SB[u + un + un], ushift, fmask)
             # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
             # chain of dependent additions, 10 us per robot-step)
             acc = np.zeros(8)

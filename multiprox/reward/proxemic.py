@@ -89,7 +89,7 @@ __all__ = [
 EPS_INTERP = 2e-8  # per (cell, human) table interpolation target
 EPS_CUT = 1e-8  # per (cell, human) cut-off bound
 S_MIN_EXP = -60  # s < 2^-60 m^2 (d < 1e-9 m) is evaluated at s = 2^-60
-GROUP = 5  # humans per look-up pass over a row (the pass is written out for five)
+GROUP = 5  # humans per pass over a row (the sweep and look-up loops are written for five)
 _OMEGA_TOL = 1e-9
 _MAX_OCTAVE_BITS = 14
 
@@ -378,6 +378,12 @@ def _look(T, bits, ushift, fmask):
     return T[a] + w * (T[a + np.uint64(1)] + w * T[a + np.uint64(2)])
 
 
+@njit(inline="always")
+def _sbits(s, s_min, s_cut):
+    """The float64 bits of s clamped to the table's range."""
+    return np.float64(min(max(s, s_min), s_cut)).view(np.uint64)
+
+
 def _make_cost_kernel(aniso: bool):
     """The kernel, compiled once per metric: ``aniso`` is a compile-time constant, so the
     isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%)."""
@@ -398,7 +404,9 @@ def _make_cost_kernel(aniso: bool):
         ushift = np.uint64(shift)
         fmask = np.uint64((np.int64(1) << shift) - 1)
         un = np.uint64(n)
-        clamp_bits = np.float64(s_cut).view(np.uint64)
+        un2 = un + un
+        un3 = un2 + un
+        un4 = un3 + un
         for b in prange(B):
             # detected humans with finite coordinates (and their heading frame if anisotropic)
             hx = np.empty(H)
@@ -429,18 +437,22 @@ def _make_cost_kernel(aniso: bool):
             if nd == 0:
                 continue
             P = np.ones(ncell)
-            AX = np.empty(nd * n)  # (x_i - hx_j)^2, isotropic sweeps
+            AX = np.empty((nd + 1) * n)  # (x_i - hx_j)^2, isotropic sweeps; row nd: s_cut
             for j in range(nd):
                 for i in range(n):
                     dx = xs[i] - hx[j]
                     AX[j * n + i] = dx * dx
+            for i in range(n):
+                AX[nd * n + i] = s_cut
             col0 = np.empty(nd, np.int64)
             col1 = np.empty(nd, np.int64)
             for j in range(nd):
                 rc = math.sqrt(reach[j])
                 col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
                 col1[j] = math.floor((hx[j] + rc) * inv_res) + N
-            SB = np.empty(GROUP * n, np.uint64)  # bits of s for the four humans of a pass
+            SB = np.empty(GROUP * n, np.uint64)
+            uas = np.empty(GROUP, np.uint64)
+            bys = np.empty(GROUP)  # bits of s for the four humans of a pass
             act = np.empty(nd, np.int64)
             for r in range(nrun):
                 y = xs[run_k[r]]
@@ -469,15 +481,33 @@ def _make_cost_kernel(aniso: bool):
                 ulo = np.uint64(lo)
                 uo = np.uint64(run_off[r] + lo - i0)
                 for g0 in range(0, na, GROUP):
+                    # the five isotropic sweeps in one loop (padding rows read AX row nd,
+                    # which is s_cut everywhere: G = 1 exactly)
                     for g in range(GROUP):
-                        ug = np.uint64(g) * un
-                        if g0 + g >= na:  # padding: s = s_cut, G = 1 exactly
-                            for q in range(L):
-                                SB[ug + np.uint64(q)] = clamp_bits
-                            continue
-                        j = act[g0 + g]
-                        dy = y - hy[j]
-                        if aniso and stretched[j]:  # moving human, anisotropic metric
+                        if g0 + g < na:
+                            j = act[g0 + g]
+                            dy = y - hy[j]
+                            uas[g] = np.uint64(j) * un + ulo
+                            bys[g] = dy * dy
+                        else:
+                            uas[g] = np.uint64(nd) * un + ulo
+                            bys[g] = 0.0
+                    a0, a1, a2, a3, a4 = uas[0], uas[1], uas[2], uas[3], uas[4]
+                    b0, b1, b2, b3, b4 = bys[0], bys[1], bys[2], bys[3], bys[4]
+                    for q in range(L):
+                        uq = np.uint64(q)
+                        SB[uq] = _sbits(AX[a0 + uq] + b0, s_min, s_cut)
+                        SB[un + uq] = _sbits(AX[a1 + uq] + b1, s_min, s_cut)
+                        SB[un2 + uq] = _sbits(AX[a2 + uq] + b2, s_min, s_cut)
+                        SB[un3 + uq] = _sbits(AX[a3 + uq] + b3, s_min, s_cut)
+                        SB[un4 + uq] = _sbits(AX[a4 + uq] + b4, s_min, s_cut)
+                    if aniso:  # moving humans: overwrite their rows with the stretched metric
+                        for g in range(min(GROUP, na - g0)):
+                            j = act[g0 + g]
+                            if not stretched[j]:
+                                continue
+                            ug = np.uint64(g) * un
+                            dy = y - hy[j]
                             ca = cu[j]
                             sa = su[j]
                             fi = inv_f[j]
@@ -488,15 +518,7 @@ def _make_cost_kernel(aniso: bool):
                                 xp = ca * dx + sa * dy
                                 yp = ca * dy - sa * dx
                                 xp = xp * fi if xp > 0.0 else xp
-                                s = min(max(xp * xp + yp * yp, s_min), s_cut)
-                                SB[ug + uq] = np.float64(s).view(np.uint64)
-                        else:
-                            by = dy * dy
-                            ua = np.uint64(j) * un + ulo
-                            for q in range(L):
-                                uq = np.uint64(q)
-                                s = min(max(AX[ua + uq] + by, s_min), s_cut)
-                                SB[ug + uq] = np.float64(s).view(np.uint64)
+                                SB[ug + uq] = _sbits(xp * xp + yp * yp, s_min, s_cut)
                     # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)

@@ -246,7 +246,8 @@ class _Tables:
     run_off: np.ndarray
     kern: np.ndarray  # normalised K on the Omega cells, in run order
     T: np.ndarray  # (n_intervals + 1) * 4: c0, c1, c2, 0 per interval; the last is f = 1
-    TK: np.ndarray  # the kernel's copy: row (bits(s) >> shift), c1, c2 scaled by 2^-shift
+    TK: np.ndarray  # the kernel's copy (3, rows): c0, c1, c2 at column bits(s) >> shift,
+    #                 c1 and c2 scaled by powers of 2^-shift (w is used unscaled)
     octave_bits: int  # p: 2^p intervals per octave of s
     shift: int  # interval index = (bits(s) >> shift) - base
     base: int
@@ -339,8 +340,8 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
     base = (e_min + 1023) << pbits
     # kernel table: indexed by bits(s) >> shift directly (rows below `base` are never read
     # and stay untouched zero pages), w unscaled: c1 and c2 carry the powers of 2^-shift
-    TK = np.zeros(4 * (base + coef.shape[0]))
-    TK[4 * base :] = (coef * np.array([1.0, 2.0**-shift, 2.0 ** (-2 * shift), 0.0])).ravel()
+    TK = np.zeros((3, base + coef.shape[0]))
+    TK[:, base:] = (coef[:, :3] * np.array([1.0, 2.0**-shift, 2.0 ** (-2 * shift)])).T
     return _Tables(
         xs=xs,
         run_k=np.asarray(run_k, np.int64),
@@ -371,11 +372,11 @@ def proxemic_error_bound(params: ProxemicParams = ProxemicParams(), n_humans: in
 
 # --------------------------------------------------------------------------- kernel
 @njit(inline="always", fastmath={"contract"})
-def _look(T, bits, ushift, fmask):
-    """G(sqrt(s)) from the bits of s: interval row bits >> shift, position bits & fmask."""
-    a = (bits >> ushift) << np.uint64(2)
+def _look(T0, T1, T2, bits, ushift, fmask):
+    """G(sqrt(s)) from the bits of s: interval bits >> shift, position bits & fmask."""
+    a = bits >> ushift
     w = np.float64(bits & fmask)
-    return T[a] + w * (T[a + np.uint64(1)] + w * T[a + np.uint64(2)])
+    return T0[a] + w * (T1[a] + w * T2[a])
 
 
 @njit(inline="always")
@@ -390,7 +391,7 @@ def _make_cost_kernel(aniso: bool):
 
     @njit(cache=True, parallel=True, fastmath={"contract"})
     def cost_kernel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
-                    kern, T, shift, s_min, s_cut):  # fmt: skip
+                    kern, T0, T1, T2, shift, s_min, s_cut):  # fmt: skip
         """C per robot row.  Indices are unsigned so numba emits no negative-index
         wraparound (which would stop LLVM from vectorising the sweeps)."""
         B, H = px.shape
@@ -522,10 +523,13 @@ def _make_cost_kernel(aniso: bool):
                     # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)
-                        g01 = _look(T, SB[uq], ushift, fmask) * _look(T, SB[un + uq], ushift, fmask)
-                        u = un + un + uq
-                        g23 = _look(T, SB[u], ushift, fmask) * _look(T, SB[u + un], ushift, fmask)
-                        P[uo + uq] *= g01 * g23 * _look(T, SB[u + un + un], ushift, fmask)
+                        u = un2 + uq
+                        g01 = (_look(T0, T1, T2, SB[uq], ushift, fmask)
+                               * _look(T0, T1, T2, SB[un + uq], ushift, fmask))
+                        g23 = (_look(T0, T1, T2, SB[u], ushift, fmask)
+                               * _look(T0, T1, T2, SB[un3 + uq], ushift, fmask))
+                        g4 = _look(T0, T1, T2, SB[un4 + uq], ushift, fmask)
+                        P[uo + uq] *= g01 * g23 * g4
             # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
             # chain of dependent additions, 10 us per robot-step)
             acc = np.zeros(8)
@@ -590,7 +594,8 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
     kernel = _cost_aniso if anisotropic else _cost_iso
     return kernel(px, py, vx, vy, m, float(params.aniso_speed_threshold),
                   float(params.aniso_front_gain), t.xs, t.run_k, t.run_i0, t.run_i1,
-                  t.run_off, t.kern, t.TK, t.shift, t.s_min, t.s_cut)  # fmt: skip
+                  t.run_off, t.kern, t.TK[0], t.TK[1], t.TK[2], t.shift, t.s_min,
+                  t.s_cut)  # fmt: skip
 
 
 def _distance_grid(X, Y, hx, hy, vx, vy, params, anisotropic):

@@ -52,9 +52,14 @@ How the kernel is fast and still exact to 1e-6
   max mu_k every zone term decreases, so ``1 - G <= phi <= eps_cut`` there.  d_cut^2 is
   moved up to the next table node, whose interval is the constant 1; s is clamped to it,
   so cells beyond the cut-off give exactly 1 whether their row is skipped or swept.
-* Humans are processed four at a time per row: four vectorised sweeps write the bits of s,
-  then one scalar loop does the four look-ups per cell and one multiply into P.  That
-  quarters the load/store traffic on P (the look-up loop is bound by the load ports).
+* Humans are processed five at a time per row: one vectorised sweep writes the bits of s
+  for the five (``s = (x_i - hx)^2 + ((y_k - hy)^2 + s_min)``, clamped to the cut-off), then
+  one scalar loop does the five look-ups per cell and one multiply into P, which divides
+  the load/store traffic on P by five.  The table is stored as three coefficient arrays
+  indexed by ``bits >> shift`` directly (rows below the first octave are never touched)
+  and w is used unscaled (c1, c2 carry the powers of 2^-shift), so a look-up is a load,
+  a shift, a mask, a conversion and three loads feeding two fused multiply-adds.  The
+  weighted sum over the cells runs in 8 interleaved partial sums.
 * float64 everywhere (fused multiply-add allowed, no other fast-math).  Worst-case bound:
   ``|C_kernel - C_reference| <= H * (eps_interp + eps_cut) + rounding`` = 4.5e-7 for 15
   humans (the measured difference is ~1e-10: interpolation errors largely cancel in the
@@ -385,6 +390,12 @@ def _sbits(s, s_min, s_cut):
     return np.float64(min(max(s, s_min), s_cut)).view(np.uint64)
 
 
+@njit(inline="always")
+def _cbits(s, s_cut):
+    """The float64 bits of s (already >= s_min) clamped to the cut-off."""
+    return np.float64(min(s, s_cut)).view(np.uint64)
+
+
 def _make_cost_kernel(aniso: bool):
     """The kernel, compiled once per metric: ``aniso`` is a compile-time constant, so the
     isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%)."""
@@ -489,7 +500,7 @@ def _make_cost_kernel(aniso: bool):
                             j = act[g0 + g]
                             dy = y - hy[j]
                             uas[g] = np.uint64(j) * un + ulo
-                            bys[g] = dy * dy
+                            bys[g] = dy * dy + s_min  # s >= s_min without a max
                         else:
                             uas[g] = np.uint64(nd) * un + ulo
                             bys[g] = 0.0
@@ -497,11 +508,11 @@ def _make_cost_kernel(aniso: bool):
                     b0, b1, b2, b3, b4 = bys[0], bys[1], bys[2], bys[3], bys[4]
                     for q in range(L):
                         uq = np.uint64(q)
-                        SB[uq] = _sbits(AX[a0 + uq] + b0, s_min, s_cut)
-                        SB[un + uq] = _sbits(AX[a1 + uq] + b1, s_min, s_cut)
-                        SB[un2 + uq] = _sbits(AX[a2 + uq] + b2, s_min, s_cut)
-                        SB[un3 + uq] = _sbits(AX[a3 + uq] + b3, s_min, s_cut)
-                        SB[un4 + uq] = _sbits(AX[a4 + uq] + b4, s_min, s_cut)
+                        SB[uq] = _cbits(AX[a0 + uq] + b0, s_cut)
+                        SB[un + uq] = _cbits(AX[a1 + uq] + b1, s_cut)
+                        SB[un2 + uq] = _cbits(AX[a2 + uq] + b2, s_cut)
+                        SB[un3 + uq] = _cbits(AX[a3 + uq] + b3, s_cut)
+                        SB[un4 + uq] = _cbits(AX[a4 + uq] + b4, s_cut)
                     if aniso:  # moving humans: overwrite their rows with the stretched metric
                         for g in range(min(GROUP, na - g0)):
                             j = act[g0 + g]

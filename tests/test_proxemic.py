@@ -308,3 +308,25 @@ def test_params_validation():
     with pytest.raises(ValueError):
         proxemic_cost(np.zeros((2, 3, 2)), np.ones((2, 4), bool))
     hash(ProxemicParams())  # frozen, usable as a cache key
+
+
+def test_random_params_match_reference_within_the_bound():
+    """Random zone tables, ranges, apertures, resolutions and stretch gains."""
+    rng = np.random.default_rng(42)
+    for _ in range(6):
+        zones = tuple(
+            ProxemicZone(f"z{k}", float(rng.uniform(0, 2.5)), float(rng.uniform(0.1, 1.2)),
+                         float(rng.uniform(0.01, 0.8)))
+            for k in range(int(rng.integers(1, 5)))
+        )  # fmt: skip
+        p = ProxemicParams(zones=zones, fov_range=float(rng.uniform(1.5, 6)),
+                           fov_angle=float(rng.uniform(0.5, 2 * math.pi)),
+                           resolution=float(rng.choice([0.05, 0.1, 0.2])),
+                           aniso_front_gain=float(rng.uniform(0, 2)))  # fmt: skip
+        H = int(rng.integers(1, 23))
+        xy, mask = _crowd(rng, 3, H, r_max=1.2 * p.fov_range, p_mask=0.85)
+        vel = rng.normal(0, 1, xy.shape)
+        for aniso in (False, True):
+            c = proxemic_cost(xy, mask, p, human_vel=vel, anisotropic=aniso)
+            ref = proxemic_cost_reference(xy, mask, p, human_vel=vel, anisotropic=aniso)
+            assert np.abs(c - ref).max() <= min(proxemic_error_bound(p, H), TOL)

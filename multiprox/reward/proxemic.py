@@ -462,9 +462,9 @@ def _make_cost_kernel(aniso: bool):
                 rc = math.sqrt(reach[j])
                 col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
                 col1[j] = math.floor((hx[j] + rc) * inv_res) + N
-            SB = np.empty(GROUP * n, np.uint64)
-            uas = np.empty(GROUP, np.uint64)
-            bys = np.empty(GROUP)  # bits of s for the four humans of a pass
+            SB = np.empty(GROUP * n, np.uint64)  # bits of s for the five humans of a pass
+            uas = np.empty(GROUP, np.uint64)  # their AX row offsets ...
+            bys = np.empty(GROUP)  # ... and (y_k - hy)^2 + s_min
             act = np.empty(nd, np.int64)
             for r in range(nrun):
                 y = xs[run_k[r]]
@@ -534,10 +534,9 @@ def _make_cost_kernel(aniso: bool):
                     # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)
-                        u = un2 + uq
                         g01 = (_look(T0, T1, T2, SB[uq], ushift, fmask)
                                * _look(T0, T1, T2, SB[un + uq], ushift, fmask))
-                        g23 = (_look(T0, T1, T2, SB[u], ushift, fmask)
+                        g23 = (_look(T0, T1, T2, SB[un2 + uq], ushift, fmask)
                                * _look(T0, T1, T2, SB[un3 + uq], ushift, fmask))
                         g4 = _look(T0, T1, T2, SB[un4 + uq], ushift, fmask)
                         P[uo + uq] *= g01 * g23 * g4

@@ -212,3 +212,17 @@ def test_plot_metric_vs_param_and_heatmaps(tmp_path):
         plots.plot_heatmaps(angles, ranges, sr.T, sr, None)
     with pytest.raises(ValueError, match="radians"):
         plots.plot_heatmaps([90, 180, 360], ranges, sr, sr, None)
+
+
+def test_single_seed_rows_show_no_std_and_the_note_says_so():
+    from multiprox.eval.tables import format_markdown
+
+    one = [summarise_seeds([_agg(0.8, 0.5)], "circle_crossing", "attngraph", "proxemic"),
+           summarise_seeds([_agg(0.6, 0.4)], "circle_crossing", "straight", "-")]  # fmt: skip
+    md = format_markdown(one)
+    assert "±" not in md.split("\n\n")[0]  # no ± in the table body
+    assert "One training seed per row (no std)." in md and "bold" not in md
+    seeds = ([_agg(0.8, 0.5), _agg(0.9, 0.6)], [_agg(0.7, 0.5), _agg(0.7, 0.5)])
+    two = [summarise_seeds(a, "corridor", "attngraph", rw) for a, rw in zip(seeds, ("base", "proxemic"))]
+    md2 = format_markdown(two)
+    assert "0.85 ± 0.05" in md2 and "n_seeds = 2" in md2 and "bold: best" in md2

@@ -215,6 +215,7 @@ def format_markdown(rows: Sequence[Mapping], title: str | None = None, digits: i
         lines += [f"### {title}", ""]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join([":--"] * 3 + ["--:"] * len(cols)) + "|")
+    any_bold = False
     for sc, methods in _ordered_groups(rows):
         for me, rs in methods:
             best = {m: _best(rs, m, digits) for m in cols}
@@ -222,22 +223,33 @@ def format_markdown(rows: Sequence[Mapping], title: str | None = None, digits: i
                 cells = [_disp(sc, _NAMES_MD), _disp(me, _NAMES_MD), _disp(r["reward"], _NAMES_MD)]
                 for m in cols:
                     s = _fmt(r.get(m), digits)
-                    if m + "_std" in r and math.isfinite(_num(r.get(m + "_std"))):
+                    if _has_std(r, m):
                         s += " ± " + _fmt(r[m + "_std"], digits)
                     if i in best[m] and s != "–":
                         s = f"**{s}**"
+                        any_bold = True
                     cells.append(s)
                 lines.append("| " + " | ".join(cells) + " |")
     n = sorted({int(_num(r.get("n_seeds"))) for r in rows if math.isfinite(_num(r.get("n_seeds")))})
-    if n:
-        lines += [
-            "",
-            (
-                f"Mean ± std across training seeds (n_seeds = {', '.join(map(str, n))}); "
-                "bold: best within each scenario and method."
-            ),
-        ]
+    notes = []
+    if n == [1]:
+        notes.append("One training seed per row (no std)")
+    elif n:
+        notes.append(f"Mean ± std across training seeds (n_seeds = {', '.join(map(str, n))})")
+    if any_bold:
+        notes.append("bold: best within each scenario and method")
+    if notes:
+        lines += ["", "; ".join(notes) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _has_std(r: Mapping, m: str) -> bool:
+    """Whether a cell shows ``± std``: a finite std from more than one seed (a single seed's
+    std of 0 would read as 'no spread')."""
+    n = _num(r.get("n_seeds"))
+    if math.isfinite(n) and n < 2:
+        return False
+    return m + "_std" in r and math.isfinite(_num(r.get(m + "_std")))
 
 
 def _tex_escape(s: str) -> str:
@@ -306,7 +318,7 @@ def format_latex(
                         cells.append("--")
                         continue
                     body = f"{v:.{digits}f}"
-                    if math.isfinite(s):
+                    if _has_std(r, m):
                         body += f" \\pm {s:.{digits}f}"
                     cells.append(f"$\\mathbf{{{body}}}$" if i in best[m] else f"${body}$")
                 out.append(" & ".join(cells) + " \\\\")

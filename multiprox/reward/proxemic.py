@@ -415,7 +415,8 @@ def _make_cost_kernel(aniso: bool):
         out = np.zeros(B)
         ushift = np.uint64(shift)
         fmask = np.uint64((np.int64(1) << shift) - 1)
-        un = np.uint64(n)
+        n8 = (n + 7) // 8 * 8  # row stride of SB (a multiple of 8 doubles: 64 bytes)
+        un = np.uint64(n8)
         un2 = un + un
         un3 = un2 + un
         un4 = un3 + un
@@ -462,7 +463,11 @@ def _make_cost_kernel(aniso: bool):
                 rc = math.sqrt(reach[j])
                 col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
                 col1[j] = math.floor((hx[j] + rc) * inv_res) + N
-            SB = np.empty(GROUP * n, np.uint64)  # bits of s for the five humans of a pass
+            # bits of s for the five humans of a pass; rows 64-byte aligned (stride n8), so
+            # the sweep's 512-bit stores do not straddle cache lines
+            sb_buf = np.empty(GROUP * n8 + 8, np.uint64)
+            sb_off = ((64 - sb_buf.ctypes.data % 64) % 64) // 8
+            SB = sb_buf[sb_off : sb_off + GROUP * n8]
             uas = np.empty(GROUP, np.uint64)  # their AX row offsets ...
             bys = np.empty(GROUP)  # ... and (y_k - hy)^2 + s_min
             act = np.empty(nd, np.int64)
@@ -499,10 +504,10 @@ def _make_cost_kernel(aniso: bool):
                         if g0 + g < na:
                             j = act[g0 + g]
                             dy = y - hy[j]
-                            uas[g] = np.uint64(j) * un + ulo
+                            uas[g] = np.uint64(j * n) + ulo
                             bys[g] = dy * dy + s_min  # s >= s_min without a max
                         else:
-                            uas[g] = np.uint64(nd) * un + ulo
+                            uas[g] = np.uint64(nd * n) + ulo
                             bys[g] = 0.0
                     a0, a1, a2, a3, a4 = uas[0], uas[1], uas[2], uas[3], uas[4]
                     b0, b1, b2, b3, b4 = bys[0], bys[1], bys[2], bys[3], bys[4]

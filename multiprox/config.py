@@ -1,9 +1,9 @@
 """Typed, validated configuration.
 
-Every YAML file in ``configs/`` maps one to one onto :class:`Config`. Unknown keys and invalid
-values raise :class:`ConfigError` naming the dotted key (``env.num_humans``). Configs are plain
-dataclasses: they are never mutated at run time by the simulator (per-agent random attributes live
-in the world state arrays, not here).
+Every YAML file in ``configs/`` (:data:`CONFIG_DIR`) maps one to one onto :class:`Config`.
+Unknown keys and invalid values raise :class:`ConfigError` naming the dotted key
+(``env.num_humans``). Configs are plain dataclasses: they are never mutated at run time by the
+simulator (per-agent random attributes live in the world state arrays, not here).
 """
 
 from __future__ import annotations
@@ -21,6 +21,12 @@ import yaml
 
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is invalid."""
+
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+"""The shipped configs (scenarios, quick start, the paper's runs, experiments). They live in
+the package, so a regular (non-editable) install has them; a checkout's top-level
+``configs/`` is a link to this folder."""
 
 
 # --------------------------------------------------------------------------------------------

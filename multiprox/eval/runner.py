@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiprox.config import Config, load_config
+from multiprox.config import CONFIG_DIR, Config, load_config
 from multiprox.env.orca import compute_velocities
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
@@ -282,8 +282,7 @@ def main_eval(argv=None) -> int:
 
 
 def _default_scenario_configs():
-    root = Path(__file__).resolve().parents[2] / "configs"
-    files = [root / "circle_crossing.yaml", root / "corridor.yaml"]
+    files = [CONFIG_DIR / "circle_crossing.yaml", CONFIG_DIR / "corridor.yaml"]
     if all(f.exists() for f in files):
         return files
     return ["circle_crossing", "corridor"]
@@ -347,11 +346,10 @@ def main_quickstart(argv=None) -> int:
     args = ap.parse_args(argv)
     from multiprox.mappo.trainer import train
 
-    root = Path(__file__).resolve().parents[2] / "configs"
-    src = root / "quickstart.yaml"
+    src = CONFIG_DIR / "quickstart.yaml"
     if not src.exists():
-        raise FileNotFoundError(f"{src} not found: the quick start reads configs/ from the source "
-                                "tree; install with `pip install -e .` from a checkout")
+        raise FileNotFoundError(f"{src} not found: the package's configs are missing (a broken "
+                                "install?); reinstall multiprox")
     ov = {} if args.steps is None else {"train.total_steps": args.steps}
     cfg = load_config(src, ov)
     args.steps = cfg.train.total_steps

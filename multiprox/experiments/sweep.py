@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import ConfigError, load_config
+from multiprox.config import CONFIG_DIR, ConfigError, load_config
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -500,7 +500,7 @@ def write_outputs(exp: Experiment, runs: list[Run], results: dict[str, dict], ou
 def _resolve_experiment_path(arg: str) -> str:
     if os.path.exists(arg):
         return arg
-    root = Path(__file__).resolve().parents[2] / "configs" / "experiments"
+    root = CONFIG_DIR / "experiments"
     for cand in (root / arg, root / f"{arg}.yaml"):
         if cand.is_file():
             return str(cand)

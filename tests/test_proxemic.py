@@ -83,11 +83,12 @@ def test_table_matches_G_in_every_octave():
     approx = t.T[idx] + w * (t.T[idx + 1] + w * t.T[idx + 2])
     exact = np.exp(-proxemic_field(np.sqrt(s)))
     assert np.abs(approx - exact).max() <= t.interp_bound
-    # the kernel's copy (columns indexed by bits >> shift, w unscaled) gives the same values
+    # the kernel's copy (columns indexed by bits >> shift, quadratics in s itself) gives the
+    # same values up to rounding
     col = (bits >> np.uint64(t.shift)).astype(np.int64)
-    wu = (bits & np.uint64((1 << t.shift) - 1)).astype(np.float64)
-    approx_k = t.TK[0, col] + wu * (t.TK[1, col] + wu * t.TK[2, col])
-    np.testing.assert_allclose(approx_k, approx, rtol=0, atol=1e-15)
+    sc = bits.view(np.float64)
+    approx_k = t.TK[0, col] + sc * (t.TK[1, col] + sc * t.TK[2, col])
+    np.testing.assert_allclose(approx_k, approx, rtol=0, atol=2e-15)
     # at and beyond the cut-off the table is exactly 1, and the true G is within eps_cut of 1
     b = np.array([t.s_cut]).view(np.uint64)
     i = int(((b >> np.uint64(t.shift)) - np.uint64(t.base))[0]) * 4

@@ -55,11 +55,12 @@ How the kernel is fast and still exact to 1e-6
 * Humans are processed five at a time per row: one vectorised sweep writes the bits of s
   for the five (``s = (x_i - hx)^2 + ((y_k - hy)^2 + s_min)``, clamped to the cut-off), then
   one scalar loop does the five look-ups per cell and one multiply into P, which divides
-  the load/store traffic on P by five.  The table is stored as three coefficient arrays
-  indexed by ``bits >> shift`` directly (rows below the first octave are never touched)
-  and w is used unscaled (c1, c2 carry the powers of 2^-shift), so a look-up is a load,
-  a shift, a mask, a conversion and three loads feeding two fused multiply-adds.  The
-  weighted sum over the cells runs in 8 interleaved partial sums.
+  the load/store traffic on P by five.  The kernel's copy of the table is three coefficient
+  arrays indexed by ``bits >> shift`` directly (rows below the first octave are never
+  touched), each quadratic re-expressed in s itself (``c0 + c1 s + c2 s^2``; the terms are
+  O(1), so this costs ~1e-16), so a look-up is: s and its bits, a shift, and three loads
+  feeding two fused multiply-adds.  The weighted sum over the cells runs in 8 interleaved
+  partial sums.
 * float64 everywhere (fused multiply-add allowed, no other fast-math).  Worst-case bound:
   ``|C_kernel - C_reference| <= H * (eps_interp + eps_cut) + rounding`` = 4.5e-7 for 15
   humans (the measured difference is ~1e-10: interpolation errors largely cancel in the
@@ -251,8 +252,7 @@ class _Tables:
     run_off: np.ndarray
     kern: np.ndarray  # normalised K on the Omega cells, in run order
     T: np.ndarray  # (n_intervals + 1) * 4: c0, c1, c2, 0 per interval; the last is f = 1
-    TK: np.ndarray  # the kernel's copy (3, rows): c0, c1, c2 at column bits(s) >> shift,
-    #                 c1 and c2 scaled by powers of 2^-shift (w is used unscaled)
+    TK: np.ndarray  # the kernel's copy (3, rows): c0 + c1 s + c2 s^2 at column bits(s) >> shift
     octave_bits: int  # p: 2^p intervals per octave of s
     shift: int  # interval index = (bits(s) >> shift) - base
     base: int
@@ -326,12 +326,14 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
     # give G = 1 exactly whether their row is skipped or swept (keeps exact grid symmetries)
     k_cut = math.ceil((d_cut * d_cut / 2.0**e_top - 1.0) * nint)
     s_cut = 2.0**e_top * (1.0 + k_cut / nint)
-    coef, measured = [], 0.0
+    coef, starts, widths, measured = [], [], [], 0.0
     wt = (np.arange(9) + 0.5) / 9.0
     for e in octaves:
         h = 2.0**e / nint
         m_e = nint if e < e_top else k_cut
         lo = 2.0**e + h * np.arange(m_e)
+        starts.append(lo)
+        widths.append(np.full(m_e, h))
         vals = _G(np.sqrt(lo[:, None] + h * _CHEB3[None, :]), params)
         c = vals @ _VANDER3_INV.T  # (m_e, 3): c0 + c1 w + c2 w^2
         if m_e:
@@ -344,9 +346,16 @@ def proxemic_tables(params: ProxemicParams = ProxemicParams()) -> _Tables:
     shift = 52 - pbits
     base = (e_min + 1023) << pbits
     # kernel table: indexed by bits(s) >> shift directly (rows below `base` are never read
-    # and stay untouched zero pages), w unscaled: c1 and c2 carry the powers of 2^-shift
+    # and stay untouched zero pages), each quadratic re-expressed in s itself, so the kernel
+    # needs no w: c0 + c1 s + c2 s^2 = q0 + q1 w + q2 w^2 with w = (s - a) / h.  The three
+    # terms are O(1) at most (|f'| s and |f''| s^2 are), so evaluating in s costs ~1e-16.
+    a = np.concatenate(starts + [np.zeros(1)]).astype(np.longdouble)
+    hh = np.concatenate(widths + [np.ones(1)]).astype(np.longdouble)
+    q = coef[:, :3].astype(np.longdouble)
     TK = np.zeros((3, base + coef.shape[0]))
-    TK[:, base:] = (coef[:, :3] * np.array([1.0, 2.0**-shift, 2.0 ** (-2 * shift)])).T
+    TK[0, base:] = (q[:, 0] - q[:, 1] * a / hh + q[:, 2] * (a / hh) ** 2).astype(np.float64)
+    TK[1, base:] = (q[:, 1] / hh - 2.0 * q[:, 2] * a / hh**2).astype(np.float64)
+    TK[2, base:] = (q[:, 2] / hh**2).astype(np.float64)
     return _Tables(
         xs=xs,
         run_k=np.asarray(run_k, np.int64),
@@ -377,11 +386,10 @@ def proxemic_error_bound(params: ProxemicParams = ProxemicParams(), n_humans: in
 
 # --------------------------------------------------------------------------- kernel
 @njit(inline="always", fastmath={"contract"})
-def _look(T0, T1, T2, bits, ushift, fmask):
-    """G(sqrt(s)) from the bits of s: interval bits >> shift, position bits & fmask."""
+def _look(T0, T1, T2, bits, s, ushift):
+    """G(sqrt(s)) from s and its bits: the interval is bits >> shift."""
     a = bits >> ushift
-    w = np.float64(bits & fmask)
-    return T0[a] + w * (T1[a] + w * T2[a])
+    return T0[a] + s * (T1[a] + s * T2[a])
 
 
 @njit(inline="always")
@@ -414,7 +422,6 @@ def _make_cost_kernel(aniso: bool):
         ncell = kern.shape[0]
         out = np.zeros(B)
         ushift = np.uint64(shift)
-        fmask = np.uint64((np.int64(1) << shift) - 1)
         n8 = (n + 7) // 8 * 8  # row stride of SB (a multiple of 8 doubles: 64 bytes)
         un = np.uint64(n8)
         un2 = un + un
@@ -468,6 +475,7 @@ def _make_cost_kernel(aniso: bool):
             sb_buf = np.empty(GROUP * n8 + 8, np.uint64)
             sb_off = ((64 - sb_buf.ctypes.data % 64) % 64) // 8
             SB = sb_buf[sb_off : sb_off + GROUP * n8]
+            SF = SB.view(np.float64)  # the same s as floats
             uas = np.empty(GROUP, np.uint64)  # their AX row offsets ...
             bys = np.empty(GROUP)  # ... and (y_k - hy)^2 + s_min
             act = np.empty(nd, np.int64)
@@ -539,11 +547,11 @@ def _make_cost_kernel(aniso: bool):
                     # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)
-                        g01 = (_look(T0, T1, T2, SB[uq], ushift, fmask)
-                               * _look(T0, T1, T2, SB[un + uq], ushift, fmask))
-                        g23 = (_look(T0, T1, T2, SB[un2 + uq], ushift, fmask)
-                               * _look(T0, T1, T2, SB[un3 + uq], ushift, fmask))
-                        g4 = _look(T0, T1, T2, SB[un4 + uq], ushift, fmask)
+                        g01 = (_look(T0, T1, T2, SB[uq], SF[uq], ushift)
+                               * _look(T0, T1, T2, SB[un + uq], SF[un + uq], ushift))
+                        g23 = (_look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
+                               * _look(T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift))
+                        g4 = _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
                         P[uo + uq] *= g01 * g23 * g4
             # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
             # chain of dependent additions, 10 us per robot-step)

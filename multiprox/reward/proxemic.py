@@ -35,9 +35,8 @@ How the kernel is fast and still exact to 1e-6
   cached together with the normalised kernel and the table).
 * One table in s = d^2 for every distance, no square root anywhere: ``f(s) = G(sqrt(s))``
   is tabulated per octave ``[2^e, 2^(e+1))`` of s with 2^p equal intervals, from
-  ``s_min = 2^-60`` (d = 1e-9 m) up to the cut-off.
-  The table index and the position ``w`` inside the interval are integer shifts/masks of
-  the float64 bits of s.  Every octave has the same relative resolution, so the sqrt cusp
+  ``s_min = 2^-60`` (d = 1e-9 m) up to the cut-off.  The table index is a shift of the
+  float64 bits of s (and the position ``w`` inside the interval a mask).  Every octave has the same relative resolution, so the sqrt cusp
   of the mixture at the human (d -> 0) is resolved as well as the far field.  Each
   interval holds the quadratic through f at its three Chebyshev points
   (``c0 + c1 w + c2 w^2``): p = 6 (64 intervals per octave; 14 kB for the octaves a 5 m
@@ -62,7 +61,7 @@ How the kernel is fast and still exact to 1e-6
   feeding two fused multiply-adds.  The weighted sum over the cells runs in 8 interleaved
   partial sums.
 * float64 everywhere (fused multiply-add allowed, no other fast-math).  Worst-case bound:
-  ``|C_kernel - C_reference| <= H * (eps_interp + eps_cut) + rounding`` = 4.5e-7 for 15
+  ``|C_kernel - C_reference| <= H * (eps_interp + eps_cut) + rounding`` = 4.0e-7 for 15
   humans (the measured difference is ~1e-10: interpolation errors largely cancel in the
   weighted sum).
 
@@ -599,7 +598,7 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
 
     human_xy: (B, H, 2) human positions in the robot frame; mask: (B, H) bool (detected);
     human_vel: (B, H, 2) in the robot frame, needed when anisotropic.  H may be 0.
-    Agrees with :func:`proxemic_cost_reference` to ``proxemic_error_bound`` (4.5e-7 for 15
+    Agrees with :func:`proxemic_cost_reference` to ``proxemic_error_bound`` (4.0e-7 for 15
     humans with the default params; measured ~1e-10).
     """
     xy, m, vel = _check_inputs(human_xy, mask, human_vel, anisotropic)

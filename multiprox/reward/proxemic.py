@@ -36,9 +36,10 @@ How the kernel is fast and still exact to 1e-6
 * One table in s = d^2 for every distance, no square root anywhere: ``f(s) = G(sqrt(s))``
   is tabulated per octave ``[2^e, 2^(e+1))`` of s with 2^p equal intervals, from
   ``s_min = 2^-60`` (d = 1e-9 m) up to the cut-off.  The table index is a shift of the
-  float64 bits of s (and the position ``w`` inside the interval a mask).  Every octave has the same relative resolution, so the sqrt cusp
-  of the mixture at the human (d -> 0) is resolved as well as the far field.  Each
-  interval holds the quadratic through f at its three Chebyshev points
+  float64 bits of s (and the position ``w`` inside the interval a mask).  Every octave has
+  the same relative resolution, so the sqrt cusp of the mixture at the human (d -> 0) is
+  resolved as well as the far field.  Each interval holds the quadratic through f at its
+  three Chebyshev points
   (``c0 + c1 w + c2 w^2``): p = 6 (64 intervals per octave; 14 kB for the octaves a 5 m
   FOV visits, so the table stays in L1) reaches 1.4e-8, where linear interpolation needed
   44k nodes (0.7 MB, an L2 miss per pair).  p is the smallest with the analytic bound

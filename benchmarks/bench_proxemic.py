@@ -1,6 +1,7 @@
 """Benchmark: proxemic cost per robot-step, numba kernel vs the float64 numpy reference.
 
     /work/venv/bin/python benchmarks/bench_proxemic.py [--rows 256] [--humans 15] [--repeats 15]
+        [--anisotropic] [--processes N]
 
 15 detected humans per robot row (uniform in the 5 m disk), 101 x 101 grid, a batch of
 ``--rows`` robot rows for the kernel and ``--ref-rows`` for the reference (it is ~100x
@@ -52,7 +53,14 @@ def main() -> None:
     ap.add_argument("--humans", type=int, default=15)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--anisotropic", action="store_true")
+    ap.add_argument("--processes", type=int, default=1,
+                    help="run the benchmark in N separate processes and report min / median / "
+                         "max of each figure (timings differ by a few percent between processes: "
+                         "memory layout)")  # fmt: skip
     args = ap.parse_args()
+    if args.processes > 1:
+        _many_processes(args.processes)
+        return
 
     p = ProxemicParams()
     rng = np.random.default_rng(0)
@@ -70,7 +78,7 @@ def main() -> None:
 
     n_threads = numba.config.NUMBA_NUM_THREADS
     res = {}
-    for rep in range(2):  # interleave kernel and reference measurements
+    for _rep in range(2):  # interleave kernel and reference measurements
         numba.set_num_threads(1)
         w1, c1 = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
         numba.set_num_threads(n_threads)
@@ -105,6 +113,31 @@ def main() -> None:
         "numba": numba.__version__,
         "numpy": np.__version__,
     }
+    print(json.dumps(out, indent=2))
+
+
+_PER_RUN = ("rows", "ref_rows", "humans_detected", "threads", "cpu_count")
+
+
+def _many_processes(n: int) -> None:
+    """Run this benchmark in n fresh processes; every timing becomes {min, median, max}."""
+    import subprocess
+    import sys
+
+    argv, skip = [], False
+    for a in sys.argv[1:]:  # the same arguments without --processes
+        if skip or a.startswith("--processes"):
+            skip = a == "--processes"
+            continue
+        argv.append(a)
+    runs = [json.loads(subprocess.run([sys.executable, __file__, *argv], check=True,
+                                      capture_output=True, text=True).stdout)
+            for _ in range(n)]  # fmt: skip
+    out = dict(runs[0], processes=n)
+    for k, v in runs[0].items():
+        if isinstance(v, float) and k not in _PER_RUN:
+            vals = sorted(r[k] for r in runs)
+            out[k] = {"min": vals[0], "median": float(np.median(vals)), "max": vals[-1]}
     print(json.dumps(out, indent=2))
 
 

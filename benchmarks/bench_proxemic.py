@@ -116,9 +116,6 @@ def main() -> None:
     print(json.dumps(out, indent=2))
 
 
-_PER_RUN = ("rows", "ref_rows", "humans_detected", "threads", "cpu_count")
-
-
 def _many_processes(n: int) -> None:
     """Run this benchmark in n fresh processes; every timing becomes {min, median, max}."""
     import subprocess
@@ -135,7 +132,7 @@ def _many_processes(n: int) -> None:
             for _ in range(n)]  # fmt: skip
     out = dict(runs[0], processes=n)
     for k, v in runs[0].items():
-        if isinstance(v, float) and k not in _PER_RUN:
+        if isinstance(v, float):  # timings and ratios (counts are ints)
             vals = sorted(r[k] for r in runs)
             out[k] = {"min": vals[0], "median": float(np.median(vals)), "max": vals[-1]}
     print(json.dumps(out, indent=2))

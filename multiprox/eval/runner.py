@@ -282,10 +282,7 @@ def main_eval(argv=None) -> int:
 
 
 def _default_scenario_configs():
-    files = [CONFIG_DIR / "circle_crossing.yaml", CONFIG_DIR / "corridor.yaml"]
-    if all(f.exists() for f in files):
-        return files
-    return ["circle_crossing", "corridor"]
+    return [CONFIG_DIR / "circle_crossing.yaml", CONFIG_DIR / "corridor.yaml"]
 
 
 # ----------------------------------------------------------------------------------------------

@@ -431,11 +431,12 @@ def _make_cost_kernel(aniso: bool):
             # detected humans with finite coordinates (and their heading frame if anisotropic)
             hx = np.empty(H)
             hy = np.empty(H)
-            cu = np.ones(H)
-            su = np.zeros(H)
-            inv_f = np.ones(H)
             reach = np.full(H, s_cut)
-            stretched = np.zeros(H, np.bool_)
+            Ha = H if aniso else 0  # the heading frames exist in the anisotropic kernel only
+            cu = np.ones(Ha)
+            su = np.zeros(Ha)
+            inv_f = np.ones(Ha)
+            stretched = np.zeros(Ha, np.bool_)
             nd = 0
             for j in range(H):
                 if not (mask[b, j] and math.isfinite(px[b, j]) and math.isfinite(py[b, j])):

@@ -138,6 +138,9 @@ class EnvConfig:
     dt: float = 0.25
     time_limit: int = 100  # robot steps per episode
     spawn_gap: float = 0.25  # spawns keep r_i + r_j + spawn_gap from each other
+    # PettingZoo shell only: finished robots stay in ``agents`` until the episode ends (fixed agent
+    # set, zero observations, reward 0; docs/environment.md "Agent life cycle").
+    keep_finished: bool = False
     humans: HumanConfig = field(default_factory=HumanConfig)
     robots: RobotConfig = field(default_factory=RobotConfig)
     orca: OrcaConfig = field(default_factory=OrcaConfig)
@@ -156,6 +159,8 @@ class EnvConfig:
         if not isinstance(self.time_limit, int) or self.time_limit < 1:
             raise ConfigError(f"{p}.time_limit must be an int >= 1, got {self.time_limit!r}")
         _nonneg(self.spawn_gap, f"{p}.spawn_gap")
+        if not isinstance(self.keep_finished, bool):
+            raise ConfigError(f"{p}.keep_finished must be true or false, got {self.keep_finished!r}")
 
 
 SCENARIOS = ("circle_crossing", "corridor")

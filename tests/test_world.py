@@ -102,6 +102,33 @@ def test_time_limit_truncates():
     assert w.episode_done()[0]
 
 
+def test_time_limit_step_ends_every_robot_and_keeps_terminations():
+    # robot 0 arrives exactly in the time-limit step (0.75 m at 0.25 m/step, radius 0.3: step 2);
+    # robot 1 is still on its way. Both are truncated; robot 0 is terminated too (success).
+    w = make_world(**{"env.num_humans": 0, "env.num_robots": 2, "env.time_limit": 2})
+    place(w, [[0.0, 0.0], [5.0, 5.0]], [[0.75, 0.0], [5.0, 9.0]], np.zeros((0, 2)), theta=0.0)
+    res = w.step(np.array([[[1.0, 0.0], [0.0, 0.0]]]))
+    assert not res.terminated.any() and not res.truncated.any()
+    res = w.step(np.array([[[1.0, 0.0], [0.0, 0.0]]]))
+    np.testing.assert_array_equal(res.terminated[0], [True, False])
+    np.testing.assert_array_equal(res.truncated[0], [True, True])
+    np.testing.assert_array_equal(res.outcome[0], [OUTCOME_SUCCESS, OUTCOME_TIMEOUT])
+    assert res.reward[0, 0] == pytest.approx(10.0) and w.episode_done()[0]
+    # the PettingZoo shell reports the same, so every reported robot is done in that step
+    env = parallel_env(num_robots=2, num_humans=0, time_limit=2)
+    env.reset(seed=0)
+    env.world.state = w.state.copy()
+    env.world.state.t[:] = 1
+    env.world.state.robot_pos[0] = [[0.25, 0.0], [5.0, 5.0]]  # robot 0 arrives in this step
+    env.world.state.robot_active[:] = True
+    env.world.refresh()
+    obs, rew, term, trunc, info = env.step({"robot_0": np.array([2.0, 0.0]), "robot_1": np.zeros(2)})
+    assert term == {"robot_0": True, "robot_1": False} and trunc == {"robot_0": True, "robot_1": True}
+    assert [info[a]["outcome"] for a in ("robot_0", "robot_1")] == [OUTCOME_SUCCESS, OUTCOME_TIMEOUT]
+    assert rew["robot_0"] == pytest.approx(10.0) and info["robot_0"]["reward_success"] == 10.0
+    assert env.agents == []
+
+
 def test_observation_in_robot_frame():
     w = make_world(**{"env.num_humans": 2})
     place(w, [[1.0, 1.0]], [[1.0, 6.0]], [[1.0, 3.0], [20.0, 20.0]], theta=np.pi / 2)
@@ -190,7 +217,7 @@ def test_vector_env_auto_reset_and_final_obs():
     assert not np.allclose(info["final_obs"]["ego"], obs["ego"])
 
 
-def test_multi_robot_agents_leave():
+def test_multi_robot_agents_leave_and_their_actions_are_ignored():
     env = parallel_env(num_robots=3, num_humans=0)
     env.reset(seed=0)
     # drive robot_0 onto its goal: teleport it next to the goal by hand
@@ -200,10 +227,20 @@ def test_multi_robot_agents_leave():
     env.world.refresh()
     obs, rew, term, trunc, info = env.step({a: np.array([0.5, 0.0]) if a == "robot_0" else np.zeros(2)
                                             for a in env.agents})
-    assert term["robot_0"] and rew["robot_0"] == 10.0 and info["robot_0"]["outcome"] == "success"
+    assert term["robot_0"] and rew["robot_0"] == 10.0 and info["robot_0"]["outcome"] == OUTCOME_SUCCESS
+    assert not info["robot_0"]["active"] and info["robot_1"]["active"]
     assert env.agents == ["robot_1", "robot_2"]
-    with pytest.raises(ValueError, match="robot_0"):
-        env.step({"robot_0": np.zeros(2), "robot_1": np.zeros(2), "robot_2": np.zeros(2)})
+    # an action for the finished robot is ignored (not even validated), the others still apply
+    pos0 = s.robot_pos[0, 0].copy()
+    obs, rew, term, trunc, info = env.step({"robot_0": np.array([np.nan, 7.0]), "robot_1": np.array([1.0, 0.0]),
+                                            "robot_2": np.zeros(2)})
+    assert set(obs) == {"robot_1", "robot_2"}
+    np.testing.assert_array_equal(s.robot_pos[0, 0], pos0)
+    assert np.linalg.norm(s.robot_vel[0, 1]) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match=r"live agent\(s\) \['robot_2'\]"):
+        env.step({"robot_1": np.zeros(2)})
+    with pytest.raises(ValueError, match="unknown agent 'robot_9'"):
+        env.step({"robot_1": np.zeros(2), "robot_2": np.zeros(2), "robot_9": np.zeros(2)})
 
 
 @pytest.mark.parametrize("bad,match", [

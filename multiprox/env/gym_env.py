@@ -45,19 +45,19 @@ class CrowdNavEnv(gym.Env):
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return flatten_obs(self.world.observations())[0, 0], {}
+        return flatten_obs(self.world.observations())[0, 0], agent_info(self.world, None, 0, 0, True)
 
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
-        a = check_action("robot_0", action, self.cfg.env.robots.v_pref)
+        a = check_action("robot_0", action)
         res = self.world.step(a.reshape(1, 1, 2))
         obs = flatten_obs(self.world.observations())[0, 0]
         term, trunc = bool(res.terminated[0, 0]), bool(res.truncated[0, 0])
         self._done = term or trunc
         if self.render_mode == "human":
             self.render()
-        return obs, float(res.reward[0, 0]), term, trunc, agent_info(res, 0, 0, self.world)
+        return obs, float(res.reward[0, 0]), term, trunc, agent_info(self.world, res, 0, 0, not self._done)
 
     def render(self):
         from multiprox.env.render import render_mode_output

@@ -34,7 +34,8 @@ def env_overrides(**overrides) -> dict:
     """Map the shells' keyword shortcuts onto dotted config keys."""
     short = {"scenario": "env.scenario", "num_robots": "env.num_robots", "num_humans": "env.num_humans",
              "social": "reward.social", "fov_angle": "env.sensing.fov_angle",
-             "fov_range": "env.sensing.fov_range", "time_limit": "env.time_limit"}
+             "fov_range": "env.sensing.fov_range", "time_limit": "env.time_limit",
+             "keep_finished": "env.keep_finished"}
     out = {}
     for k, v in overrides.items():
         if k in short:

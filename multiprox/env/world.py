@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from enum import IntEnum
 
 import numpy as np
 
@@ -33,8 +34,19 @@ from multiprox.env.sensing import in_fov, other_robot_index, rotate_from_frame, 
 from multiprox.reward.base import base_reward
 from multiprox.reward.terms import SocialInputs, make_social_term
 
-OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
-OUTCOME_NAMES = {OUTCOME_SUCCESS: "success", OUTCOME_COLLISION: "collision", OUTCOME_TIMEOUT: "timeout"}
+
+
+class Outcome(IntEnum):
+    """How a robot's episode ended (``StepResult.outcome``, ``infos["outcome"]``)."""
+
+    NONE = 0  # still running (or finished in an earlier step)
+    SUCCESS = 1  # reached its goal
+    COLLISION = 2  # hit a human, another robot or a wall (wins over success in the same step)
+    TIMEOUT = 3  # still running at the time limit
+
+
+OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = (int(o) for o in Outcome)
+OUTCOME_NAMES = {int(o): o.name.lower() for o in Outcome if o is not Outcome.NONE}
 
 
 @dataclass
@@ -77,7 +89,7 @@ class Sensed:
 class StepResult:
     reward: np.ndarray  # (B, K), 0 for robots that were not acting
     terminated: np.ndarray  # (B, K) collided or reached its goal this step
-    truncated: np.ndarray  # (B, K) still active at the time limit
+    truncated: np.ndarray  # (B, K) acting in the time-limit step (also when terminated in it)
     outcome: np.ndarray  # (B, K) int codes OUTCOME_*
     acting: np.ndarray  # (B, K) robots that were active at the start of the step
     reward_terms: dict  # name -> (B, K)
@@ -212,7 +224,9 @@ class World:
         self._resample_human_goals(s)
 
         terminated = collided | reached
-        truncated = acting & ~terminated & (s.t >= self.cfg.env.time_limit)[:, None]
+        # the time-limit step ends every robot that acted in it (Gymnasium's TimeLimit convention):
+        # a robot that also collided or arrived in it is terminated *and* truncated
+        truncated = acting & (s.t >= self.cfg.env.time_limit)[:, None]
         s.robot_active = acting & ~terminated & ~truncated
 
         # sensing and rewards on the new state (robots that finished this step still sense, so
@@ -231,9 +245,9 @@ class World:
         reward = np.where(acting, r_base + r_social, 0.0)
         potential = np.where(acting & ~terminated, rc.potential_weight * (d_prev - d_goal), 0.0)
         outcome = np.zeros((B, K), dtype=np.int64)
-        outcome[reached] = OUTCOME_SUCCESS
-        outcome[collided] = OUTCOME_COLLISION
-        outcome[truncated] = OUTCOME_TIMEOUT
+        outcome[truncated] = Outcome.TIMEOUT
+        outcome[reached] = Outcome.SUCCESS
+        outcome[collided] = Outcome.COLLISION
         terms = {
             "collision": np.where(collided, rc.collision, 0.0),
             "success": np.where(reached, rc.success, 0.0),

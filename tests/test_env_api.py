@@ -9,6 +9,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import multiprox.env  # noqa: F401  (registers multiprox/CrowdNav-v0)
 from multiprox.env import parallel_env
+from multiprox.env.parallel_env import EPISODE_KEYS
 from multiprox.env.world import Outcome
 
 # 4 robots among 15 humans, starts and goals within 2 m of the centre, a 24-step limit: with
@@ -64,9 +65,14 @@ def run_life_cycle(keep: bool, episodes: int, seed: int = 0, junk_for_finished=T
     rng = np.random.default_rng(seed)
     seen = {"episodes": 0, "mixed_last_step": 0, "time_limit_ends": 0, "finished_early": 0}
     zero = np.zeros(env.observation_space("robot_0").shape, np.float32)
+    last = {}
     for ep in range(episodes):
         obs, infos = env.reset(seed=seed + ep)
         assert env.agents == env.possible_agents and set(obs) == set(infos) == set(env.agents)
+        for a in env.agents:  # the summary of each robot's previous episode is kept through reset
+            assert [infos[a][k] for k in EPISODE_KEYS] == list(last.get(a, (Outcome.NONE, 0.0, 0)))
+        ret = dict.fromkeys(env.agents, 0.0)
+        length = dict.fromkeys(env.agents, 0)
         for a in env.agents:
             assert tuple(infos[a]) == keys and all(_is_scalar(v) for v in infos[a].values())
             assert infos[a]["active"] is True and infos[a]["outcome"] == Outcome.NONE
@@ -100,8 +106,16 @@ def run_life_cycle(keep: bool, episodes: int, seed: int = 0, junk_for_finished=T
                     continue
                 o = Outcome(info[a]["outcome"])
                 assert info[a]["active"] == (a not in newly)
+                ret[a] += rew[a]
+                length[a] += 1
+                if a in newly:
+                    last[a] = (o, ret[a], length[a])
+                    assert info[a]["episode_outcome"] == o and info[a]["episode_length"] == t
+                    assert info[a]["episode_return"] == pytest.approx(ret[a], abs=1e-9)
                 if t == limit:  # the time-limit step ends every robot that acted in it
                     assert o != Outcome.NONE and trunc[a]
+                if keep and ended:  # robots cut by the time limit keep their real final observation
+                    assert np.array_equal(obs[a], zero) == (o != Outcome.TIMEOUT)
                 if not keep or ended:
                     assert term[a] == (o in (Outcome.SUCCESS, Outcome.COLLISION)) or (keep and ended)
                     assert trunc[a] == (t == limit)

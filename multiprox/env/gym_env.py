@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from multiprox.config import ConfigLike, load_config
-from multiprox.env.parallel_env import agent_info, check_action
+from multiprox.env.parallel_env import EpisodeLog, agent_info, check_action
 from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import World
@@ -32,6 +32,7 @@ class CrowdNavEnv(gym.Env):
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),), np.float32)
         self.action_space = spaces.Box(-vp, vp, (2,), np.float32)
         self._viewer = None
+        self._log = EpisodeLog(1)
         self._done = True
 
     def unflatten(self, obs):
@@ -42,22 +43,24 @@ class CrowdNavEnv(gym.Env):
         if seed is None and not self.world.rngs:
             seed = int(self.np_random.integers(2**31))
         self.world.reset(seed)
+        self._log.start()
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return flatten_obs(self.world.observations())[0, 0], agent_info(self.world, None, 0, 0, True)
+        return flatten_obs(self.world.observations())[0, 0], agent_info(self.world, None, 0, True, self._log)
 
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
         a = check_action("robot_0", action)
         res = self.world.step(a.reshape(1, 1, 2))
+        self._log.record(res)
         obs = flatten_obs(self.world.observations())[0, 0]
         term, trunc = bool(res.terminated[0, 0]), bool(res.truncated[0, 0])
         self._done = term or trunc
         if self.render_mode == "human":
             self.render()
-        return obs, float(res.reward[0, 0]), term, trunc, agent_info(self.world, res, 0, 0, not self._done)
+        return obs, float(res.reward[0, 0]), term, trunc, agent_info(self.world, res, 0, not self._done, self._log)
 
     def render(self):
         from multiprox.env.render import render_mode_output

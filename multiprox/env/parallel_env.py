@@ -15,7 +15,9 @@ Agent life cycle (docs/environment.md, "Agent life cycle"), in both modes:
 * infos hold the same flat keys with scalar values at reset and at every step
   (:meth:`MultiproxParallelEnv.info_keys`): ``active`` (the robot acts in the next step),
   ``outcome`` (:class:`multiprox.env.world.Outcome` code, non-zero on the finishing step only),
-  ``num_detected_humans`` and ``reward_<term>`` for every reward term (they sum to the reward).
+  ``num_detected_humans``, ``reward_<term>`` for every reward term (they sum to the reward) and
+  ``episode_outcome`` / ``episode_return`` / ``episode_length``, the summary of the robot's last
+  finished episode (updated in its finishing step, kept through the next reset).
 
 ``keep_finished=False`` (default, PettingZoo's agent removal): a finished robot leaves
 ``agents`` after the step that reports it. The step dicts hold the robots alive at its start.
@@ -62,15 +64,51 @@ def reward_term_names(world: World) -> tuple[str, ...]:
     return names
 
 
-def agent_info(world: World, res: StepResult | None, b: int, k: int, active: bool) -> dict:
-    """One robot's flat info dict (scalars only). ``res=None``: the reset info (zero terms)."""
-    sensed = res is None or bool(res.acting[b, k])  # its observation of this step is real
+EPISODE_KEYS = ("episode_outcome", "episode_return", "episode_length")
+
+
+class EpisodeLog:
+    """Per-robot return and length of the running episode, and the summary of each robot's last
+    finished episode (``EPISODE_KEYS``). The summary changes only in the step where the robot
+    finishes, so it survives clients that merge the auto-reset's infos over the last step's
+    (SuperSuit's vector env)."""
+
+    def __init__(self, K: int):
+        self.ret = np.zeros(K)
+        self.length = np.zeros(K, dtype=np.int64)
+        self.last = [(int(Outcome.NONE), 0.0, 0)] * K
+
+    def start(self) -> None:
+        self.ret[:] = 0.0
+        self.length[:] = 0
+
+    def record(self, res: StepResult) -> None:
+        acting = res.acting[0]
+        self.ret += np.where(acting, res.reward[0], 0.0)
+        self.length += acting
+        for k in np.flatnonzero(res.outcome[0]):
+            self.last[k] = (int(res.outcome[0, k]), float(self.ret[k]), int(self.length[k]))
+
+    def info(self, k: int) -> dict:
+        return dict(zip(EPISODE_KEYS, self.last[k]))
+
+
+def agent_info(world: World, res: StepResult | None, k: int, active: bool, log: EpisodeLog) -> dict:
+    """Robot k's flat info dict in world 0 (scalars only). ``res=None``: the reset info."""
+    sensed = res is None or bool(res.acting[0, k])  # its observation of this step is real
     info = {"active": bool(active),
-            "outcome": int(res.outcome[b, k]) if res is not None else int(Outcome.NONE),
-            "num_detected_humans": int(world.sensed.human_detected[b, k].sum()) if sensed else 0}
+            "outcome": int(res.outcome[0, k]) if res is not None else int(Outcome.NONE),
+            "num_detected_humans": int(world.sensed.human_detected[0, k].sum()) if sensed else 0}
     for name in reward_term_names(world):
-        info[f"reward_{name}"] = float(res.reward_terms[name][b, k]) if res is not None else 0.0
+        info[f"reward_{name}"] = float(res.reward_terms[name][0, k]) if res is not None else 0.0
+    info.update(log.info(k))
     return info
+
+
+def info_keys(world: World) -> tuple[str, ...]:
+    """The keys of every robot's info dict, at reset and at every step, in order."""
+    return (("active", "outcome", "num_detected_humans")
+            + tuple(f"reward_{n}" for n in reward_term_names(world)) + EPISODE_KEYS)
 
 
 class MultiproxParallelEnv(ParallelEnv):
@@ -93,6 +131,7 @@ class MultiproxParallelEnv(ParallelEnv):
         self._act_space = spaces.Box(-vp, vp, (2,), np.float32)
         self.state_space = spaces.Box(-np.inf, np.inf, (self.world.state_dim,), np.float32)
         self._zero_obs = np.zeros(self._obs_space.shape, np.float32)
+        self._log = EpisodeLog(K)
         self._viewer = None
 
     def observation_space(self, agent):
@@ -103,18 +142,18 @@ class MultiproxParallelEnv(ParallelEnv):
 
     def info_keys(self) -> tuple[str, ...]:
         """The keys of every agent's info dict, at reset and at every step."""
-        return ("active", "outcome", "num_detected_humans") + tuple(
-            f"reward_{n}" for n in reward_term_names(self.world))
+        return info_keys(self.world)
 
     def unflatten(self, obs: np.ndarray) -> dict:
         return unflatten_obs(obs, self.world.H, self.world.K - 1)
 
     def reset(self, seed=None, options=None):
         self.world.reset(seed)
+        self._log.start()
         self.agents = list(self.possible_agents)
         flat = flatten_obs(self.world.observations())[0]
         obs = {a: flat[self._index[a]] for a in self.agents}
-        infos = {a: agent_info(self.world, None, 0, self._index[a], True) for a in self.agents}
+        infos = {a: agent_info(self.world, None, self._index[a], True, self._log) for a in self.agents}
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -140,6 +179,7 @@ class MultiproxParallelEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         a = self._read_actions(actions)
         res = self.world.step(a)
+        self._log.record(res)
         active = self.world.state.robot_active[0]  # acting in the next step
         idx = self._index
         flat = flatten_obs(self.world.observations())[0]
@@ -150,7 +190,7 @@ class MultiproxParallelEnv(ParallelEnv):
             k = idx[ag]
             acting = bool(res.acting[0, k])
             rewards[ag] = float(res.reward[0, k])
-            infos[ag] = agent_info(self.world, res, 0, k, bool(active[k]))
+            infos[ag] = agent_info(self.world, res, k, bool(active[k]), self._log)
             if not self.keep_finished:
                 obs[ag] = flat[k]
                 terms[ag], truncs[ag] = bool(res.terminated[0, k]), bool(res.truncated[0, k])

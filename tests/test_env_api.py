@@ -31,7 +31,8 @@ def test_parallel_api(scenario, k, h, keep):
 @pytest.mark.parametrize("keep", [False, True])
 @pytest.mark.parametrize("scenario,k,h", CASES)
 def test_parallel_seed(scenario, k, h, keep):
-    parallel_seed_test(lambda: parallel_env(scenario=scenario, num_robots=k, num_humans=h, keep_finished=keep))
+    parallel_seed_test(lambda: parallel_env(scenario=scenario, num_robots=k, num_humans=h,
+                                            keep_finished=keep))
 
 
 def _is_scalar(v):
@@ -93,7 +94,8 @@ def run_life_cycle(keep: bool, episodes: int, seed: int = 0, junk_for_finished=T
             for a in before:
                 i = info[a]
                 assert tuple(i) == keys and all(_is_scalar(v) for v in i.values())
-                parts = sum(v for n, v in i.items() if n.startswith("reward_") and n != "reward_proxemic_cost")
+                parts = sum(v for n, v in i.items()
+                            if n.startswith("reward_") and n != "reward_proxemic_cost")
                 assert rew[a] == pytest.approx(parts, abs=1e-9)
                 assert env.observation_space(a).contains(obs[a])
             ended = not env.agents

@@ -232,8 +232,8 @@ def test_multi_robot_agents_leave_and_their_actions_are_ignored():
     assert env.agents == ["robot_1", "robot_2"]
     # an action for the finished robot is ignored (not even validated), the others still apply
     pos0 = s.robot_pos[0, 0].copy()
-    obs, rew, term, trunc, info = env.step({"robot_0": np.array([np.nan, 7.0]), "robot_1": np.array([1.0, 0.0]),
-                                            "robot_2": np.zeros(2)})
+    obs, rew, term, trunc, info = env.step({"robot_0": np.array([np.nan, 7.0]),
+                                            "robot_1": np.array([1.0, 0.0]), "robot_2": np.zeros(2)})
     assert set(obs) == {"robot_1", "robot_2"}
     np.testing.assert_array_equal(s.robot_pos[0, 0], pos0)
     assert np.linalg.norm(s.robot_vel[0, 1]) == pytest.approx(1.0)

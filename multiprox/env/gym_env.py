@@ -29,7 +29,8 @@ class CrowdNavEnv(gym.Env):
         self.render_mode = render_mode
         self.world = World(cfg, 1)
         vp = float(cfg.env.robots.v_pref)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),),
+                                            np.float32)
         self.action_space = spaces.Box(-vp, vp, (2,), np.float32)
         self._viewer = None
         self._log = EpisodeLog(1)
@@ -60,7 +61,8 @@ class CrowdNavEnv(gym.Env):
         self._done = term or trunc
         if self.render_mode == "human":
             self.render()
-        return obs, float(res.reward[0, 0]), term, trunc, agent_info(self.world, res, 0, not self._done, self._log)
+        info = agent_info(self.world, res, 0, not self._done, self._log)
+        return obs, float(res.reward[0, 0]), term, trunc, info
 
     def render(self):
         from multiprox.env.render import render_mode_output

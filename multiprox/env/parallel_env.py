@@ -230,7 +230,8 @@ class MultiproxParallelEnv(ParallelEnv):
             self._viewer = None
 
 
-def parallel_env(config: ConfigLike = None, render_mode: str | None = None, **overrides) -> MultiproxParallelEnv:
+def parallel_env(config: ConfigLike = None, render_mode: str | None = None,
+                 **overrides) -> MultiproxParallelEnv:
     """The PettingZoo parallel environment. ``config``: a Config, a YAML path or None;
     overrides such as ``scenario="corridor"``, ``num_robots=3``, ``num_humans=15``,
     ``keep_finished=True`` (fixed agent set; module docstring)."""

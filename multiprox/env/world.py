@@ -310,7 +310,8 @@ class World:
             return
         for b in np.flatnonzero(arrived.any(axis=1)):
             j = np.flatnonzero(arrived[b])
-            s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j], s.human_goal[b, j])
+            s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j],
+                                                               s.human_goal[b, j])
 
     def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
         """Robot-frame views of humans and robots. ``visible``: robots that others can see."""

@@ -374,33 +374,101 @@ def test_multisoc_eval_determinism_and_temperature():
     AttnGraph("small").set_progress(0.7)  # no-op, must exist
 
 
-def test_multisoc_adjacency_is_sparse_and_masked():
+def test_multisoc_edge_samples_are_masked_and_sum_to_the_heads():
     torch.manual_seed(0)
     net = MultiSoc("small").eval()
     obs = make_obs(n=5, h=12, r=3, p_detect=0.6, seed=2)
-    _nodes, mask, adj = net.graph(obs)
-    assert adj.shape == (5, 16)
-    assert torch.equal(adj[:, 0], torch.zeros(5))                    # no self edge selected
-    assert torch.equal(adj[~mask], torch.zeros(int((~mask).sum())))  # no edge to absent nodes
-    has_nb = mask[:, 1:].any(-1)
-    assert torch.allclose(adj.sum(-1)[has_nb], torch.ones(int(has_nb.sum())), atol=1e-5)
-    # with Gumbel noise each of the K heads samples (nearly) one neighbour at tau = 0.05, so at
-    # most K edges carry the weight. (Without noise, at init the scores are small and the
-    # eval-mode softmax is soft; it sharpens as the scores grow in training.)
-    net.train()
-    _, _, adj = net.graph(obs)
+    _nodes, mask, s = net.graph(obs)
     k = net.edge_selector.num_heads
-    top = adj.sort(-1, descending=True).values[:, :k].sum(-1)
-    assert (top[has_nb] > 0.95).all()
+    assert s.shape == (5, 16)
+    assert torch.equal(s[~mask], torch.zeros(int((~mask).sum())))    # no edge to absent nodes
+    # each head's sample sums to 1 over the ego's allowed edges (its own self-edge included)
+    assert torch.allclose(s.sum(-1), torch.full((5,), float(k)), atol=1e-5)
+    # with Gumbel noise each head samples (nearly) one edge at tau = 0.05: k edges carry it all
+    net.train()
+    _, _, s = net.graph(obs)
+    top = s.sort(-1, descending=True).values[:, :k].sum(-1)
+    assert (top > 0.85 * k).all() and top.mean() > 0.9 * k
 
 
-def test_multisoc_multi_layer_runs():
-    net = MultiSoc("small", gat_layers=2).eval()
-    obs = make_obs(n=3, h=4, r=2)
-    m, _v, _ = step(net, obs)
-    assert torch.isfinite(m).all()
-    m2, _, _ = step(net, _permute(obs, "humans", "human_mask", torch.randperm(4)))
-    assert torch.allclose(m, m2, atol=1e-5)
+def test_multisoc_two_hops_reach_human_human_relations():
+    # hop 2 restricted to one human A: moving human B, which only A's hop-1 aggregation (and the
+    # ego's own) sees, must still change the robot's output; a one-hop network would not see it
+    torch.manual_seed(0)
+    net = MultiSoc("small").eval()
+    obs = make_obs(n=1, h=2, r=0, p_detect=1.0, seed=3)
+    keep = torch.tensor([[False, True, False]])                       # ego, A, B: A only
+    hook = net.gat.register_forward_pre_hook(lambda mod, args: (args[0], keep))
+    try:
+        x0 = net.encode(obs)
+        moved = {k: v.clone() for k, v in obs.items()}
+        moved["humans"][0, 1] += torch.tensor([3.0, -2.0])           # B moves
+        x1 = net.encode(moved)
+        # (a one-hop network gives exactly 0 here: hop 2 reads A's node only)
+        assert (x0 - x1).abs().max() > 1e-5
+        # and what hop 2 reads is A's hop-1 output alone: the ego's own hop-1 row is not used
+        calls = []
+        h2 = net.edge_selector.register_forward_hook(lambda mod, a, out: calls.append(out[0]))
+        net.encode(obs)
+        h2.remove()
+        (hop1,) = calls
+        ctx = net.gat(hop1, keep)
+        ego_changed = hop1.clone()
+        ego_changed[0, 0] += 3.0
+        assert torch.allclose(ctx, net.gat(ego_changed, keep), atol=1e-6)
+    finally:
+        hook.remove()
+
+
+def test_multisoc_hard_mask_drops_weak_edges():
+    torch.manual_seed(0)
+    net = MultiSoc("small").train()
+    obs = make_obs(n=8, h=10, r=2, p_detect=0.8, seed=4)
+    noise = {"gumbel": net.draw_extras(obs)["gumbel"]}
+    seen = []
+    hook = net.gat.register_forward_pre_hook(lambda mod, args: seen.append(args[1]))
+    step(net, {**obs, **noise})
+    hook.remove()
+    _, mask, s = net.graph({**obs, **noise})
+    (keep,) = seen
+    assert torch.equal(keep, (s >= 0.1) & mask)
+    assert (keep.sum(-1) <= net.edge_selector.num_heads + 2).all()    # a few edges, not all
+
+
+def test_multisoc_noise_is_an_input_so_the_update_can_reuse_it():
+    torch.manual_seed(0)
+    net = MultiSoc("small").train()
+    obs = make_obs(n=6, h=8, r=2, p_detect=0.8)
+    extras = net.draw_extras(obs)
+    assert extras["gumbel"].shape == (6, 4, 1 + 2 + 8)
+    assert net.extra_obs_spec(8, 2) == {"gumbel": ((4, 11), torch.float32)}
+    a, _, _ = step(net, {**obs, **extras})
+    b, _, _ = step(net, {**obs, **extras})
+    c, _, _ = step(net, obs)                                          # fresh noise
+    assert torch.equal(a, b) and not torch.allclose(a, c)
+    assert MultiSoc("small", gumbel_noise=False).extra_obs_spec(8, 2) == {}
+    assert MultiSoc("small").eval().draw_extras(obs) == {}
+
+
+def test_policy_stores_the_noise_and_the_ratio_is_one_at_theta_old():
+    from multiprox.mappo.policy import Policy
+
+    torch.manual_seed(0)
+    policy = Policy(MultiSoc("small")).train()
+    with torch.no_grad():  # a trained-like actor (the 0.01-gain init hides the noise's effect)
+        policy.net.mean_head.weight.normal_()
+    obs = make_obs(n=6, h=8, r=2, p_detect=0.8)
+    h0 = policy.initial_hidden(6)
+    reset = torch.ones(6, dtype=torch.bool)
+    obs_t = dict(obs)
+    action, logp, _, _ = policy.act(obs_t, h0, reset)
+    assert "gumbel" in obs_t                                          # stored with the observation
+    seq = {k: v.unsqueeze(0) for k, v in obs_t.items()}
+    new_logp, _, _ = policy.evaluate_actions(seq, h0, reset.unsqueeze(0), action.unsqueeze(0))
+    assert torch.allclose(new_logp[0], logp, atol=1e-6)
+    fresh = {k: v.unsqueeze(0) for k, v in obs.items()}              # without it: noisy ratio
+    other, _, _ = policy.evaluate_actions(fresh, h0, reset.unsqueeze(0), action.unsqueeze(0))
+    assert (other[0] - logp).abs().max() > 1e-5
 
 
 # ---------------------------------------------------------------------------------------------
@@ -419,4 +487,5 @@ def test_parameter_counts(capsys):
     assert 2.2e6 < counts[("attngraph", "paper")] < 2.7e6   # (A): about 2.5 M
     assert counts[("attngraph", "small")] < 150_000
     assert counts[("multisoc", "small")] < 150_000
-    assert counts[("multisoc", "paper")] > 5 * counts[("multisoc", "small")]
+    # the authors' GHR network uses 1,747,591 parameters (its unused heads left out): within 15%
+    assert abs(counts[("multisoc", "paper")] / 1_747_591 - 1) < 0.15

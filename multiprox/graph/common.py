@@ -164,6 +164,16 @@ class RecurrentGraphPolicy(nn.Module):
     def set_progress(self, frac: float) -> None:
         """Training progress in [0, 1]; a no-op unless a subclass anneals something."""
 
+    def extra_obs_spec(self, num_humans: int, num_other_robots: int) -> dict:
+        """Random inputs the network draws per forward pass and takes as extra observation keys
+        (name -> (shape without the row axis, dtype)), so that a rollout can store them and the
+        update re-use them; none by default (MultiSoc: its Gumbel noise)."""
+        return {}
+
+    def draw_extras(self, obs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Draw the :meth:`extra_obs_spec` inputs for one forward pass (train mode)."""
+        return {}
+
     def distribution(self, mean: torch.Tensor) -> torch.distributions.Normal:
         """Diagonal Gaussian with the state-independent std ``exp(log_std)``."""
         return torch.distributions.Normal(mean, self.log_std.exp().expand_as(mean))

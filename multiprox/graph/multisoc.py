@@ -1,4 +1,7 @@
-"""MultiSoc: heterogeneous-graph policy (Wang et al., MultiSoc), plain torch.
+"""MultiSoc: heterogeneous-graph policy (Matignon et al., MultiSoc), plain torch.
+
+Written from what the authors' public code (``laetitiamatignon/MultiCrowd-aamas``, the ``GHR``
+network: ``GHR.py``, ``LC.py``, ``edge_selector.py``, ``gat.py``, ``gumbel_softmax.py``) does.
 
 Nodes, in this order: the ego robot, the other robots (R), the detected humans (H); L = 1 + R + H.
 Node features (NODE_DIM = 16), all in the ego frame::
@@ -8,18 +11,33 @@ Node features (NODE_DIM = 16), all in the ego frame::
 
 humans have zero velocity (they are observed by position only); the last nine (the ego's goal,
 body and pose block) are zero except on the ego node. A node exists when it is the ego or is
-detected/visible (``robot_mask`` / ``human_mask``); edges only join existing nodes.
+detected/visible (``robot_mask`` / ``human_mask``). Edges join existing nodes; a node has no
+self-edge except the robots (as in the authors' visibility matrix).
 
-    node MLP (16 -> node_hidden -> node_embed)
-    edge selector: K-head dot-product scores q_i . k_j over existing pairs j != i, Gumbel-softmax
-        over j at temperature tau (annealed tau_start -> tau_end by set_progress; in eval mode no
-        noise: plain softmax at the same tau), averaged over heads -> sparse soft adjacency A
-    crowd coordinator: masked multi-head GAT (Velickovic et al.) whose attention is re-weighted by
-        A plus self-loops: w_ij = A'_ij exp(e_ij) / sum_k A'_ik exp(e_ik), A' = A + I
-    ego node output (gat_dim) -> GRU -> actor / critic heads
+Two hops, so relations between humans reach the robot::
 
-With one GAT layer only the ego's row of the graph affects the output, so only that row is
-computed (identical result, L times less work).
+    hop 1, edge selector: node MLP (16 -> es_hidden -> es_embed, ReLU) -> K-head scaled
+        dot-product self-attention over all existing node pairs -> outputs
+        X1 = dense(concat heads) (es_out) for every node, and the attention probabilities P
+        (M, K, L, L)
+    edge sampling (ego row): per head, a categorical over the ego's allowed edges with logits
+        edge_logit_scale * P, sampled by Gumbel-softmax at temperature tau (annealed
+        tau_start -> tau_end by set_progress); the K samples are summed (S, 0..K per edge)
+    hop 2, graph attention: hard mask S >= mask_threshold (0.1); node MLP (es_out -> gat_hidden ->
+        gat_embed, ReLU) on X1, then multi-head attention (gat_heads) from the ego over the kept
+        edges, dense -> ego context (gat_embed). The selected edges are a mask only (the authors'
+        masked_fill at 0.1): no gradient flows through the sampling.
+    robot path: ego features (12) -> robot MLP (robot_embed, ReLU) -> linear (gru_embed, ReLU),
+        beside the context -> linear (gru_embed, ReLU); the two are concatenated into the GRU
+        (hidden_size) -> actor / critic heads.
+
+Gumbel noise. In train mode the edge sampling draws Gumbel noise (``gumbel_noise``). To keep the
+PPO ratio exact at theta = theta_old, the noise can be passed in: :meth:`draw_extras` draws it
+(``obs["gumbel"]``, (M, K, L)); :class:`multiprox.mappo.policy.Policy` stores it with the
+observation, so the update re-uses the rollout's noise. In eval mode no noise is drawn (each head
+takes the argmax-like softmax at tau): evaluation is deterministic.
+
+Differences from the authors' code are listed in docs/networks.md.
 """
 from __future__ import annotations
 
@@ -34,6 +52,7 @@ from torch.nn import functional as F
 from .attention import masked_softmax
 from .common import (
     EGO_COS,
+    EGO_DIM,
     EGO_GXR,
     EGO_GYR,
     EGO_PX,
@@ -98,123 +117,112 @@ def gumbel_like(x: torch.Tensor) -> torch.Tensor:
     return -torch.empty_like(x).exponential_().log()
 
 
+def _heads(x: torch.Tensor, num_heads: int) -> torch.Tensor:
+    """(M, L, H*d) -> (M, H, L, d)."""
+    m, n, _ = x.shape
+    return x.view(m, n, num_heads, -1).transpose(1, 2)
+
+
 class EdgeSelector(nn.Module):
-    """K-head attention scores over node pairs -> Gumbel-softmax sparse soft adjacency."""
+    """Hop 1: K-head self-attention over the node graph; returns every node's output and the
+    attention probabilities (the authors' ``edge_selector``)."""
 
-    def __init__(self, embed_dim: int, out_dim: int, num_heads: int):
+    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int):
         super().__init__()
-        if out_dim % num_heads != 0:
-            raise ValueError(f"edge selector out_dim ({out_dim}) must be divisible by its "
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"edge selector es_embed ({embed_dim}) must be divisible by its "
                              f"number of heads ({num_heads})")
-        self.num_heads, self.head_dim = num_heads, out_dim // num_heads
-        self.q = nn.Linear(embed_dim, out_dim)
-        self.k = nn.Linear(embed_dim, out_dim)
+        self.num_heads = num_heads
+        self.embed = mlp([in_dim, hidden, embed_dim])
+        self.q = nn.Linear(embed_dim, embed_dim)
+        self.k = nn.Linear(embed_dim, embed_dim)
+        self.v = nn.Linear(embed_dim, embed_dim)
+        self.dense = nn.Linear(embed_dim, out_dim)
 
-    def forward(self, e_rows: torch.Tensor, e: torch.Tensor, edge_mask: torch.Tensor,
-                temperature: float | torch.Tensor, noise: bool) -> torch.Tensor:
-        """``e_rows (M, Lr, E)`` query nodes, ``e (M, L, E)`` all nodes, ``edge_mask (M, Lr, L)``.
-
-        Returns the adjacency ``(M, Lr, L)``: each row sums to 1 over its allowed edges (0 when
-        it has none), the mean over heads of near-one-hot Gumbel-softmax samples.
-        """
-        m, lr, _ = e_rows.shape
-        l = e.shape[1]
-        q = self.q(e_rows).view(m, lr, self.num_heads, self.head_dim).transpose(1, 2)
-        k = self.k(e).view(m, l, self.num_heads, self.head_dim).transpose(1, 2)
-        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(self.head_dim)  # (M, K, Lr, L)
-        if noise:
-            scores = scores + gumbel_like(scores)
-        adj = masked_softmax(scores / temperature, edge_mask.unsqueeze(1), dim=-1)
-        return adj.mean(dim=1)
+    def forward(self, nodes: torch.Tensor, edge_mask: torch.Tensor):
+        """``nodes (M, L, in)``, ``edge_mask (M, L, L)`` -> outputs ``(M, L, out)``, probabilities
+        ``(M, K, L, L)`` (rows without an allowed edge are all zero)."""
+        e = self.embed(nodes)
+        q, k, v = (_heads(f(e), self.num_heads) for f in (self.q, self.k, self.v))
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
+        p = masked_softmax(scores, edge_mask.unsqueeze(1), dim=-1)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape)
+        return self.dense(ctx), p
 
 
-class GraphAttentionLayer(nn.Module):
-    """Masked multi-head GAT layer (Velickovic et al. 2018) re-weighted by a soft adjacency."""
+class EgoGraphAttention(nn.Module):
+    """Hop 2: multi-head attention from the ego node over the edges the sampler kept (the authors'
+    ``GATLayer``, evaluated for the ego's row only, which is all the policy reads)."""
 
-    def __init__(self, in_dim: int, out_dim: int, num_heads: int, negative_slope: float = 0.2):
+    def __init__(self, in_dim: int, hidden: int, embed_dim: int, num_heads: int):
         super().__init__()
-        if out_dim % num_heads != 0:
-            raise ValueError(f"GAT out_dim ({out_dim}) must be divisible by "
-                             f"gat_heads ({num_heads})")
-        self.num_heads, self.head_dim = num_heads, out_dim // num_heads
-        self.lin = nn.Linear(in_dim, out_dim, bias=False)
-        self.att_src = nn.Parameter(torch.empty(num_heads, self.head_dim))
-        self.att_dst = nn.Parameter(torch.empty(num_heads, self.head_dim))
-        self.bias = nn.Parameter(torch.zeros(out_dim))
-        self.negative_slope = negative_slope
-        nn.init.xavier_uniform_(self.lin.weight)
-        nn.init.xavier_uniform_(self.att_src)
-        nn.init.xavier_uniform_(self.att_dst)
+        if embed_dim % num_heads != 0:
+            raise ValueError(f"gat_embed ({embed_dim}) must be divisible by gat_heads "
+                             f"({num_heads})")
+        self.num_heads = num_heads
+        self.embed = mlp([in_dim, hidden, embed_dim])
+        self.q = nn.Linear(embed_dim, embed_dim)
+        self.k = nn.Linear(embed_dim, embed_dim)
+        self.v = nn.Linear(embed_dim, embed_dim)
+        self.dense = nn.Linear(embed_dim, embed_dim)
 
-    def forward(self, x: torch.Tensor, rows: slice, adj: torch.Tensor,
-                edge_mask: torch.Tensor) -> torch.Tensor:
-        """``x (M, L, in)``; ``rows`` selects the query nodes (Lr of them); ``adj`` and
-        ``edge_mask`` are ``(M, Lr, L)`` and must already contain the self-loops.
-
-        Returns ``(M, Lr, out_dim)``.
-        """
-        m, l, _ = x.shape
-        wh = self.lin(x).view(m, l, self.num_heads, self.head_dim)             # (M, L, G, d)
-        a_src = (wh * self.att_src).sum(-1)                                      # (M, L, G)
-        a_dst = (wh[:, rows] * self.att_dst).sum(-1)                             # (M, Lr, G)
-        logits = F.leaky_relu(a_dst.unsqueeze(2) + a_src.unsqueeze(1), self.negative_slope)
-        p = masked_softmax(logits, edge_mask.unsqueeze(-1), dim=2)               # (M, Lr, L, G)
-        w = p * adj.unsqueeze(-1)
-        w = w / w.sum(dim=2, keepdim=True).clamp_min(1e-12)
-        out = torch.einsum("mrlg,mlgd->mrgd", w, wh)
-        return out.reshape(m, out.shape[1], -1) + self.bias
+    def forward(self, x: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+        """``x (M, L, in)`` node features (node 0 = ego), ``keep (M, L)`` bool -> ``(M, embed)``."""
+        e = self.embed(x)
+        q = _heads(self.q(e[:, :1]), self.num_heads)                             # (M, G, 1, d)
+        k, v = _heads(self.k(e), self.num_heads), _heads(self.v(e), self.num_heads)
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, L)
+        p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape[0], -1)         # (M, embed)
+        return self.dense(ctx)
 
 
 class MultiSoc(RecurrentGraphPolicy):
     name = "multisoc"
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        # MultiSoc (M) sizes.
+        # The authors' GHR sizes (arguments.py defaults): edge selector 512 wide with 4 heads and a
+        # 256 output, graph attention 256 wide with 8 heads, robot path 256 -> 64, GRU 128,
+        # heads 256 wide (their output_linear 128 -> 256 plus 2 tanh layers: here 3 tanh layers).
         "paper": {
-            "node_hidden": 128,     # node MLP 16 -> 128 -> 512 ((M): 14 -> 128 -> 512)
-            "node_embed": 512,
-            "es_heads": 4,          # edge selector heads K
-            "es_dim": 256,          # edge selector q/k width
-            "gat_heads": 8,
-            "gat_dim": 256,
-            "gat_layers": 1,
-            "tau_start": 0.05,      # Gumbel-softmax temperature at progress 0 ...
-            "tau_end": 0.03,        # ... and at progress 1 (linear in between)
-            "gumbel_noise": True,   # sample Gumbel noise in train mode
-            "hidden_size": 128,
-            "head_hidden": 256,
-            "head_layers": 2,
+            "es_hidden": 128, "es_embed": 512, "es_heads": 4, "es_out": 256,
+            "gat_hidden": 128, "gat_embed": 256, "gat_heads": 8,
+            "robot_embed": 256, "gru_embed": 64,
+            "edge_logit_scale": 1.0,  # the authors' untrained nn.Linear(1, 1) on the probabilities
+            "mask_threshold": 0.1,
+            "tau_start": 0.05,        # Gumbel-softmax temperature at progress 0 ...
+            "tau_end": 0.03,          # ... and at progress 1 (linear in between)
+            "gumbel_noise": True,     # sample Gumbel noise in train mode
+            "hidden_size": 128, "head_hidden": 256, "head_layers": 3,
         },
+        # CPU-sized network with the same structure.
         "small": {
-            "node_hidden": 64,
-            "node_embed": 64,
-            "es_heads": 4,
-            "es_dim": 64,
-            "gat_heads": 4,
-            "gat_dim": 64,
-            "gat_layers": 1,
-            "tau_start": 0.05,
-            "tau_end": 0.03,
-            "gumbel_noise": True,
-            "hidden_size": 64,
-            "head_hidden": 64,
-            "head_layers": 2,
+            "es_hidden": 64, "es_embed": 64, "es_heads": 4, "es_out": 64,
+            "gat_hidden": 64, "gat_embed": 64, "gat_heads": 4,
+            "robot_embed": 64, "gru_embed": 32,
+            "edge_logit_scale": 1.0, "mask_threshold": 0.1,
+            "tau_start": 0.05, "tau_end": 0.03, "gumbel_noise": True,
+            "hidden_size": 64, "head_hidden": 64, "head_layers": 2,
         },
     }
 
     def _build_encoder(self, sizes: dict[str, Any]) -> int:
-        emb, gat_dim = int(sizes["node_embed"]), int(sizes["gat_dim"])
-        self.gat_layers = int(sizes["gat_layers"])
-        if self.gat_layers < 1:
-            raise ValueError("gat_layers must be >= 1")
-        self.node_mlp = mlp([NODE_DIM, int(sizes["node_hidden"]), emb])
-        self.edge_selector = EdgeSelector(emb, int(sizes["es_dim"]), int(sizes["es_heads"]))
-        self.gat = nn.ModuleList(
-            GraphAttentionLayer(emb if i == 0 else gat_dim, gat_dim, int(sizes["gat_heads"]))
-            for i in range(self.gat_layers))
+        es_out, gat_embed = int(sizes["es_out"]), int(sizes["gat_embed"])
+        g = int(sizes["gru_embed"])
+        self.edge_selector = EdgeSelector(NODE_DIM, int(sizes["es_hidden"]),
+                                          int(sizes["es_embed"]), es_out, int(sizes["es_heads"]))
+        self.gat = EgoGraphAttention(es_out, int(sizes["gat_hidden"]), gat_embed,
+                                     int(sizes["gat_heads"]))
+        self.robot_mlp = mlp([EGO_DIM, int(sizes["robot_embed"])])
+        self.robot_to_gru = nn.Linear(int(sizes["robot_embed"]), g)
+        self.context_to_gru = nn.Linear(gat_embed, g)
         self.tau_start, self.tau_end = float(sizes["tau_start"]), float(sizes["tau_end"])
         self.gumbel_noise = bool(sizes["gumbel_noise"])
+        self.edge_logit_scale = float(sizes["edge_logit_scale"])
+        self.mask_threshold = float(sizes["mask_threshold"])
+        if not 0.0 < self.mask_threshold < 1.0:
+            raise ValueError(f"mask_threshold must lie in (0, 1), got {self.mask_threshold}")
         self.register_buffer("progress", torch.zeros(()))
-        return gat_dim
+        return 2 * g
 
     @property
     def temperature(self) -> float:
@@ -229,35 +237,70 @@ class MultiSoc(RecurrentGraphPolicy):
         """Anneal the Gumbel temperature linearly from tau_start (0) to tau_end (1)."""
         self.progress.fill_(min(max(float(frac), 0.0), 1.0))
 
+    # -- Gumbel noise as an explicit input ------------------------------------------------------
+    def extra_obs_spec(self, num_humans: int, num_other_robots: int) -> dict:
+        """Inputs the policy adds to an observation (``draw_extras``): shapes without the row axis."""
+        if not self.gumbel_noise:
+            return {}
+        return {"gumbel": ((self.edge_selector.num_heads, 1 + num_other_robots + num_humans),
+                           torch.float32)}
+
+    def draw_extras(self, obs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The Gumbel noise of one forward pass (train mode with ``gumbel_noise``), else {}."""
+        if not (self.training and self.gumbel_noise):
+            return {}
+        ego = obs["ego"]
+        nodes = self._robot_nodes(obs) + obs["human_mask"].shape[1]
+        z = torch.empty(ego.shape[0], self.edge_selector.num_heads, nodes, dtype=ego.dtype,
+                        device=ego.device)
+        return {"gumbel": gumbel_like(z)}
+
+    # -- forward ---------------------------------------------------------------------------------
     def graph(self, obs: Mapping[str, torch.Tensor]):
-        """Nodes ``(M, L, NODE_DIM)``, node mask ``(M, L)`` and the ego's adjacency row
-        ``(M, L)`` (the edge selector's output, before self-loops) -- for inspection and plots."""
+        """Nodes ``(M, L, NODE_DIM)``, node mask ``(M, L)`` and the ego's sampled edge weights
+        ``(M, L)`` (the sum over heads of the Gumbel-softmax samples, before the hard mask)."""
         with torch.no_grad():
             nodes, mask = build_nodes(obs)
-            _, adj = self._encode_nodes(nodes, mask)
-        return nodes, mask, adj[:, 0]
+            _, s = self._encode_nodes(nodes, mask, self._robot_nodes(obs), self._noise(obs))
+        return nodes, mask, s
 
     def encode(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         check_obs(obs)
         nodes, mask = build_nodes(obs)
-        out, _ = self._encode_nodes(nodes, mask)
-        return out[:, 0]
+        ctx, _ = self._encode_nodes(nodes, mask, self._robot_nodes(obs), self._noise(obs))
+        r = self.robot_mlp(obs["ego"])
+        return torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx))], dim=-1)
 
-    def _encode_nodes(self, nodes: torch.Tensor, mask: torch.Tensor):
-        _m, l, _ = nodes.shape
-        e = self.node_mlp(nodes)                                                 # (M, L, E)
-        # Only the ego's row matters for a single layer; deeper stacks need the full graph.
-        rows = slice(0, l) if self.gat_layers > 1 else slice(0, 1)
-        lr = rows.stop - rows.start
-        eye = torch.zeros(lr, l, dtype=torch.bool, device=nodes.device)
-        eye[torch.arange(lr), torch.arange(lr)] = True
-        pair = mask[:, rows].unsqueeze(2) & mask.unsqueeze(1)                    # (M, Lr, L)
-        noise = self.training and self.gumbel_noise
-        adj = self.edge_selector(e[:, rows], e, pair & ~eye, self._temperature(), noise)
-        adj_loops = adj + eye.to(adj.dtype)
-        x = e
-        for i, layer in enumerate(self.gat):
-            last = i == self.gat_layers - 1
-            rows_i = slice(0, 1) if last else slice(0, l)
-            x = F.elu(layer(x, rows_i, adj_loops[:, rows_i], pair[:, rows_i]))
-        return x, adj
+    @staticmethod
+    def _robot_nodes(obs: Mapping[str, torch.Tensor]) -> int:
+        return 1 + (obs["robot_mask"].shape[1] if "robot_mask" in obs else 0)
+
+    def _noise(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor | None:
+        if "gumbel" in obs:
+            return obs["gumbel"]
+        return self.draw_extras(obs).get("gumbel")
+
+    def _encode_nodes(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
+                      noise: torch.Tensor | None):
+        """Ego context ``(M, gat_embed)`` and the ego's summed edge samples ``(M, L)``."""
+        n = nodes.shape[1]
+        # allowed edges: between existing nodes; self-edges for the robot nodes only
+        eye = torch.eye(n, dtype=torch.bool, device=nodes.device)
+        self_ok = eye & (torch.arange(n, device=nodes.device) < robot_nodes)
+        allowed = mask.unsqueeze(2) & mask.unsqueeze(1) & (~eye | self_ok)       # (M, L, L)
+
+        # hop 1: every node attends to its neighbours
+        x1, p = self.edge_selector(nodes, allowed)                 # (M, L, E), (M, K, L, L)
+
+        # edge sampling for the ego's row: Gumbel-softmax over the categorical softmax(c * P)
+        ego_ok = allowed[:, :1]                                                   # (M, 1, L)
+        logits = torch.log(masked_softmax(self.edge_logit_scale * p[:, :, 0], ego_ok, dim=-1)
+                           .clamp_min(1e-10))
+        if noise is not None:
+            logits = logits + noise
+        samples = masked_softmax(logits / self._temperature(), ego_ok, dim=-1)   # (M, K, L)
+        s = samples.sum(dim=1)                                                   # (M, L)
+
+        # hop 2: the ego attends over the kept edges only (a hard mask, no gradient through it)
+        keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]
+        return self.gat(x1, keep), s

@@ -88,9 +88,17 @@ class Policy(nn.Module):
 
         ``state``: the global state per row (N, S), required iff the critic is centralised; for
         acting only (evaluation) any tensor of the right shape does, the actor never reads it.
+
+        Random inputs the network draws (``net.draw_extras``: MultiSoc's Gumbel noise in train
+        mode) are added to ``obs`` in place (unless already there), so a rollout that stores
+        ``obs`` stores them and :meth:`evaluate_actions` re-uses them: the PPO ratio is then
+        exactly 1 at theta = theta_old.
         """
         if state is None and self.centralised:
             state = torch.zeros(h.shape[0], self.net.critic_state_dim, dtype=h.dtype, device=h.device)
+        if isinstance(obs, dict):  # random inputs of this pass (MultiSoc's Gumbel noise) go into
+            for k, v in self.net.draw_extras(obs).items():  # obs, so that storing obs stores them
+                obs.setdefault(k, v)
         mean, value, h = self.net(obs, h, reset, state)
         dist = self.distribution(mean)
         action = mean if deterministic else dist.sample()

@@ -142,6 +142,7 @@ class Trainer:
 
         obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype)
                     for k, v in self.obs.items()}
+        obs_spec.update(self.net.extra_obs_spec(self.env.num_humans, self.K - 1))
         self.buffer = RolloutBuffer(tc.rollout_steps, self.N, obs_spec, self.policy.hidden_size,
                                     tc.chunk_len, self.env.state_dim if self.centralised else 0,
                                     self.device)

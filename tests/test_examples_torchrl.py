@@ -1,0 +1,132 @@
+"""The TorchRL and BenchMARL recipes in examples/: each runs for a few seconds through many episode
+ends, and the TorchRL MAPPO loss ignores the transitions of robots that had already finished.
+The libraries are required: a missing one is an ImportError (a failure), not a skip."""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from test_env_api import MIXED_ENDS
+from torchrl.envs import PettingZooWrapper
+
+from multiprox.env import parallel_env
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def load_example(name):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+mappo = load_example("torchrl_mappo")
+
+
+# ----------------------------------------------------------------------------------------------
+# TorchRL MAPPO
+# ----------------------------------------------------------------------------------------------
+
+
+def test_torchrl_mappo_runs_through_episode_ends(capsys):
+    history = mappo.main(["--steps", "600", "--frames-per-batch", "200", "--minibatch", "100",
+                          "--epochs", "2", "--robots", "4", "--humans", "10", "--time-limit", "24",
+                          "--hidden", "64", "--seed", "1"])
+    out = capsys.readouterr().out
+    assert [h["frames"] for h in history] == [200, 400, 600]  # exactly the requested budget
+    assert sum(h["env_episodes"] for h in history) >= 20  # 24-step episodes: many resets
+    for h in history:
+        assert h["episodes"] >= h["env_episodes"]  # each env episode end is the end of >= 1 robot episode
+        assert math.isfinite(h["mean_return"]) and 0.0 <= h["success_rate"] <= 1.0
+        assert all(math.isfinite(h[k]) for k in ("loss_objective", "loss_critic", "loss_entropy"))
+    lines = [ln for ln in out.splitlines() if ln.startswith("iter ")]
+    assert len(lines) == 3 and "return" in lines[0] and "success" in lines[0]
+
+
+def rollout_with_finished_robots(centralised_critic, frames=300):
+    """A real batch (policy rollout, episodes mixing early finishes and time-limit cuts), the loss."""
+    env = PettingZooWrapper(parallel_env(**MIXED_ENDS), use_mask=True, done_on_any=False, seed=0)
+    (group,) = env.group_map
+    torch.manual_seed(0)
+    policy, critic = mappo.make_policy_and_critic(env, group, hidden=32,
+                                                  centralised_critic=centralised_critic)
+    loss = mappo.make_loss(policy, critic, group)
+    with torch.no_grad():
+        data = env.rollout(frames, policy, break_when_any_done=False)
+    env.close()
+    return data, loss, group
+
+
+def masked_loss(data, loss, group, ignore_mask=False):
+    d = data.clone()
+    if ignore_mask:  # what an unmasked implementation computes
+        d.set((group, "mask"), torch.ones_like(d.get((group, "mask"))))
+    mappo.add_advantage(loss, d, group)
+    torch.manual_seed(123)  # the TanhNormal entropy is a Monte-Carlo estimate: same draws each time
+    total, _ = mappo.ppo_loss(loss, d, group)
+    return total.detach(), d.get((group, "advantage"))
+
+
+def perturb(data, group, where, with_obs):
+    """Random junk in the per-robot data at ``where`` (T, n): actions, log-probs, rewards, flags, and
+    (local critic only: a centralised critic legitimately reads every robot's observation) observations."""
+    d = data.clone()
+    g = torch.Generator().manual_seed(7)
+
+    def junk(key, fn):
+        x = d.get(key)
+        w = where.reshape(where.shape + (1,) * (x.dim() - where.dim())).expand_as(x)
+        d.set(key, torch.where(w, fn(x), x))
+
+    junk((group, "action"), lambda x: torch.rand(x.shape, generator=g) * 2 - 1)
+    junk((group, "log_prob"), lambda x: torch.randn(x.shape, generator=g) * 5)
+    junk(("next", group, "reward"), lambda x: torch.randn(x.shape, generator=g) * 10)
+    for flag in ("done", "terminated"):
+        junk(("next", group, flag), lambda x: torch.rand(x.shape, generator=g) < 0.5)
+    if with_obs:
+        for key in ((group, "observation"), ("next", group, "observation")):
+            junk(key, lambda x: torch.randn(x.shape, generator=g))
+    return d
+
+
+@pytest.mark.parametrize("centralised_critic", [True, False])
+def test_torchrl_mappo_loss_ignores_finished_robots(centralised_critic):
+    data, loss, group = rollout_with_finished_robots(centralised_critic)
+    mask = data.get((group, "mask"))
+    assert int((~mask).sum()) >= 50 and int(data.get(("next", "done")).sum()) >= 3  # finished robots, resets
+    base, adv = masked_loss(data, loss, group)
+    assert torch.isfinite(base)
+    # junk in the finished robots' transitions: neither the loss nor the normalised advantage changes
+    junk = perturb(data, group, ~mask, with_obs=not centralised_critic)
+    same, adv_junk = masked_loss(junk, loss, group)
+    torch.testing.assert_close(same, base, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(adv_junk[mask], adv[mask], rtol=1e-5, atol=1e-6)
+    # the check has teeth: an unmasked loss changes under the same junk, and so does the masked
+    # loss under junk in transitions of robots that acted
+    unmasked, _ = masked_loss(data, loss, group, ignore_mask=True)
+    unmasked_junk, _ = masked_loss(junk, loss, group, ignore_mask=True)
+    assert not torch.allclose(unmasked, unmasked_junk, rtol=1e-3)
+    live_junk, _ = masked_loss(perturb(data, group, mask, with_obs=not centralised_critic), loss, group)
+    assert not torch.allclose(live_junk, base, rtol=1e-3)
+
+
+def test_torchrl_mappo_gae_stops_at_each_robots_own_end():
+    """GAE reads the per-robot flags: a robot's advantage in its finishing step is its own TD error,
+    whatever the (masked) steps after it hold."""
+    data, loss, group = rollout_with_finished_robots(True)
+    d = data.clone()
+    with torch.no_grad():
+        loss.value_estimator(d, params=loss.critic_network_params,
+                             target_params=loss.target_critic_network_params)
+    mask = d.get((group, "mask"))
+    finish = mask & d.get(("next", group, "done")).squeeze(-1)
+    early = finish & ~d.get(("next", "done")).squeeze(-1).unsqueeze(-1)  # finished before the episode ended
+    assert int(early.sum()) >= 3
+    gamma = float(loss.value_estimator.gamma)
+    term = d.get(("next", group, "terminated")).float()
+    td_error = (d.get(("next", group, "reward")) + gamma * (1 - term) * d.get(("next", group, "state_value"))
+                - d.get((group, "state_value")))
+    torch.testing.assert_close(d.get((group, "advantage"))[finish], td_error[finish], rtol=1e-4, atol=1e-5)

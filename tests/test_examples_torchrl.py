@@ -4,6 +4,7 @@ The libraries are required: a missing one is an ImportError (a failure), not a s
 
 import importlib.util
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 def load_example(name):
     spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # importable by name: BenchMARL pickles the task class
     spec.loader.exec_module(module)
     return module
 
@@ -37,9 +39,12 @@ def test_torchrl_mappo_runs_through_episode_ends(capsys):
                           "--hidden", "64", "--seed", "1"])
     out = capsys.readouterr().out
     assert [h["frames"] for h in history] == [200, 400, 600]  # exactly the requested budget
-    assert sum(h["env_episodes"] for h in history) >= 20  # 24-step episodes: many resets
+    env_eps, robot_eps = sum(h["env_episodes"] for h in history), sum(h["episodes"] for h in history)
+    assert env_eps >= 20  # 24-step episodes: many resets
+    # every env episode is 4 robot episodes, each counted once at its robot's own end (the last
+    # episode may be unfinished)
+    assert 4 * env_eps <= robot_eps <= 4 * (env_eps + 1)
     for h in history:
-        assert h["episodes"] >= h["env_episodes"]  # each env episode end is the end of >= 1 robot episode
         assert math.isfinite(h["mean_return"]) and 0.0 <= h["success_rate"] <= 1.0
         assert all(math.isfinite(h[k]) for k in ("loss_objective", "loss_critic", "loss_entropy"))
     lines = [ln for ln in out.splitlines() if ln.startswith("iter ")]
@@ -130,3 +135,56 @@ def test_torchrl_mappo_gae_stops_at_each_robots_own_end():
     td_error = (d.get(("next", group, "reward")) + gamma * (1 - term) * d.get(("next", group, "state_value"))
                 - d.get((group, "state_value")))
     torch.testing.assert_close(d.get((group, "advantage"))[finish], td_error[finish], rtol=1e-4, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------------------------
+# BenchMARL custom task + MAPPO
+# ----------------------------------------------------------------------------------------------
+
+benchmarl_task = load_example("benchmarl_task")
+
+
+def test_benchmarl_task_env_is_a_fixed_agent_set_done_together():
+    from torchrl.envs.utils import check_env_specs
+
+    task = benchmarl_task.MultiproxTask.CIRCLE_CROSSING.get_task(
+        config={k: v for k, v in MIXED_ENDS.items() if k != "scenario"})
+    env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
+    check_env_specs(env)
+    (group,) = task.group_map(env)
+    n = len(task.group_map(env)[group])
+    assert list(task.observation_spec(env)[group].keys()) == ["observation"]
+    assert set(task.info_spec(env)[group, "info"].keys()) == set(env._env.info_keys())
+    assert task.state_spec(env) is None and task.action_mask_spec(env) is None
+    assert task.max_steps(env) == MIXED_ENDS["time_limit"]
+    for _ in range(4):  # whole episodes: every robot finishes once, all are done in the last step only
+        td = env.rollout(task.max_steps(env) + 5, break_when_any_done=True)
+        done = td.get(("next", group, "done")).squeeze(-1)
+        assert bool(done[-1].all()) and not bool(done[:-1].any())
+        assert len(td) <= task.max_steps(env)
+        stats = benchmarl_task.robot_episode_stats(td)
+        assert stats["episodes"] == n and stats["env_episodes"] == 1
+    env.close()
+
+
+def test_benchmarl_mappo_runs_through_episode_ends(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # nothing may land in the working directory
+    out_dir = tmp_path / "given"
+    out_dir.mkdir()
+    result = benchmarl_task.main(["--steps", "600", "--frames-per-batch", "200", "--envs", "2",
+                                  "--minibatch", "100", "--epochs", "2", "--robots", "4", "--humans", "10",
+                                  "--time-limit", "24", "--hidden", "64", "--seed", "1",
+                                  "--save-folder", str(out_dir)])
+    assert result["frames"] == 600 and result["iterations"] == 3
+    history = result["history"]
+    assert [h["frames"] for h in history] == [200, 400, 600]
+    env_eps, robot_eps = sum(h["env_episodes"] for h in history), sum(h["episodes"] for h in history)
+    assert env_eps >= 10  # two 24-step envs, 300 steps each
+    assert 4 * env_eps <= robot_eps <= 4 * (env_eps + 2)  # 4 robots; 2 envs' last episodes may be unfinished
+    for h in history:
+        assert math.isfinite(h["mean_return"]) and 0.0 <= h["success_rate"] <= 1.0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("iter ")]
+    assert len(lines) == 3 and "success" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["given"]
+    (exp_dir,) = out_dir.iterdir()  # BenchMARL's experiment folder: its config, no checkpoints or logs
+    assert [p.name for p in exp_dir.iterdir()] == ["config.pkl"]

@@ -1,9 +1,11 @@
 """MAPPO on multiprox with TorchRL, losses masked by the agent mask.
 
-Structure of TorchRL's multi-agent PPO tutorial (MultiAgentMLP actor with a TanhNormal head,
-centralised MultiAgentMLP critic, ``Collector`` (named ``SyncDataCollector`` before torchrl 0.11),
-GAE, ``ClipPPOLoss``), over ``multiprox.env.parallel_env`` in its default mode (PettingZoo agent
-removal: a robot that collided or arrived leaves ``agents``, the episode goes on for the others).
+Structure of TorchRL's multi-agent PPO tutorial: a parameter-shared MultiAgentMLP actor with a
+TanhNormal head (actions inside the velocity box), a centralised MultiAgentMLP critic (one value
+head per robot, as rewards and episode ends are per robot; ``--ippo``: a shared local critic),
+``Collector`` (named ``SyncDataCollector`` before torchrl 0.11), GAE and ``ClipPPOLoss``. The env
+is ``multiprox.env.parallel_env`` in its default mode (PettingZoo agent removal: a robot that
+collided or arrived leaves ``agents``, the episode goes on for the others).
 
 ``PettingZooWrapper(use_mask=True, done_on_any=False)``:
 
@@ -84,7 +86,9 @@ def make_env(args: argparse.Namespace) -> PettingZooWrapper:
 
 
 def make_policy_and_critic(env: PettingZooWrapper, group: str, hidden: int = 256, centralised_critic=True):
-    """Parameter-shared MultiAgentMLP actor (TanhNormal inside the velocity box) and critic."""
+    """Parameter-shared MultiAgentMLP actor (TanhNormal inside the velocity box); critic on every
+    robot's observation (MAPPO, one head per robot) or, ``centralised_critic=False``, on its own
+    (IPPO, shared)."""
     n_agents = len(env.group_map[group])
     obs_dim = env.observation_spec[group, "observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched[group, "action"]
@@ -103,9 +107,11 @@ def make_policy_and_critic(env: PettingZooWrapper, group: str, hidden: int = 256
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
         return_log_prob=True, log_prob_key=(group, "log_prob"),
     )
+    # a centralised MultiAgentMLP with shared parameters gives every robot the same value; the
+    # rewards and episode ends are per robot, so the centralised critic has one head per robot
     critic_net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents,
-                               centralized=centralised_critic, share_params=True, depth=2, num_cells=hidden,
-                               activation_class=torch.nn.Tanh)
+                               centralized=centralised_critic, share_params=not centralised_critic, depth=2,
+                               num_cells=hidden, activation_class=torch.nn.Tanh)
     critic = TensorDictModule(critic_net, in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
     return policy, critic
 

@@ -52,7 +52,7 @@ def test_table1_dry_run_lists_48_unique_runs(capsys, tmp_path):
     assert "circle_crossing-attngraph-proxemic-s0" in names
     assert "corridor-multisoc-velocity-s2" in names
     line = lines[names.index("corridor-multisoc-velocity-s2")]
-    assert "env.num_robots=3" in line and "seed=2" in line and "[new]" in line
+    assert "policy.network=multisoc" in line and "seed=2" in line and "[new]" in line
     assert not (tmp_path / "t1").exists()  # a dry run writes nothing
 
 
@@ -63,7 +63,7 @@ def test_table1_runs_match_the_paper_configs():
                                for n in ("attngraph", "multisoc")
                                for w in ("base", "distance", "velocity", "proxemic")}
     for r in runs:
-        assert r.config.env.num_robots == {"attngraph": 1, "multisoc": 3}[r.config.policy.network]
+        assert r.config.env.num_robots == 1  # the paper's runs: one robot, both networks
         assert r.config.seed == r.seed and r.name == f"{r.group}-s{r.seed}"
         assert r.config.train.lr == 5e-5 and r.config.policy.preset == "paper"  # from configs/paper
         assert Path(r.base).name == (f"{r.config.env.scenario}_{r.config.policy.network}_"
@@ -98,7 +98,14 @@ def test_ablation_grids():
     for runs in (crowd, lam, fov, iso):
         assert len({r.name for r in runs}) == len(runs)
         for r in runs:
-            assert r.config.env.num_robots == (1 if r.config.policy.network == "attngraph" else 3)
+            assert r.config.env.num_robots == 1
+
+    multi = expand(load_experiment(EXP / "multi_robot.yaml"))
+    assert len(multi) == 4 * 2 * 3 and len({r.name for r in multi}) == 24
+    assert sorted({r.config.env.num_robots for r in multi}) == [1, 2, 3, 5]
+    assert {r.config.policy.network for r in multi} == {"multisoc"}
+    assert {r.config.reward.social for r in multi} == {"base", "proxemic"}
+    assert "multisoc-proxemic-k5-s2" in {r.name for r in multi}
 
 
 def test_steps_and_set_apply_to_every_run():

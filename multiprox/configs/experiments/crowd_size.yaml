@@ -7,7 +7,6 @@ base: ../paper/circle_crossing_{policy.network}_{reward.social}.yaml
 grid:
   network:
     policy.network: [attngraph, multisoc]
-    env.num_robots: [1, 3]
   reward.social: [base, proxemic]
   env.num_humans: [5, 10, 15, 20, 25]
 seeds: [0, 1, 2]

@@ -7,7 +7,6 @@ base: ../paper/circle_crossing_{policy.network}_proxemic.yaml
 grid:
   network:
     policy.network: [attngraph, multisoc]
-    env.num_robots: [1, 3]
   env.sensing.fov_angle: [90, 180, 270, 360]   # degrees, full aperture centred on the heading
   env.sensing.fov_range: [2, 3, 4, 5]          # metres
 seeds: [0, 1, 2]

@@ -8,7 +8,6 @@ base: ../paper/circle_crossing_{policy.network}_{reward.social}.yaml
 grid:
   network:
     policy.network: [attngraph, multisoc]
-    env.num_robots: [1, 3]
   reward.social: [proxemic, proxemic_anisotropic]
 seeds: [0, 1, 2]
 eval:

@@ -7,7 +7,6 @@ base: ../paper/circle_crossing_{policy.network}_proxemic.yaml
 grid:
   network:
     policy.network: [attngraph, multisoc]
-    env.num_robots: [1, 3]
   reward.proxemic.lam: [0, 5, 10, 15, 20, 30]
 seeds: [0, 1, 2]
 eval:

@@ -1,5 +1,5 @@
 # Table I of the paper (SPEC section 8.1): {circle_crossing, corridor} x {AttnGraph (1 robot),
-# MultiSoc (3 robots)} x {base, R_d, R_v, R_p} x 3 training seeds = 48 runs, each evaluated on
+# MultiSoc (1 robot, as the paper)} x {base, R_d, R_v, R_p} x 3 training seeds = 48 runs, each evaluated on
 # the same 100 seeded episodes; mean and std across seeds of every metric.
 #
 #   multiprox sweep configs/experiments/table1.yaml --dry-run        # list the 48 runs
@@ -12,9 +12,8 @@ description: "Table I: both scenarios, both networks, four reward variants, 3 se
 base: ../paper/{env.scenario}_{policy.network}_{reward.social}.yaml
 grid:
   env.scenario: [circle_crossing, corridor]
-  network:                          # zip group: AttnGraph is single-robot, MultiSoc runs 3 robots
+  network:                          # zip group (names the runs)
     policy.network: [attngraph, multisoc]
-    env.num_robots: [1, 3]
   reward.social: [base, distance, velocity, proxemic]
 seeds: [0, 1, 2]
 eval:

@@ -4,7 +4,7 @@ seed: 0
 env:
   scenario: circle_crossing
   num_humans: 15
-  num_robots: 3
+  num_robots: 1   # the paper's experiments: one robot among the humans (multi-robot: experiments/multi_robot.yaml)
 reward:
   social: distance
 policy:

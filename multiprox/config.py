@@ -77,7 +77,8 @@ class OrcaConfig:
     def validate(self, p: str) -> None:
         _positive(self.neighbor_dist, f"{p}.neighbor_dist")
         if not isinstance(self.max_neighbors, int) or self.max_neighbors < -1:
-            raise ConfigError(f"{p}.max_neighbors must be an int >= -1 (-1 = all), got {self.max_neighbors!r}")
+            raise ConfigError(f"{p}.max_neighbors must be an int >= -1 (-1 = all), "
+                              f"got {self.max_neighbors!r}")
         _positive(self.time_horizon, f"{p}.time_horizon")
         _positive(self.time_horizon_obst, f"{p}.time_horizon_obst")
         _nonneg(self.safety_space, f"{p}.safety_space")
@@ -110,8 +111,15 @@ class CircleCrossingConfig:
         _nonneg(self.position_noise, f"{p}.position_noise")
         _positive(self.robot_square, f"{p}.robot_square")
         _nonneg(self.min_start_goal, f"{p}.min_start_goal")
-        if self.min_start_goal >= 2.0 * math.sqrt(2.0) * self.robot_square:
-            raise ConfigError(f"{p}.min_start_goal is unreachable inside robot_square")
+        # Robot start and goal are uniform in the square and redrawn until they are this far
+        # apart. Up to the square's side a pair qualifies with probability >= 2.5% (measured
+        # 0.0250 for side 1 over 1e7 pairs), so the bounded sampler cannot run dry; past it the
+        # probability falls to 0 at the diagonal and the draws would never end.
+        side = 2.0 * self.robot_square
+        if self.min_start_goal > side:
+            raise ConfigError(f"{p}.min_start_goal = {self.min_start_goal!r} must be at most the side of "
+                              f"the robots' square, 2 * {p}.robot_square = {side:g} (beyond it a uniform "
+                              f"start-goal pair is that far apart too rarely to be drawn)")
 
 
 @dataclass
@@ -128,6 +136,21 @@ class CorridorConfig:
         _positive(self.band, f"{p}.band")
         if 2 * self.band >= self.length:
             raise ConfigError(f"{p}.band must be less than half of the corridor length")
+
+    def validate_agents(self, p: str, radius: float, gap: float) -> None:
+        """The corridor must hold an agent of ``radius`` (spawned ``radius + 0.1`` from the walls
+        and from the outer end of its band)."""
+        margin = radius + 0.1
+        if self.width < 2.0 * margin:
+            raise ConfigError(f"{p}.width = {self.width!r} is too narrow: spawns keep radius + 0.1 = "
+                              f"{margin:g} m from each wall, so it must be at least {2 * margin:g}")
+        if self.band < margin:
+            raise ConfigError(f"{p}.band = {self.band!r} is too shallow: spawns keep radius + 0.1 = "
+                              f"{margin:g} m from the band's outer end, so it must be at least {margin:g}")
+        if self.length < 2.0 * margin + 2.0 * radius + gap:
+            raise ConfigError(f"{p}.length = {self.length!r} is too short for a start band and a goal "
+                              f"band {2 * radius + gap:g} m apart: at least "
+                              f"{2 * margin + 2 * radius + gap:g}")
 
 
 @dataclass
@@ -157,6 +180,54 @@ class EnvConfig:
             raise ConfigError(f"{p}.time_limit must be an int >= 1, got {self.time_limit!r}")
         _nonneg(self.spawn_gap, f"{p}.spawn_gap")
 
+    def validate_joint(self, p: str) -> None:
+        """Checks across sub-sections, run after each of them passed its own validation."""
+        hc = self.humans
+        r_human = hc.radius_range[1] if hc.randomize_attributes else hc.radius
+        if self.scenario == "corridor":
+            self.corridor.validate_agents(f"{p}.corridor", max(self.robots.radius, r_human), self.spawn_gap)
+        limit = max_dt(self)
+        if self.dt > limit:
+            from multiprox.env.sensing import OBS_BOUND
+
+            v = _max_speed(self)
+            far = _scene_extent(self) + v * self.dt * self.time_limit
+            raise ConfigError(
+                f"{p}.dt = {self.dt!r} is too large for {p}.time_limit = {self.time_limit}: at "
+                f"{v:g} m/s an agent could end {far:.4g} m from the origin, and observations "
+                f"(differences of two such positions) must stay within OBS_BOUND = {OBS_BOUND:g}; "
+                f"the limit is {p}.dt <= {limit:.6g}")
+        from multiprox.env.scenarios import check_capacity
+
+        check_capacity(self, p)
+
+
+def _max_speed(e: EnvConfig) -> float:
+    hc = e.humans
+    return max(e.robots.v_pref, hc.v_pref_range[1] if hc.randomize_attributes else hc.v_pref)
+
+
+def _scene_extent(e: EnvConfig) -> float:
+    """The farthest from the origin that any spawn point or goal lies (m)."""
+    if e.scenario == "corridor":
+        return math.hypot(e.corridor.width / 2.0, e.corridor.length / 2.0)
+    c = e.circle_crossing
+    return max(c.circle_radius + math.sqrt(2.0) * c.position_noise, math.sqrt(2.0) * c.robot_square)
+
+
+def max_dt(e: EnvConfig) -> float:
+    """The largest ``env.dt`` for which observations stay inside their Box, ``+-OBS_BOUND``.
+
+    Every agent starts and every goal lies within the scene extent E of the origin, and no agent
+    moves faster than the largest v_pref (robot actions are clipped to it; ORCA caps human speeds
+    at theirs), so after ``time_limit`` steps an agent is within E + v dt T of the origin. Every
+    observed quantity is a position, a goal, a difference of two of them (at most 2 (E + v dt T)),
+    a velocity or a bounded constant, so ``2 (E + v dt T) <= OBS_BOUND`` keeps all of them inside.
+    """
+    from multiprox.env.sensing import OBS_BOUND
+
+    return (OBS_BOUND / 2.0 - _scene_extent(e)) / (_max_speed(e) * e.time_limit)
+
 
 SCENARIOS = ("circle_crossing", "corridor")
 
@@ -171,6 +242,11 @@ DEFAULT_ZONES = {
     "social": [1.00, 0.50, 0.15],
     "public": [2.60, 0.90, 0.05],
 }
+
+
+# The proxemic cost map has (2 n + 1)^2 cells per robot with n = fov_range / resolution: 1001^2
+# float64 cells are 8 MB per robot and step, the most a training batch can hold.
+MAX_COSTMAP_HALF_CELLS = 500
 
 
 @dataclass
@@ -191,9 +267,12 @@ class ProxemicConfig:
         for name, z in self.zones.items():
             if not (isinstance(z, (list, tuple)) and len(z) == 3):
                 raise ConfigError(f"{p}.zones.{name} must be [mu, sigma, A], got {z!r}")
-            _nonneg(float(z[0]), f"{p}.zones.{name}[mu]")
-            _positive(float(z[1]), f"{p}.zones.{name}[sigma]")
-            _nonneg(float(z[2]), f"{p}.zones.{name}[A]")
+            for v, what in zip(z, ("mu", "sigma", "A")):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ConfigError(f"{p}.zones.{name}[{what}] must be a number, got {v!r}")
+            _nonneg(z[0], f"{p}.zones.{name}[mu]")
+            _positive(z[1], f"{p}.zones.{name}[sigma]")
+            _nonneg(z[2], f"{p}.zones.{name}[A]")
         _nonneg(self.aniso_speed_threshold, f"{p}.aniso_speed_threshold")
 
 
@@ -326,6 +405,7 @@ class EvalConfig:
     def validate(self, p: str) -> None:
         if not isinstance(self.episodes, int) or self.episodes < 1:
             raise ConfigError(f"{p}.episodes must be an int >= 1, got {self.episodes!r}")
+        _seed(self.seed, f"{p}.seed")
 
 
 @dataclass
@@ -338,9 +418,17 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def validate(self, p: str = "") -> "Config":
-        if not isinstance(self.seed, int):
-            raise ConfigError(f"seed must be an int, got {self.seed!r}")
+        _seed(self.seed, _join(p, "seed"))
         _validate_tree(self, p)
+        # the proxemic cost map: (2 n + 1)^2 cells per robot, n = fov_range / resolution
+        res, fov = self.reward.proxemic.resolution, self.env.sensing.fov_range
+        key = _join(p, "reward.proxemic.resolution")
+        if res > fov:
+            raise ConfigError(f"{key} = {res!r} must be at most env.sensing.fov_range = {fov!r}")
+        if fov / res > MAX_COSTMAP_HALF_CELLS:
+            raise ConfigError(f"{key} = {res!r} is too fine for env.sensing.fov_range = {fov!r}: the cost "
+                              f"map would have {2 * round(fov / res) + 1} cells a side (at most "
+                              f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -370,8 +458,9 @@ def load_config(source: ConfigLike = None, overrides: dict[str, Any] | list[str]
         path = Path(source)
         if not path.is_file():
             raise ConfigError(f"config file not found: {path}")
-        with open(path) as f:
-            data = yaml.safe_load(f) or {}
+        data = load_yaml(path)
+        if data is None:
+            data = {}
         if not isinstance(data, dict):
             raise ConfigError(f"config file {path} must hold a mapping at the top level")
     data.pop("_meta", None)
@@ -379,6 +468,98 @@ def load_config(source: ConfigLike = None, overrides: dict[str, Any] | list[str]
         _set_dotted(data, key, value)
     cfg = _from_dict(Config, data, "")
     return cfg.validate()
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml's safe loader, except that a key given twice in one mapping is an error (PyYAML
+    silently keeps the last value)."""
+
+
+def _construct_unique_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":  # "<<: *anchor" may be overridden
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {key!r}",
+                                                    key_node.start_mark) from None
+        if key in seen:
+            path = ".".join(str(k) for k in _key_path(loader, node) + [key])
+            raise _DuplicateKey(path, seen[key] + 1, key_node.start_mark.line + 1)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+def _key_path(loader, node) -> list:
+    """The keys leading from the document root to mapping ``node``."""
+    def walk(cur, path):
+        if cur is node:
+            return path
+        if isinstance(cur, yaml.MappingNode):
+            for k, v in cur.value:
+                found = walk(v, path + [getattr(k, "value", "?")])
+                if found is not None:
+                    return found
+        elif isinstance(cur, yaml.SequenceNode):
+            for i, v in enumerate(cur.value):
+                found = walk(v, path + [i])
+                if found is not None:
+                    return found
+        return None
+
+    root = getattr(loader, "_root_node", None)
+    return (walk(root, []) if root is not None else None) or []
+
+
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, path, first, second):
+        super().__init__(path)
+        self.path, self.first, self.second = path, first, second
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
+
+
+def yaml_load(text: str, source: str = "<string>"):
+    """Parse YAML like ``yaml.safe_load``, refusing duplicate keys; errors are one-line
+    :class:`ConfigError` naming ``source`` and the line."""
+    loader = _UniqueKeyLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        loader._root_node = node
+        return loader.construct_document(node)
+    except _DuplicateKey as e:
+        raise ConfigError(f"duplicate key {e.path!r} in {source} (line {e.first} and line {e.second}); "
+                          "a mapping may hold each key once") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{source}: invalid YAML: {_yaml_error_line(e)}") from None
+    finally:
+        loader.dispose()
+
+
+def load_yaml(path: str | os.PathLike):
+    """A YAML file through :func:`yaml_load` (unreadable or binary files are ConfigErrors too)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a text (UTF-8) YAML file ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror or e}") from None
+    return yaml_load(text, str(path))
+
+
+def _yaml_error_line(e: yaml.YAMLError) -> str:
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    what = " ".join(str(x) for x in (getattr(e, "context", None), getattr(e, "problem", None)) if x)
+    what = what or str(e)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return " ".join(what.split()) + where
 
 
 def parse_overrides(overrides) -> dict[str, Any]:
@@ -392,14 +573,18 @@ def parse_overrides(overrides) -> dict[str, Any]:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
         k, v = item.split("=", 1)
-        out[k.strip()] = parse_scalar(v)
+        out[k.strip()] = parse_scalar(v, k.strip())
     return out
 
 
-def parse_scalar(text: str) -> Any:
+def parse_scalar(text: str, key: str = "value") -> Any:
     """A command-line value as YAML, except that numbers YAML 1.1 leaves as strings (``3e-4``,
-    ``1e7``) become floats."""
-    value = yaml.safe_load(text)
+    ``1e7``) become floats. YAML errors (e.g. a tag such as ``!!python/object``) are
+    :class:`ConfigError` naming ``key``."""
+    try:
+        value = yaml_load(text, f"override {key}")
+    except ConfigError as e:
+        raise ConfigError(f"{e} (value {text!r})") from None
     if isinstance(value, str):
         try:
             return float(value)
@@ -492,6 +677,8 @@ def _validate_tree(obj, prefix: str) -> None:
             if hasattr(v, "validate"):
                 v.validate(sub)
             _validate_tree(v, sub)
+            if hasattr(v, "validate_joint"):  # checks that need the sub-sections validated
+                v.validate_joint(sub)
 
 
 def _join(prefix: str, name: str) -> str:
@@ -526,6 +713,12 @@ def _nonneg(v, key):
 def _finite(v, key):
     if not (isinstance(v, (int, float)) and math.isfinite(v)):
         raise ConfigError(f"{key} must be a finite number, got {v!r}")
+
+
+def _seed(v, key):
+    # numpy's legacy global seed (np.random.seed) takes 0 <= seed < 2**32
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**32:
+        raise ConfigError(f"{key} must be an int in [0, 2**32), got {v!r}")
 
 
 def _range_pair(v, key):

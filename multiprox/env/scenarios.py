@@ -19,10 +19,20 @@ Geometry (all in metres, world frame):
 
 Spawns use rejection sampling: every start keeps ``r_i + r_j + spawn_gap`` from every other start
 and from every goal drawn so far (robots are placed first, then humans).
+
+Capacity. Every scenario has a *fallback layout*, built from its geometry with the largest radii
+the config allows: robots and humans on a lattice that keeps the spacing rule by construction
+(circle crossing: humans on evenly spaced, antipodal slot pairs of the spawn circle, robots on a
+grid in the robots' square; corridor: a lattice in each band). :meth:`Scenario.max_humans` and
+:meth:`Scenario.max_robots` count what that layout holds, and config validation rejects crowds
+beyond it (:func:`check_capacity`). When the random tries fail, a spawn uses the fallback layout
+under a random symmetry, assignment and jitter, so spawning never fails for a validated config.
+Every loop that draws random candidates is bounded.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +42,7 @@ from multiprox.config import EnvConfig
 
 _BATCH = 16
 _MAX_BATCHES = 200
+_MAX_ROUNDS = 64  # rounds of 4 n draws for n robot start-goal pairs (circle crossing)
 
 
 @dataclass
@@ -51,6 +62,52 @@ class Scenario:
 
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
+        self.fallbacks = 0  # spawns that used the fallback layout (diagnostics)
+        self.fallback_agents = 0  # agents those spawns placed on it
+        self._memo: dict = {}
+
+    def _cached(self, key, fn):
+        if key not in self._memo:
+            self._memo[key] = fn()
+        return self._memo[key]
+
+    # --- capacity ----------------------------------------------------------------------------
+    def _radii(self) -> tuple[float, float, float]:
+        """(robot radius, largest human radius, spawn gap)."""
+        e = self.cfg
+        rh = e.humans.radius_range[1] if e.humans.randomize_attributes else e.humans.radius
+        return e.robots.radius, rh, e.spawn_gap
+
+    def max_robots(self) -> int:
+        """The most robots the fallback layout holds (with no human)."""
+        raise NotImplementedError
+
+    def max_humans(self) -> int:
+        """The most humans the fallback layout holds beside ``num_robots`` robots (-1: the robots
+        alone do not fit)."""
+        raise NotImplementedError
+
+    def capacity_note(self) -> str:
+        """How the capacity follows from the geometry (for error messages)."""
+        return ""
+
+    def _fill(self, rng: np.random.Generator, radii: np.ndarray, K: int, H: int, ps: np.ndarray,
+              pg: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Keep the p = len(ps) agents placed at random (starts ``ps``, goals ``pg``) and put the
+        others on free places of the fallback layout; the (K + H, 2) starts and goals, or None if
+        the free places do not suffice. With p = 0 it must succeed within the capacity."""
+        raise NotImplementedError
+
+    def _blocked(self, cells: np.ndarray, ps: np.ndarray, pg: np.ndarray, radii: np.ndarray,
+                 r_new: float) -> np.ndarray:
+        """(n,) cells closer to a placed start or goal than the spacing rule allows for an agent of
+        radius up to ``r_new``."""
+        p = len(ps)
+        if p == 0:
+            return np.zeros(len(cells), dtype=bool)
+        pts = np.concatenate([ps, pg])
+        need = np.concatenate([radii[:p], radii[:p]]) + r_new + self.cfg.spawn_gap
+        return (np.linalg.norm(cells[:, None] - pts[None], axis=-1) < need[None] + 1e-9).any(axis=1)
 
     # --- geometry ----------------------------------------------------------------------------
     def walls(self) -> list[np.ndarray]:
@@ -89,6 +146,51 @@ class Scenario:
         radii = np.concatenate([np.full(K, cfg.robots.radius), human_radius])
         out_s = np.empty((K + H, 2))
         out_g = np.empty((K + H, 2))
+        why = ""
+        try:
+            placed = self._random_place(rng, radii, K, H, out_s, out_g)
+        except _Exhausted as e:
+            placed, why = -1, f" ({e})"
+        if placed < K + H:
+            self.fallbacks += 1
+            if K > self.max_robots() or H > self.max_humans():
+                who = f"robot {placed}" if 0 <= placed < K else f"the robots{why}" if placed < 0 else \
+                    f"human {placed - K}"
+                limit = (f"at most {self.max_robots()} robots" if K > self.max_robots() else
+                         f"at most {self.max_humans()} humans beside {K} robot(s)")
+                raise RuntimeError(
+                    f"{self.name}: could not place {who}, and num_humans={H}, num_robots={K} exceed the "
+                    f"capacity of the scenario ({limit}: {self.capacity_note()}); config validation "
+                    "rejects such a config")
+            # keep as many random placements as leave room (bisection: fewer kept agents only
+            # free places); keeping none always fits within the capacity
+            def fill(p):
+                return self._fill(rng, radii, K, H, out_s[:p].copy(), out_g[:p].copy())
+
+            lo, hi = 0, max(placed, 0)
+            best = fill(hi)
+            if best is None:
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    got = fill(mid)
+                    if got is None:
+                        hi = mid
+                    else:
+                        lo, best = mid, got
+                if best is None:
+                    best = fill(0)
+            else:
+                lo = hi
+            if best is None:  # unreachable within the capacity
+                raise RuntimeError(f"{self.name}: the fallback layout did not fit num_humans={H}, "
+                                   f"num_robots={K} ({self.capacity_note()})")
+            out_s, out_g = best
+            self.fallback_agents += K + H - lo
+        return Spawn(out_s[:K], out_g[:K], out_s[K:], out_g[K:], human_radius, human_vpref)
+
+    def _random_place(self, rng, radii, K, H, out_s, out_g) -> int:
+        """Rejection sampling in batches; returns the number of agents placed (K + H: all)."""
+        cfg = self.cfg
         placed = 0
         for _ in range(_MAX_BATCHES):
             # a batch of candidates for every agent still to place, then one greedy pass in order
@@ -104,10 +206,49 @@ class Scenario:
                 cs[n_r:], cg[n_r:] = a.reshape(-1, _BATCH, 2), b.reshape(-1, _BATCH, 2)
             placed = _greedy_place(cs, cg, radii, K, cfg.spawn_gap, out_s, out_g, placed)
             if placed == K + H:
-                return Spawn(out_s[:K], out_g[:K], out_s[K:], out_g[K:], human_radius, human_vpref)
-        who = f"robot {placed}" if placed < K else f"human {placed - K}"
-        raise RuntimeError(f"{self.name}: could not place {who} after {_MAX_BATCHES * _BATCH} tries; "
-                           f"the scene is too crowded for its spawn area (num_humans={H}, num_robots={K})")
+                break
+        return placed
+
+
+class _Exhausted(Exception):
+    """A bounded candidate sampler ran out of draws."""
+
+
+def check_capacity(cfg: EnvConfig, p: str = "env") -> None:
+    """Raise :class:`multiprox.config.ConfigError` if ``cfg`` holds more robots or humans than
+    its scenario's fallback layout (the limit and its geometry are in the message)."""
+    from multiprox.config import ConfigError
+
+    sc = make_scenario(cfg)
+    kmax = sc.max_robots()
+    if cfg.num_robots > kmax:
+        raise ConfigError(f"{p}.num_robots = {cfg.num_robots} is more than the {sc.name} scenario can "
+                          f"spawn reliably: at most {kmax} robots ({sc.capacity_note()})")
+    hmax = sc.max_humans()
+    if cfg.num_humans > hmax:
+        raise ConfigError(f"{p}.num_humans = {cfg.num_humans} is more than the {sc.name} scenario can "
+                          f"spawn reliably: at most {hmax} humans beside {cfg.num_robots} robot(s) "
+                          f"({sc.capacity_note()})")
+
+
+def max_humans(cfg: EnvConfig) -> int:
+    """The most humans ``cfg``'s scenario spawns reliably beside ``cfg.num_robots`` robots."""
+    return make_scenario(cfg).max_humans()
+
+
+def max_robots(cfg: EnvConfig) -> int:
+    return make_scenario(cfg).max_robots()
+
+
+def _lattice(lo: float, hi: float, d: float) -> tuple[np.ndarray, float]:
+    """Points in [lo, hi] at spacing >= d, and the jitter j each may take (+-j per point keeps
+    both the spacing and the interval): n = floor((hi - lo) / d) + 1 points; none if hi < lo."""
+    if hi < lo:
+        return np.empty(0), 0.0
+    n = int(math.floor((hi - lo) / d)) + 1
+    step = (hi - lo + d) / n  # >= d since n <= (hi - lo) / d + 1
+    j = 0.5 * (step - d)
+    return lo + j + step * np.arange(n), j
 
 
 @njit(cache=True)
@@ -161,14 +302,18 @@ class CircleCrossing(Scenario):
     def _robot_candidates(self, rng, n):
         c = self.cfg.circle_crossing
         outs, outg, have = np.empty((n, 2)), np.empty((n, 2)), 0
-        while have < n:
+        for _ in range(_MAX_ROUNDS):  # validation keeps min_start_goal <= the square's side,
+            # where a uniform pair is far enough apart with probability >= 2.5%
             s = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
             g = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
             far = ((s - g) ** 2).sum(-1) >= c.min_start_goal ** 2
             take = min(int(far.sum()), n - have)
             outs[have:have + take], outg[have:have + take] = s[far][:take], g[far][:take]
             have += take
-        return outs, outg
+            if have == n:
+                return outs, outg
+        raise _Exhausted(f"no robot start-goal pair min_start_goal = {c.min_start_goal} apart in "
+                         f"{_MAX_ROUNDS * 4 * n} draws")
 
     def _circle_point(self, rng, n):
         c = self.cfg.circle_crossing
@@ -182,6 +327,110 @@ class CircleCrossing(Scenario):
 
     def new_human_goals(self, rng, pos, goal):
         return self._circle_point(rng, len(pos))
+
+    # --- the fallback layout -----------------------------------------------------------------
+    # Robots: goal (x, y), start (x, -y) on a grid of spacing 2 r_robot + gap with
+    # y >= min_start_goal / 2 inside the square, nearest to the centre first. Humans: M evenly
+    # spaced slots on the spawn circle (chord >= 2 r_human + gap), a human on each antipodal pair
+    # that keeps r_robot + r_human + gap from every robot start and goal.
+    def _robot_cells(self) -> np.ndarray:
+        return self._cached("cells", self._compute_robot_cells)
+
+    def _compute_robot_cells(self) -> np.ndarray:
+        c = self.cfg.circle_crossing
+        rr, _, gap = self._radii()
+        a = c.robot_square
+        xs, _ = _lattice(-a, a, 2 * rr + gap)
+        ys = c.min_start_goal / 2.0 + (2 * rr + gap) * np.arange(
+            max(int(math.floor((a - c.min_start_goal / 2.0) / (2 * rr + gap))) + 1, 0))
+        if not len(xs) or not len(ys):
+            return np.empty((0, 2))
+        cells = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+        order = np.lexsort((cells[:, 0], cells[:, 1], np.round(np.hypot(cells[:, 0], cells[:, 1]), 9)))
+        return cells[order]
+
+    def _slots(self) -> int:
+        c = self.cfg.circle_crossing
+        _, rh, gap = self._radii()
+        d, R = 2 * rh + gap, c.circle_radius
+        m = int(math.floor(math.pi / math.asin(min(1.0, d / (2.0 * R)))))
+        while m > 2 and 2.0 * R * math.sin(math.pi / m) < d:  # rounding; at most a step or two
+            m -= 1
+        return m - (m % 2)
+
+    def _free_pairs(self, K: int) -> tuple[np.ndarray, float]:
+        """Angles of the slot pairs free of the first K robot cells (best ring offset)."""
+        return self._cached(("pairs", K), lambda: self._compute_free_pairs(K))
+
+    def _compute_free_pairs(self, K: int) -> tuple[np.ndarray, float]:
+        c = self.cfg.circle_crossing
+        rr, rh, gap = self._radii()
+        cells = self._robot_cells()[:K]
+        pts = np.concatenate([cells, cells * [1.0, -1.0]]) if K else np.empty((0, 2))
+        M = self._slots()
+        best, best_off = np.empty(0), 0.0
+        for q in range(16):
+            off = q / 16.0 * 2.0 * np.pi / M
+            ang = off + 2.0 * np.pi * np.arange(M) / M
+            xy = c.circle_radius * np.stack([np.cos(ang), np.sin(ang)], -1)
+            if len(pts):
+                blocked = (np.linalg.norm(xy[:, None] - pts[None], axis=-1) < rr + rh + gap + 1e-9).any(1)
+            else:
+                blocked = np.zeros(M, dtype=bool)
+            half = M // 2
+            free = ~blocked[:half] & ~blocked[half:]
+            if free.sum() > len(best):
+                best, best_off = ang[:half][free], off
+        return best, best_off
+
+    def max_robots(self) -> int:
+        return len(self._robot_cells())
+
+    def max_humans(self) -> int:
+        K = self.cfg.num_robots
+        if K > self.max_robots():
+            return -1
+        return len(self._free_pairs(K)[0])
+
+    def capacity_note(self) -> str:
+        c = self.cfg.circle_crossing
+        rr, rh, gap = self._radii()
+        return (f"circle_radius {c.circle_radius:g} holds {self._slots()} spawn slots at spacing "
+                f"2 * {rh:g} (largest human radius) + {gap:g} (spawn_gap), two per human (start and "
+                f"antipodal goal), less those within reach of the robots; robot_square {c.robot_square:g} "
+                f"holds {self.max_robots()} robot start-goal pairs {c.min_start_goal:g} apart at "
+                f"spacing 2 * {rr:g} + {gap:g}")
+
+    def _fill(self, rng, radii, K, H, ps, pg):
+        p = len(ps)
+        R = self.cfg.circle_crossing.circle_radius
+        _, rh, _ = self._radii()
+        if p == 0:  # the whole layout, under a random symmetry of the square and the circle
+            cells = self._robot_cells()[:K][rng.permutation(K)]
+            ang, _ = self._free_pairs(K)
+            a = ang[rng.permutation(len(ang))[:H]] + np.pi * rng.integers(0, 2, size=H)  # start|goal swap
+            hs = R * np.stack([np.cos(a), np.sin(a)], -1)
+            starts = np.concatenate([cells * [1.0, -1.0], hs])
+            goals = np.concatenate([cells, -hs])
+            k, mirror = int(rng.integers(4)), bool(rng.integers(2))
+            rot = np.array([[0.0, -1.0], [1.0, 0.0]])
+            T = np.linalg.matrix_power(rot, k) @ (np.diag([-1.0, 1.0]) if mirror else np.eye(2))
+            return starts @ T.T, goals @ T.T
+        if p < K:
+            return None
+        # the robots and the first humans as drawn; the others on free antipodal slot pairs of the
+        # spawn circle (randomly rotated)
+        M = self._slots()
+        ang = rng.uniform(0.0, 2.0 * np.pi / M) + 2.0 * np.pi * np.arange(M) / M
+        xy = R * np.stack([np.cos(ang), np.sin(ang)], -1)
+        blocked = self._blocked(xy, ps, pg, radii, rh)
+        free = np.flatnonzero(~blocked[: M // 2] & ~blocked[M // 2:])
+        n = K + H - p
+        if len(free) < n:
+            return None
+        a = ang[free[rng.permutation(len(free))[:n]]] + np.pi * rng.integers(0, 2, size=n)
+        hs = R * np.stack([np.cos(a), np.sin(a)], -1)
+        return np.concatenate([ps, hs]), np.concatenate([pg, -hs])
 
 
 class Corridor(Scenario):
@@ -213,17 +462,67 @@ class Corridor(Scenario):
         return self._band_point(rng, n, False, r), self._band_point(rng, n, True, r)
 
     def _human_candidates(self, rng, n):
-        r = self.cfg.humans.radius_range[1] if self.cfg.humans.randomize_attributes else self.cfg.humans.radius
+        r = self._radii()[1]
         return self._band_point(rng, n, True, r), self._band_point(rng, n, False, r)
 
     def new_human_goals(self, rng, pos, goal):
-        r = self.cfg.humans.radius_range[1] if self.cfg.humans.randomize_attributes else self.cfg.humans.radius
+        r = self._radii()[1]
         out = np.empty_like(goal)
         top = goal[:, 1] > 0  # arrived at the top band: walk back down, and vice versa
         nt = int(top.sum())
         out[top] = self._band_point(rng, nt, False, r)
         out[~top] = self._band_point(rng, len(goal) - nt, True, r)
         return out
+
+    # --- the fallback layout: a lattice in each band -----------------------------------------
+    # Spacing d = 2 max(r_robot, r_human) + gap, kept inside the bands' margins, and rows at
+    # |y| >= d / 2 so that the two bands keep d from each other. The top band takes the robots'
+    # goals and the humans' starts, the bottom band the robots' starts and the humans' goals.
+    def _lattice(self):
+        return self._cached("lattice", self._compute_lattice)
+
+    def _compute_lattice(self):
+        c = self.cfg.corridor
+        rr, rh, gap = self._radii()
+        d = 2 * max(rr, rh) + gap
+        m = max(rr, rh) + 0.1
+        xs, jx = _lattice(-c.width / 2.0 + m, c.width / 2.0 - m, d)
+        ys, jy = _lattice(max(c.length / 2.0 - c.band, d / 2.0), c.length / 2.0 - m, d)
+        return xs, ys, jx, jy, d
+
+    def max_robots(self) -> int:
+        xs, ys, *_ = self._lattice()
+        return len(xs) * len(ys)
+
+    def max_humans(self) -> int:
+        return self.max_robots() - self.cfg.num_robots
+
+    def capacity_note(self) -> str:
+        c = self.cfg.corridor
+        xs, ys, _, _, d = self._lattice()
+        return (f"each band of width {c.width:g} and depth {c.band:g} holds a {len(xs)} x {len(ys)} "
+                f"lattice at spacing {d:g} = 2 * largest radius + spawn_gap, inside a margin of "
+                f"radius + 0.1 from the walls; a band takes every robot and every human once")
+
+    def _fill(self, rng, radii, K, H, ps, pg):
+        xs, ys, jx, jy, _ = self._lattice()
+        rr, rh, _ = self._radii()
+        cells = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+        n = K + H - len(ps)
+
+        def band(top):  # n free lattice cells in random order, jittered within their slack
+            c = cells + rng.uniform(-1.0, 1.0, size=cells.shape) * [jx, jy]
+            c = c if top else c * [1.0, -1.0]
+            free = np.flatnonzero(~self._blocked(c, ps, pg, radii, max(rr, rh)))
+            return c[free[rng.permutation(len(free))[:n]]] if len(free) >= n else None
+
+        top, bottom = band(True), band(False)
+        if top is None or bottom is None:
+            return None
+        r = max(K - len(ps), 0)  # robots still to place: start at the bottom, goal at the top
+        starts = np.concatenate([ps, bottom[:r], top[r:]])
+        goals = np.concatenate([pg, top[:r], bottom[r:]])
+        return starts, goals
 
 
 SCENARIO_CLASSES = {"circle_crossing": CircleCrossing, "corridor": Corridor}

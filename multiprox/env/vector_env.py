@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from multiprox.config import ConfigLike, load_config
-from multiprox.env.world import World
+from multiprox.env.world import World, check_num_worlds
 
 
 def env_overrides(**overrides) -> dict:
@@ -48,6 +48,7 @@ def env_overrides(**overrides) -> dict:
 
 class VectorEnv:
     def __init__(self, num_worlds: int, config: ConfigLike = None, **overrides):
+        check_num_worlds(num_worlds)
         self.cfg = load_config(config, env_overrides(**overrides))
         self.world = World(self.cfg, num_worlds)
         self.num_worlds = self.world.B
@@ -57,6 +58,7 @@ class VectorEnv:
         self._ready = False
 
     def reset(self, seed: int | None = None) -> dict[str, np.ndarray]:
+        self._ready = False
         self.world.reset(seed)
         self._ready = True
         return self.world.observations()
@@ -70,11 +72,12 @@ class VectorEnv:
 
     def step(self, actions):
         if not self._ready:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("call reset() before step() (after a failed reset or auto-reset too)")
         B, K = self.num_worlds, self.num_robots
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (B, K, 2):
-            raise ValueError(f"actions must have shape (num_worlds, num_robots, 2) = {(B, K, 2)}, got {a.shape}")
+            raise ValueError(f"actions must have shape (num_worlds, num_robots, 2) = {(B, K, 2)}, "
+                             f"got {a.shape}")
         active = self.world.state.robot_active
         bad = active & ~np.isfinite(a).all(axis=-1)
         if bad.any():
@@ -87,7 +90,9 @@ class VectorEnv:
         done = self.world.episode_done()
         rows = np.flatnonzero(done)
         if rows.size:
+            self._ready = False  # an auto-reset that raises leaves the env unusable until reset()
             self.world.reset_worlds(rows)
+            self._ready = True
             obs = self.world.observations()
             state = self.world.global_state()
         else:

@@ -87,10 +87,8 @@ class World:
     """B crowd worlds with identical configuration, stepped together."""
 
     def __init__(self, cfg: Config, num_worlds: int = 1):
-        if num_worlds < 1:
-            raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
         self.cfg = cfg
-        self.B = int(num_worlds)
+        self.B = check_num_worlds(num_worlds)
         e = cfg.env
         self.K, self.H = e.num_robots, e.num_humans
         self.R = self.K - 1
@@ -126,8 +124,9 @@ class World:
         if seed is not None or not self.rngs:
             self.seed(seed)
         B, K, H = self.B, self.K, self.H
+        spawns = self._spawn_rows(np.arange(B))  # first, so that a failure changes nothing
         z2 = lambda n: np.zeros((B, n, 2))  # noqa: E731
-        self.state = WorldState(
+        state = WorldState(
             robot_pos=z2(K), robot_vel=z2(K), robot_goal=z2(K), robot_theta=np.zeros((B, K)),
             robot_radius=np.full((B, K), self.cfg.env.robots.radius),
             robot_vpref=np.full((B, K), self.cfg.env.robots.v_pref),
@@ -136,16 +135,30 @@ class World:
             human_radius=np.zeros((B, H)), human_vpref=np.zeros((B, H)),
             t=np.zeros(B, dtype=np.int64), d_goal=np.zeros((B, K)), social_carry=np.zeros((B, K)),
         )
-        self.reset_worlds(np.arange(B))
+        self._commit_rows(state, np.arange(B), spawns)
+        self.state = state
 
     def reset_worlds(self, rows: np.ndarray) -> None:
-        """Start a new episode in the worlds ``rows`` (each from its own generator)."""
-        s = self.state
+        """Start a new episode in the worlds ``rows`` (each from its own generator).
+
+        All-or-nothing: every row is spawned before any is written, so an exception leaves the
+        state and every generator as they were."""
         rows = np.asarray(rows, dtype=np.int64)
         if rows.size == 0:
             return
-        for b in rows:
-            sp = self.scenario.spawn(self.rngs[b])
+        self._commit_rows(self.state, rows, self._spawn_rows(rows))
+
+    def _spawn_rows(self, rows: np.ndarray) -> list:
+        saved = [self.rngs[b].bit_generator.state for b in rows]
+        try:
+            return [self.scenario.spawn(self.rngs[b]) for b in rows]
+        except BaseException:
+            for b, st in zip(rows, saved):
+                self.rngs[b].bit_generator.state = st
+            raise
+
+    def _commit_rows(self, s: WorldState, rows: np.ndarray, spawns: list) -> None:
+        for b, sp in zip(rows, spawns):
             s.robot_pos[b], s.robot_goal[b] = sp.robot_pos, sp.robot_goal
             s.human_pos[b], s.human_goal[b] = sp.human_pos, sp.human_goal
             s.human_radius[b], s.human_vpref[b] = sp.human_radius, sp.human_vpref
@@ -156,9 +169,10 @@ class World:
         to_goal = s.robot_goal[rows] - s.robot_pos[rows]
         s.robot_theta[rows] = np.arctan2(to_goal[..., 1], to_goal[..., 0])
         s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
-        self.sensed = self._sense(s)
-        inputs = self._social_inputs(s, self.sensed, rows)
+        sensed = self._sense(s)
+        inputs = self._social_inputs(s, sensed, rows)
         s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
+        self.sensed = sensed
 
     def refresh(self) -> None:
         """Recompute derived quantities (sensing, goal distances, the social carry) after the
@@ -181,11 +195,15 @@ class World:
         assert actions.shape == (B, K, 2)
         acting = s.robot_active.copy()
 
-        # robot kinematics: clip the norm to v_pref, rotate to the world frame
+        # robot kinematics: clip the norm to v_pref, rotate to the world frame. The norm is taken
+        # of the action scaled by a power of two (exact), so huge finite actions cannot overflow.
         a = np.asarray(actions, dtype=np.float64)
-        speed = np.linalg.norm(a, axis=-1)
-        scale = np.where(speed > s.robot_vpref, s.robot_vpref / np.maximum(speed, 1e-12), 1.0)
-        v_robot = rotate_from_frame(a * scale[..., None], s.robot_theta)
+        e = np.frexp(np.abs(a).max(axis=-1))[1]
+        u = np.ldexp(a, -e[..., None])
+        speed_u = np.linalg.norm(u, axis=-1)
+        clip = np.ldexp(speed_u, e) > s.robot_vpref
+        a = np.where(clip[..., None], u * (s.robot_vpref / np.maximum(speed_u, 1e-12))[..., None], a)
+        v_robot = rotate_from_frame(a, s.robot_theta)
         v_robot[~acting] = 0.0
 
         # humans: one joint ORCA step from the previous state
@@ -372,6 +390,15 @@ class World:
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+
+
+def check_num_worlds(num_worlds) -> int:
+    """``num_worlds`` as an int; a TypeError unless it is an integer, a ValueError unless >= 1."""
+    if isinstance(num_worlds, (bool, np.bool_)) or not isinstance(num_worlds, (int, np.integer)):
+        raise TypeError(f"num_worlds must be an integer, got {num_worlds!r}")
+    if num_worlds < 1:
+        raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
+    return int(num_worlds)
 
 
 def social_params(cfg: Config):

@@ -45,7 +45,7 @@ from typing import Any, get_type_hints
 
 import yaml
 
-from multiprox.config import Config, ConfigError, load_config
+from multiprox.config import Config, ConfigError, load_config, load_yaml
 
 __all__ = [
     "Axis",
@@ -387,11 +387,10 @@ def load_experiment(source: str | Path | dict, root: str | Path | None = None) -
         path = Path(source)
         if not path.is_file():
             raise ExperimentError(f"experiment file not found: {path}")
-        with open(path) as f:
-            try:
-                data = yaml.safe_load(f)
-            except yaml.YAMLError as e:
-                raise ExperimentError(f"{path}: not valid YAML: {e}") from None
+        try:
+            data = load_yaml(path)  # duplicate keys are errors too
+        except ConfigError as e:
+            raise ExperimentError(str(e)) from None
         src = str(path)
         stem = path.stem
         root = Path(root) if root is not None else path.resolve().parent

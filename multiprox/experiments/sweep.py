@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import CONFIG_DIR, ConfigError, load_config
+from multiprox.config import CONFIG_DIR, ConfigError, load_config, yaml_load
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -513,7 +513,10 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
         if "=" not in item:
             raise ExperimentError(f"--set {item!r} must look like key=value")
         k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+        try:
+            out[k.strip()] = yaml_load(v, f"--set {k.strip()}")
+        except ConfigError as e:
+            raise ExperimentError(str(e)) from None
     return out
 
 

@@ -1,18 +1,30 @@
-"""Small shared helpers: atomic file writes."""
+"""Small shared helpers: atomic file writes, stale temporary files, torch devices."""
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace).
+
+    The file gets the mode of an ordinary new file (0666 less the umask, e.g. 0644), not
+    mkstemp's 0600. A process killed mid-write leaves ``.NAME.XXXXXXXX.tmp`` behind, which
+    :func:`remove_stale_temp_files` deletes."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -26,3 +38,40 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def remove_stale_temp_files(folder: str | os.PathLike, names) -> list[Path]:
+    """Delete the temporary files that :func:`atomic_write_bytes` left in ``folder`` for the
+    files ``names`` (a kill between mkstemp and os.replace). Returns the removed paths. Call it
+    only where no other process is writing those files."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    pats = [re.compile(r"^\." + re.escape(n) + r"\.[A-Za-z0-9_]+\.tmp$") for n in names]
+    removed = []
+    for p in folder.iterdir():
+        if p.is_file() and any(r.match(p.name) for r in pats):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def resolve_torch_device(name: str, what: str = "device"):
+    """A ``torch.device`` for ``name`` ("cpu", "cuda", "cuda:1", "auto" = CUDA if available).
+    Errors are ValueErrors naming ``what`` -- a missing CUDA is said as such."""
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"{what} is {name!r} but CUDA is not available on this machine "
+                             "(torch.cuda.is_available() is False); use cpu")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"{what} is {name!r} but this machine has {torch.cuda.device_count()} "
+                             "CUDA device(s)")
+    return dev

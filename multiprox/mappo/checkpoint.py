@@ -4,6 +4,8 @@ A checkpoint is a plain dict of tensors and Python scalars/containers (no pickle
 loads with ``torch.load(path, weights_only=True)``. Keys written by the trainer:
 
 * ``format`` ("multiprox-checkpoint"), ``version``;
+* ``checksum``: {"algorithm": "sha256", "digest"}: a digest of every other entry (tensors by
+  dtype, shape and bytes; other values by type and repr), verified by :func:`load_checkpoint`;
 * ``config``: the resolved config as a plain dict; ``network``: {"name", "config"} (the
   constructor arguments, checked against the config on load);
 * ``model`` (network state dict), ``optimizer``, ``value_normalizer`` (or None);
@@ -16,12 +18,19 @@ loads with ``torch.load(path, weights_only=True)``. Keys written by the trainer:
 
     policy, cfg = load_policy("runs/NAME")             # or a .pt file
     action, _, _, h = policy.act(obs, h, reset, deterministic=True)
+
+The trainer keeps the checkpoint it replaces as ``checkpoint.prev.pt`` (a hard link, so
+``checkpoint.pt`` exists at every moment); a resume whose ``checkpoint.pt`` fails to load or to
+verify falls back to it with a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import os
+import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +40,9 @@ import torch
 from multiprox.utils import atomic_write_bytes
 
 FORMAT = "multiprox-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: with a checksum; 1 (no checksum) still loads, with a warning
 LATEST = "checkpoint.pt"
+PREVIOUS = "checkpoint.prev.pt"
 FINAL = "final.pt"
 
 
@@ -40,16 +50,68 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, unreadable, or does not match the configuration."""
 
 
-def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    """Serialise ``payload`` (tensors and plain Python values) and write it atomically."""
+def payload_digest(payload: dict[str, Any]) -> str:
+    """SHA-256 of a checkpoint's entries except ``checksum``: independent of how torch lays
+    the file out, and of where its tensors live."""
+    h = hashlib.sha256()
+    _digest({k: v for k, v in payload.items() if k != "checksum"}, h)
+    return h.hexdigest()
+
+
+def _digest(x, h) -> None:
+    if isinstance(x, torch.Tensor):
+        t = x.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    elif isinstance(x, np.ndarray):
+        h.update(f"A{x.dtype.str}{x.shape}".encode())
+        h.update(np.ascontiguousarray(x).tobytes())
+    elif isinstance(x, dict):
+        h.update(f"D{len(x)}".encode())
+        for k in sorted(x, key=lambda k: (type(k).__name__, repr(k))):
+            _digest(k, h)
+            _digest(x[k], h)
+    elif isinstance(x, (list, tuple)):
+        h.update(f"{type(x).__name__[0]}{len(x)}".encode())
+        for v in x:
+            _digest(v, h)
+    else:
+        h.update(f"{type(x).__name__}:{x!r};".encode())
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], keep_previous: bool = False) -> None:
+    """Serialise ``payload`` (tensors and plain Python values) with its checksum and write it
+    atomically. ``keep_previous``: the file it replaces stays as ``NAME.prev.pt``."""
+    path = Path(path)
     payload = {"format": FORMAT, "version": VERSION, **payload}
+    payload["checksum"] = {"algorithm": "sha256", "digest": payload_digest(payload)}
     buf = io.BytesIO()
     torch.save(payload, buf)
+    if keep_previous and path.is_file():
+        _keep_previous(path)
     atomic_write_bytes(path, buf.getvalue())
 
 
+def previous_path(path: str | os.PathLike) -> Path:
+    path = Path(path)
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def _keep_previous(path: Path) -> None:
+    """Make ``NAME.prev.pt`` the current ``path`` (a hard link, else a copy), atomically."""
+    prev = previous_path(path)
+    tmp = prev.with_name(f".{prev.name}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(path, tmp)
+    except OSError:  # no hard links on this file system
+        shutil.copy2(path, tmp)
+    os.replace(tmp, prev)
+
+
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` (safe unpickler: weights only)."""
+    """Load a checkpoint written by :func:`save_checkpoint` (safe unpickler: weights only) and
+    verify its checksum."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
@@ -57,12 +119,22 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # truncated zip, garbage bytes, foreign pickles ...
         raise CheckpointError(f"cannot read checkpoint {path} (corrupt or not a multiprox "
-                              f"checkpoint): {type(e).__name__}: {e}") from e
+                              f"checkpoint): {type(e).__name__}: {' '.join(str(e).split())}") from e
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a multiprox checkpoint (no format={FORMAT!r} key)")
-    if ckpt.get("version") != VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {ckpt.get('version')!r} is not "
+    version = ckpt.get("version")
+    if version == 1:
+        warnings.warn(f"{path}: a version 1 checkpoint has no checksum; loaded unverified", stacklevel=2)
+    elif version != VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {version!r} is not "
                               f"supported (expected {VERSION})")
+    else:
+        saved = ckpt.get("checksum")
+        if not isinstance(saved, dict) or saved.get("algorithm") != "sha256":
+            raise CheckpointError(f"{path}: checkpoint has no sha256 checksum (corrupt)")
+        if saved.get("digest") != payload_digest(ckpt):
+            raise CheckpointError(f"checksum mismatch in {path}: the file is corrupt (its contents do not "
+                                  "match the sha256 digest written with it)")
     for key in ("config", "network", "model"):
         if key not in ckpt:
             raise CheckpointError(f"{path}: checkpoint has no {key!r} entry")
@@ -104,12 +176,17 @@ def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device =
     ``policy.act(obs, h, reset, deterministic=True)``; a centralised critic's state argument
     may be omitted for acting.
     """
-    from multiprox.config import load_config
+    from multiprox.config import ConfigError, load_config
     from multiprox.graph import make_network
     from multiprox.mappo.policy import Policy
+    from multiprox.utils import resolve_torch_device
 
+    try:  # before reading: a missing CUDA is not a corrupt checkpoint
+        device = resolve_torch_device(str(device), "device")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     path = resolve_checkpoint(run_dir_or_ckpt)
-    ckpt = load_checkpoint(path, map_location=device)
+    ckpt = load_checkpoint(path, map_location="cpu")
     cfg = load_config(ckpt["config"])
     net = make_network(ckpt["network"]["name"], **ckpt["network"]["config"])
     try:

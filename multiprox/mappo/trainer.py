@@ -14,7 +14,16 @@ the run does ``ceil(total_steps / (num_worlds * rollout_steps))`` updates.
 Outputs in the run folder: ``config.yaml`` (the resolved config, written at start),
 ``progress.csv`` (one row per ``log_every`` updates), ``tb/`` (TensorBoard, when enabled and
 installed), ``checkpoint.pt`` (latest, every ``checkpoint_every`` updates and at the end),
-``final.pt`` (at the end), ``summary.json``.
+``checkpoint.prev.pt`` (the checkpoint before it), ``final.pt`` (at the end), ``summary.json``.
+
+Run folders. A fresh run refuses a folder that already holds run output (any of
+:data:`RUN_OUTPUTS`), naming ``--resume``: appending to another run's log would corrupt it.
+``resume=True`` on a folder whose run never reached a checkpoint restarts it from update 0,
+with a warning, after removing its log (``progress.csv``, ``tb/``, ``summary.json``); its
+``config.yaml`` must match the config. A resume whose ``checkpoint.pt`` is corrupt (its checksum
+fails) or unreadable falls back to ``checkpoint.prev.pt`` with a warning (the bad file is kept
+as ``checkpoint.pt.corrupt``). Both fresh and resumed runs first delete the temporary files that
+a kill during an atomic write left behind.
 
 Resuming. A checkpoint holds everything the next update depends on -- parameters, optimiser,
 value normaliser, all RNG states (numpy, torch, every world's generator), the full world state,
@@ -28,13 +37,14 @@ change the computation (``train.total_steps`` to extend a run, ``train.progress_
 
 from __future__ import annotations
 
-import argparse
 import collections
 import csv
 import io
 import json
 import math
 import os
+import shutil
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -44,12 +54,12 @@ import torch
 
 from multiprox.config import Config, ConfigError, load_config, save_config
 from multiprox.mappo.buffer import RolloutBuffer
-from multiprox.mappo.checkpoint import (FINAL, LATEST, CheckpointError, arrays_to_tensors,
+from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
                                         check_architecture, load_checkpoint, numpy_rng_state,
                                         save_checkpoint, set_numpy_rng_state, tensors_to_arrays)
 from multiprox.mappo.policy import Policy, build_network, obs_to_torch
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
-from multiprox.utils import atomic_write_text
+from multiprox.utils import atomic_write_text, remove_stale_temp_files, resolve_torch_device
 
 # Config keys that may differ between a run and its resumption (they do not change the result,
 # except total_steps, which extends or shortens the run).
@@ -61,14 +71,23 @@ CSV_BASE = ["update", "env_steps", "robot_steps", "time_s", "steps_per_s", "epis
             "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm",
             "explained_variance", "lr", "action_std"]
 WINDOW = 100  # episodes in the progress bar's running means
+# What a run writes into its folder; a fresh run refuses a folder that holds any of them.
+RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "summary.json")
+LOG_OUTPUTS = ("progress.csv", "tb", "summary.json")  # removed when a run restarts from update 0
+CORRUPT_SUFFIX = ".corrupt"
 
 
 def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("train.device is 'cuda' but no CUDA device is available")
-    return torch.device(name)
+    try:
+        return resolve_torch_device(name, "train.device")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def run_outputs(out_dir: str | os.PathLike) -> list[str]:
+    """The names of :data:`RUN_OUTPUTS` present in ``out_dir``."""
+    out = Path(out_dir)
+    return [n for n in RUN_OUTPUTS if (out / n).exists()]
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
@@ -105,10 +124,14 @@ class Trainer:
         if resume:
             ckpt = self._load_for_resume()
         else:
-            if (self.out / LATEST).exists() or (self.out / FINAL).exists():
-                raise FileExistsError(f"{self.out} already holds a run ({LATEST}); resume it "
-                                      "(resume=True / --resume) or choose a new output folder")
+            found = run_outputs(self.out)
+            if found:
+                raise FileExistsError(
+                    f"{self.out} already holds a run ({', '.join(found)}); continue it with "
+                    f"`multiprox train --resume {self.out}` (train(..., resume=True)), choose another "
+                    f"--out folder, or delete {self.out} to start over")
             self.out.mkdir(parents=True, exist_ok=True)
+        remove_stale_temp_files(self.out, RUN_OUTPUTS)
 
         # seeding: numpy's and torch's global generators, then the network's initialisation
         np.random.seed(cfg.seed)
@@ -388,20 +411,61 @@ class Trainer:
             "stats": {"log": self.stats, "window": [list(x) for x in self.window],
                       "term_names": self.term_names},
         }
-        save_checkpoint(path, payload)
+        save_checkpoint(path, payload, keep_previous=path.name == LATEST)
 
-    def _load_for_resume(self) -> dict:
+    def _load_for_resume(self) -> dict | None:
+        """The checkpoint to resume from (``checkpoint.pt``, else ``checkpoint.prev.pt`` with a
+        warning), or None for a run that never reached one (restarted from update 0)."""
+        self._ckpt_path = self.out / LATEST
         if not self.out.is_dir():
             raise CheckpointError(f"cannot resume: run folder {self.out} does not exist")
-        path = self.out / LATEST
-        if not path.is_file():
-            raise CheckpointError(f"cannot resume: no {LATEST} in run folder {self.out}")
-        return load_checkpoint(path)
+        latest, prev = self.out / LATEST, self.out / PREVIOUS
+        if not latest.is_file() and not prev.is_file():
+            found = run_outputs(self.out)
+            if not found:
+                raise CheckpointError(f"cannot resume: no {LATEST} in run folder {self.out} (and no "
+                                      "run output: start a fresh run there instead)")
+            self._restart_without_checkpoint(found)
+            return None
+        try:
+            return load_checkpoint(latest)
+        except CheckpointError as e:
+            if not prev.is_file():
+                raise
+            try:
+                ckpt = load_checkpoint(prev)
+            except CheckpointError as e2:
+                raise CheckpointError(f"{e}; the previous checkpoint is no better: {e2}") from e
+            if latest.is_file():
+                os.replace(latest, latest.with_name(latest.name + CORRUPT_SUFFIX))
+            warnings.warn(f"cannot resume from {latest} ({e}); resuming from the previous checkpoint "
+                          f"{prev} (update {ckpt.get('update')}) instead; the bad file is kept as "
+                          f"{latest.name + CORRUPT_SUFFIX}", stacklevel=3)
+            self._ckpt_path = prev
+            return ckpt
+
+    def _restart_without_checkpoint(self, found: list[str]) -> None:
+        """A run killed before its first checkpoint: check its config, drop its log."""
+        saved = self.out / "config.yaml"
+        if saved.is_file():
+            diff = config_differences(load_config(saved).to_dict(), self.cfg.to_dict())
+            if diff:
+                raise ConfigError(f"cannot resume {self.out}: config differs from its config.yaml "
+                                  f"({', '.join(diff)})")
+        for name in LOG_OUTPUTS:
+            p = self.out / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+        warnings.warn(f"{self.out}: the run never reached a checkpoint; restarting it from update 0 "
+                      f"(its log {', '.join(n for n in found if n in LOG_OUTPUTS) or '-'} discarded)",
+                      stacklevel=3)
 
     def _restore(self, ckpt: dict) -> None:
         from multiprox.env.world import Sensed, WorldState
 
-        path = self.out / LATEST
+        path = self._ckpt_path
         check_architecture(ckpt, self.net, path)
         # the saved config through today's loader: keys added since the run was started take
         # their defaults instead of counting as differences
@@ -470,7 +534,9 @@ def parse_overrides(items: list[str]) -> dict:
 
 def main_train(argv: list[str] | None = None) -> int:
     """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``."""
-    p = argparse.ArgumentParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
+    from multiprox.cli import ArgParser
+
+    p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
     p.add_argument("--out", help="run folder to create, e.g. runs/NAME")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
@@ -494,8 +560,8 @@ def main_train(argv: list[str] | None = None) -> int:
                 p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
             cfg = load_config(args.config, overrides)
             summary = train(cfg, args.out)
-    except (ConfigError, CheckpointError, FileExistsError) as e:
-        print(f"multiprox train: error: {e}", file=__import__("sys").stderr)
+    except (ConfigError, CheckpointError, OSError) as e:
+        print(f"multiprox train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
     return 0

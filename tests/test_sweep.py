@@ -165,9 +165,9 @@ class Fake:
 
         out = Path(out_dir)
         self.train_calls.append((out.name, resume))
-        if resume:
-            assert (out / "checkpoint.pt").is_file()
-        elif (out / "checkpoint.pt").exists():
+        if resume:  # the trainer's contract: a checkpoint, or the output of a run killed before one
+            assert (out / "checkpoint.pt").is_file() or (out / "config.yaml").is_file()
+        elif (out / "checkpoint.pt").exists() or (out / "config.yaml").exists():
             raise FileExistsError(out)
         out.mkdir(parents=True, exist_ok=True)
         save_config(cfg, out / "config.yaml")
@@ -246,7 +246,9 @@ def test_fake_failure_is_reported_and_the_sweep_goes_on(tmp_path, fake, capsys):
     fake.fail = None
     fake.train_calls.clear()
     assert main_sweep([str(p)]) == 0
-    assert fake.train_calls == [("base-s0", False)]  # only the failed run again
+    # only the failed run again; it wrote config.yaml before failing, so it is resumed (which
+    # restarts a run that never reached a checkpoint)
+    assert fake.train_calls == [("base-s0", True)]
     assert not (out / "runs" / "base-s0" / "error.txt").exists()
 
 

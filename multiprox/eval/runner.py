@@ -13,7 +13,6 @@ that reached their goal). Social metrics use successful robot-episodes only (pap
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -239,39 +238,52 @@ def _run_identity(cfg: Config, run_dir: str) -> dict:
 
 
 def main_eval(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="multiprox eval", description="Evaluate trained runs or reference "
+    from multiprox.cli import ArgParser, nonneg_int, positive_int
+
+    ap = ArgParser(prog="multiprox eval", description="Evaluate trained runs or reference "
                                  "policies on a fixed, seeded episode set and print the paper's Table I.")
     ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
     ap.add_argument("--policy", choices=sorted(REFERENCE_POLICIES), action="append", default=[],
                     help="evaluate a non-learned reference policy (repeatable)")
     ap.add_argument("--config", action="append", default=[],
                     help="env config for reference policies (default: both scenarios' configs)")
-    ap.add_argument("--episodes", type=int, default=None, help="episodes per model (default: eval.episodes)")
-    ap.add_argument("--seed", type=int, default=None, help="seed of the episode set (default: eval.seed)")
+    ap.add_argument("--episodes", type=positive_int, default=None,
+                    help="episodes per model, >= 1 (default: eval.episodes)")
+    ap.add_argument("--seed", type=nonneg_int, default=None,
+                    help="seed of the episode set (default: eval.seed)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     help="config override key=value applied to every model (e.g. env.num_robots=5)")
-    ap.add_argument("--out", default=None, help="output folder (default: eval_out/ or the single run's eval/)")
+    ap.add_argument("--out", default=None,
+                    help="output folder (default: eval_out/ or the single run's eval/)")
     ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
         ap.error("give run directories and/or --policy straight|orca")
+    from multiprox.config import ConfigError, parse_overrides
+    from multiprox.utils import resolve_torch_device
+
+    try:
+        resolve_torch_device(args.device, "--device")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    overrides = parse_overrides(args.overrides)
     models = []
     for run in args.runs:
         pol = LearnedPolicy(run, device=args.device)
-        cfg = load_config(pol.cfg, args.overrides)
+        cfg = load_config(pol.cfg, overrides)
         models.append((_run_identity(cfg, run), cfg, pol))
     if args.policy:
         cfgs = args.config or [str(p) for p in _default_scenario_configs()]
         for c in cfgs:
-            base = load_config(c, args.overrides) if os.path.exists(c) else load_config(
-                None, {"env.scenario": c, **dict(o.split("=", 1) for o in args.overrides)})
+            base = load_config(c, overrides) if os.path.exists(c) else load_config(
+                None, {"env.scenario": c, **overrides})
             for name in args.policy:
                 ident = {"scenario": base.env.scenario, "method": name, "reward": "-", "run": name,
                          "seed": base.seed}
                 models.append((ident, base, REFERENCE_POLICIES[name]()))
     cfg0 = models[0][1]
-    episodes = args.episodes or cfg0.eval.episodes
+    episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
     seed = cfg0.eval.seed if args.seed is None else args.seed
     out = args.out or (os.path.join(args.runs[0], "eval") if len(args.runs) == 1 else "eval_out")
     rows, md = evaluate(models, episodes, seed, out, figures=args.figures,
@@ -291,12 +303,15 @@ def _default_scenario_configs():
 
 
 def main_render(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="multiprox render", description="Pictures of a scene: a frame, "
+    from multiprox.cli import ArgParser, nonneg_int
+
+    ap = ArgParser(prog="multiprox render", description="Pictures of a scene: a frame, "
                                  "the proxemic cost map of the paper's Figure 2, or an episode GIF.")
     ap.add_argument("config", nargs="?", default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", type=int, default=20, help="steps of the straight policy before the picture")
+    ap.add_argument("--seed", type=nonneg_int, default=0)
+    ap.add_argument("--steps", type=nonneg_int, default=20,
+                    help="steps of the straight policy before the picture")
     ap.add_argument("--costmap", action="store_true", help="the cost map M_t, kernel and FOV of robot 0")
     ap.add_argument("--gif", default=None, help="write an animated GIF of one episode (straight policy)")
     ap.add_argument("--out", default="render.png")
@@ -335,13 +350,15 @@ def main_render(argv=None) -> int:
 def main_quickstart(argv=None) -> int:
     """Train a small AttnGraph with R_p on circle crossing (5 humans) for a short budget, then
     evaluate it beside the straight and ORCA reference policies and print the table."""
-    ap = argparse.ArgumentParser(prog="multiprox quickstart")
-    ap.add_argument("--steps", type=int, default=None,
+    from multiprox.cli import ArgParser, positive_int
+
+    ap = ArgParser(prog="multiprox quickstart")
+    ap.add_argument("--steps", type=positive_int, default=None,
                     help="environment steps to train (default: configs/quickstart.yaml, 150k)")
-    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--episodes", type=positive_int, default=50)
     ap.add_argument("--out", default="runs/quickstart")
     args = ap.parse_args(argv)
-    from multiprox.mappo.trainer import train
+    from multiprox.mappo.trainer import run_outputs, train
 
     src = CONFIG_DIR / "quickstart.yaml"
     if not src.exists():
@@ -350,7 +367,7 @@ def main_quickstart(argv=None) -> int:
     ov = {} if args.steps is None else {"train.total_steps": args.steps}
     cfg = load_config(src, ov)
     args.steps = cfg.train.total_steps
-    train(cfg, args.out, resume=os.path.exists(os.path.join(args.out, "checkpoint.pt")))
+    train(cfg, args.out, resume=bool(run_outputs(args.out)))  # a rerun continues (or restarts) its run
     models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
     for name in ("straight", "orca"):
         models.append(({"scenario": cfg.env.scenario, "method": name, "reward": "-", "run": name, "seed": 0},

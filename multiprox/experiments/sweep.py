@@ -13,8 +13,10 @@ Layout of a sweep folder (``output.dir``, or ``--out``)::
     SWEEP/figures/*.png              curves (metric vs parameter) or SR/MD heatmaps
 
 The run folders, not the manifest, are the truth: a run with ``final.pt`` is complete and is not
-trained again; one with ``checkpoint.pt`` but no ``final.pt`` was interrupted and is resumed
-(``train(cfg, dir, resume=True)``); anything else is trained from scratch. An evaluation is
+trained again; one with ``checkpoint.pt`` (or only the ``config.yaml`` / ``progress.csv`` of a
+run killed before its first checkpoint) but no ``final.pt`` was interrupted and is resumed
+(``train(cfg, dir, resume=True)``, which restarts a run without a checkpoint from update 0 with
+its log truncated); anything else is trained from scratch. An evaluation is
 reused when its cache file matches the episode count, the episode seed and the ``final.pt`` it
 was computed from (size and mtime). So re-running the same command after a crash, a kill or a
 lost cluster node picks up exactly the work that is left.
@@ -64,11 +66,12 @@ TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with somet
 
 
 def run_state(run_dir: str | os.PathLike) -> str:
-    """``complete`` (final.pt), ``interrupted`` (checkpoint.pt only) or ``new``."""
+    """``complete`` (final.pt), ``interrupted`` (a checkpoint, or the output of a run killed
+    before its first one: config.yaml, progress.csv; the trainer restarts those) or ``new``."""
     d = Path(run_dir)
     if (d / FINAL).is_file():
         return "complete"
-    if (d / LATEST).is_file():
+    if any((d / n).exists() for n in (LATEST, "checkpoint.prev.pt", "config.yaml", "progress.csv")):
         return "interrupted"
     return "new"
 
@@ -521,7 +524,9 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    from multiprox.cli import ArgParser, nonneg_int, positive_int
+
+    ap = ArgParser(
         prog="multiprox sweep",
         description="Train, evaluate and tabulate every run of an experiment grid "
                     "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
@@ -530,11 +535,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
     ap.add_argument("--address", default=None,
                     help="Ray cluster address (auto | HOST:PORT); default: start a local Ray instance")
-    ap.add_argument("--steps", type=int, default=None,
+    ap.add_argument("--steps", type=positive_int, default=None,
                     help="override train.total_steps for every run (the sweep folder gets a "
                          "-steps<N> suffix unless --out is given)")
-    ap.add_argument("--episodes", type=int, default=None, help="evaluation episodes per run")
-    ap.add_argument("--eval-seed", type=int, default=None, help="seed of the evaluation episode set")
+    ap.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per run")
+    ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
     ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for every run (not a grid key), e.g. train.device=cuda")
@@ -627,7 +632,8 @@ def main_sweep(argv: list[str] | None = None) -> int:
         head = f"[{done_count[0]}/{len(pending)}] {task['name']}"
         if res["status"] == "done":
             a = res["aggregate"] or {}
-            tr = res["trained"] + (f" {res['train_seconds']:.1f}s" if res["train_seconds"] is not None else "")
+            secs = res["train_seconds"]
+            tr = res["trained"] + (f" {secs:.1f}s" if secs is not None else "")
             print(f"{head}: trained {tr}, eval {res['evaluated']}: SR={_f(a.get('SR'))} "
                   f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}", flush=True)
         else:

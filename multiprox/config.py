@@ -336,6 +336,9 @@ class PolicyConfig:
         if self.preset not in ("small", "paper"):
             raise ConfigError(f"{p}.preset must be 'small' or 'paper', got {self.preset!r}")
         _finite(self.log_std_init, f"{p}.log_std_init")
+        for k, v in self.sizes.items():  # the network checks the keys and their consistency
+            if not isinstance(v, (bool, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+                raise ConfigError(f"{p}.sizes.{k} must be a finite number or true/false, got {v!r}")
 
 
 @dataclass

@@ -396,6 +396,9 @@ def test_cli_train_errors(tmp_path, capsys):
     err = _cli_error(["train", str(cfgfile), "--out", str(tmp_path / "b"), "--set",
                       "env.dt=!!python/object/apply:os.system [echo hi]"], capsys)
     assert "env.dt" in err
+    err = _cli_error(["train", str(cfgfile), "--out", str(tmp_path / "c"), "--set", "policy.sizes={foo: 1}"],
+                     capsys)
+    assert "policy.sizes" in err and "foo" in err
     run = tmp_path / "garbage"
     run.mkdir()
     (run / "config.yaml").write_text("env: {num_humans: [1, 2\nseed: ::: :\n")

@@ -43,8 +43,13 @@ def build_network(cfg: Config, state_dim: int = 0) -> nn.Module:
         raise ValueError("train.critic = 'centralised' needs the environment's state_dim > 0")
     sizes = dict(cfg.policy.sizes)
     sizes.setdefault("log_std_init", cfg.policy.log_std_init)
-    return make_network(cfg.policy.network, preset=cfg.policy.preset,
-                        critic_state_dim=critic_state_dim, **sizes)
+    try:
+        return make_network(cfg.policy.network, preset=cfg.policy.preset,
+                            critic_state_dim=critic_state_dim, **sizes)
+    except (TypeError, ValueError, RuntimeError, AssertionError) as e:  # an unknown or invalid size
+        from multiprox.config import ConfigError
+
+        raise ConfigError(f"policy.sizes = {cfg.policy.sizes!r}: {' '.join(str(e).split())}") from e
 
 
 def obs_to_torch(obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu",

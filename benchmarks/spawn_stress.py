@@ -30,7 +30,6 @@ def violations(w: World) -> int:
     gap = e.spawn_gap - 1e-9
     pts = np.concatenate([s.robot_pos, s.robot_goal, s.human_pos, s.human_goal], axis=1)  # (B, 2K+2H, 2)
     rad = np.concatenate([s.robot_radius, s.robot_radius, s.human_radius, s.human_radius], axis=1)
-    n = pts.shape[1]
     H = w.H
     agent = np.concatenate([np.arange(K), np.arange(K), K + np.arange(H), K + np.arange(H)])
     is_goal = np.concatenate([np.zeros(K), np.ones(K), np.zeros(H), np.ones(H)]).astype(bool)
@@ -57,7 +56,6 @@ def violations(w: World) -> int:
             y = p[..., 1] if top else -p[..., 1]
             bad |= ((np.abs(p[..., 0]) > c.width / 2 - r) | (y < c.length / 2 - c.band - 1e-9)
                     | (y > c.length / 2 - r)).any(axis=1)
-    del n
     return int(bad.sum())
 
 

@@ -1,0 +1,117 @@
+"""The trainer learns, and its rollouts are what an independent replay says they should be:
+episode starts (GRU resets) inside chunks, truncated robots bootstrapped from the state they
+ended in, config switches that change the update. These guard defects that a run compared with
+itself (resume tests) or a loss that decreases on its own batch cannot see."""
+
+import csv
+import tempfile
+
+import numpy as np
+import torch
+
+from multiprox.config import load_config
+from multiprox.env import VectorEnv
+from multiprox.mappo.checkpoint import load_checkpoint
+from multiprox.mappo.policy import obs_to_torch
+from multiprox.mappo.trainer import Trainer, train
+
+# starts and goals within 2 m of the centre, no humans: a policy that heads for its goal succeeds
+EASY = {"seed": 0, "env.num_humans": 0, "env.time_limit": 24,
+        "env.circle_crossing.robot_square": 2.0, "env.circle_crossing.min_start_goal": 1.0,
+        "train.num_worlds": 16, "train.rollout_steps": 32, "train.chunk_len": 8,
+        "train.total_steps": 15_000, "train.lr": 1e-3, "train.epochs": 4, "train.minibatches": 2,
+        "train.tensorboard": False, "train.progress_bar": False, "train.torch_threads": 1,
+        "train.log_every": 1, "policy.sizes": {"hidden_size": 32, "head_hidden": 32}}
+
+
+def test_ppo_learns_to_reach_the_goal():
+    # ~30 updates, ~10 s: success goes from ~0 to > 0.7 (a flipped advantage sign, a wrong
+    # log-prob or a broken GAE keeps it near 0)
+    with tempfile.TemporaryDirectory() as d:
+        train(load_config(None, EASY), d)
+        with open(f"{d}/progress.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    sr = [float(r["success_rate"]) for r in rows]
+    ret = [float(r["mean_return"]) for r in rows]
+    assert np.mean(sr[:3]) < 0.2 and np.mean(sr[-3:]) > 0.7, sr
+    assert np.mean(ret[-3:]) > np.mean(ret[:3]) + 5.0, ret
+
+
+def _replay(tr: Trainer):
+    """Step an independent VectorEnv with the rollout's actions; recompute resets, hidden
+    states, values and the truncation bootstraps the rollout should have stored."""
+    cfg, buf, net = tr.cfg, tr.buffer, tr.policy.net
+    env = VectorEnv(cfg.train.num_worlds, cfg)
+    obs = env.reset(seed=cfg.seed)
+    B, K, N = env.num_worlds, env.num_robots, tr.N
+    h = torch.zeros(N, net.hidden_size)
+    reset = torch.ones(N, dtype=torch.bool)
+    out = {"resets": [], "values": [], "final_values": [], "truncated": [], "obs_ego": []}
+    with torch.no_grad():
+        for t in range(buf.T):
+            o = obs_to_torch(obs)
+            out["obs_ego"].append(o["ego"])
+            mean, value, h_out = net(o, h, reset)
+            out["resets"].append(reset.clone())
+            out["values"].append(value)
+            a = buf.actions[t].reshape(B, K, 2).numpy().astype(np.float64)
+            obs, rew, term, trunc, infos = env.step(a)
+            trunc = torch.as_tensor(trunc.reshape(-1))
+            # V(final observation), continuing the robot's own recurrence (no reset)
+            fv = net(obs_to_torch(infos["final_obs"]), h_out, torch.zeros(N, dtype=torch.bool))[1]
+            out["final_values"].append(torch.where(trunc, fv, torch.zeros(N)))
+            out["truncated"].append(trunc)
+            h, reset = h_out, torch.as_tensor(np.repeat(infos["world_done"], K))
+    return {k: torch.stack(v) for k, v in out.items()}
+
+
+def test_rollout_matches_an_independent_replay():
+    # 10-step episodes in 32-step rollouts with 8-step chunks: episodes start inside chunks, and
+    # every episode ends truncated (2 robots, no humans, standing around)
+    cfg = load_config(None, {**EASY, "env.time_limit": 10, "env.num_robots": 2,
+                             "train.num_worlds": 3, "train.total_steps": 3 * 32})
+    with tempfile.TemporaryDirectory() as d:
+        tr = Trainer(cfg, d)
+        tr.collect_rollout()
+        rep = _replay(tr)
+        buf = tr.buffer
+        assert torch.equal(buf.obs["ego"], rep["obs_ego"])       # same episodes
+        assert torch.equal(buf.resets, rep["resets"])            # GRU resets at episode starts
+        starts = rep["resets"][1:].any(-1).nonzero().flatten() + 1
+        assert any(int(t) % cfg.train.chunk_len != 0 for t in starts)  # inside a chunk
+        torch.testing.assert_close(buf.values, rep["values"], atol=1e-6, rtol=1e-6)
+        assert rep["truncated"].any()
+        assert torch.equal(buf.truncated, rep["truncated"])
+        torch.testing.assert_close(buf.final_values, rep["final_values"], atol=1e-6, rtol=1e-6)
+        # the chunked re-evaluation of the update reproduces the rollout's log-probs
+        data = buf.chunked()
+        with torch.no_grad():
+            lp, _, v = tr.policy.evaluate_actions(data["obs"], data["hidden"], data["resets"],
+                                                  data["actions"], data["state"])
+        torch.testing.assert_close(lp, data["log_probs"], atol=1e-5, rtol=1e-5)
+
+
+def test_gru_state_is_zeroed_where_an_episode_starts():
+    cfg = load_config(None, EASY)
+    with tempfile.TemporaryDirectory() as d:
+        net = Trainer(cfg, d).policy.net.eval()
+    o = obs_to_torch(VectorEnv(4, cfg).reset(seed=0))
+    h = torch.randn(4, net.hidden_size) * 3.0
+    with torch.no_grad():
+        after_reset = net(o, h, torch.ones(4, dtype=torch.bool))
+        from_zero = net(o, torch.zeros_like(h), torch.zeros(4, dtype=torch.bool))
+        carried = net(o, h, torch.zeros(4, dtype=torch.bool))
+    for a, b in zip(after_reset, from_zero):
+        assert torch.equal(a, b)
+    assert not torch.allclose(carried[2], from_zero[2])
+
+
+def test_clip_value_loss_changes_the_update():
+    base = {**EASY, "train.total_steps": 16 * 32 * 2, "train.clip": 0.05}
+    params = []
+    for clip_v in (False, True):
+        with tempfile.TemporaryDirectory() as d:
+            train(load_config(None, {**base, "train.clip_value_loss": clip_v}), d)
+            params.append(load_checkpoint(f"{d}/final.pt")["model"])
+    a, b = params
+    assert any(not torch.equal(a[k], b[k]) for k in a)

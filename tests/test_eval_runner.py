@@ -17,8 +17,8 @@ def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
     for ep, tr in zip(out["episodes"], out["trajectories"]):
         start, goal = tr["robot_xy"][0], tr["goal"]
         # a straight line, stopping inside the goal radius
-        assert ep["TL"] == pytest.approx(np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1]),
-                                         abs=1e-9)
+        straight = np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1])
+        assert ep["TL"] == pytest.approx(straight, abs=1e-9)
         assert np.linalg.norm(goal - tr["robot_xy"][-1]) < 0.3
 
 
@@ -73,10 +73,17 @@ def test_eval_of_a_trained_checkpoint(tmp_path):
     assert main_eval([str(run), "--episodes", "3", "--out", str(out), "--figures"]) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["runs"][0]["method"] == "attngraph" and res["runs"][0]["reward"] == "proxemic"
-    assert (out / "trajectories_circle_crossing.png").exists()
-    assert (out / "episode_circle_crossing.gif").exists()
+    from PIL import Image
+
+    with Image.open(out / "trajectories_circle_crossing.png") as im:
+        assert im.format == "PNG" and min(im.size) > 100
+        assert np.asarray(im.convert("L")).std() > 1.0  # a picture, not a blank canvas
+    with Image.open(out / "episode_circle_crossing.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames > 3  # an animation of the episode
 
 
 def test_eval_missing_run_is_a_clear_error(tmp_path):
-    with pytest.raises(Exception, match="missing|not found|No such|does not exist"):
+    from multiprox.mappo.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match=r"run folder or checkpoint not found: .*nope"):
         main_eval([str(tmp_path / "nope"), "--episodes", "2"])

@@ -81,7 +81,7 @@ def scene_params(rng, n, seed):
 
 @pytest.fixture(scope="module")
 def oracle_runs():
-    pytest.importorskip("pyrvo")
+    import pyrvo  # noqa: F401  (a dev dependency: an ImportError is a failure)
     prepared = prepare_obstacles(POLYGONS)
     runs = {}
     for with_obst in (False, True):
@@ -167,7 +167,7 @@ def test_agents_in_collision_are_exercised(oracle_runs):
 
 
 def test_obstacle_ring_and_kd_splits_match_pyrvo():
-    pyrvo = pytest.importorskip("pyrvo")
+    import pyrvo
     prep = prepare_obstacles(POLYGONS)
     sim = pyrvo.RVOSimulator()
     for poly in POLYGONS:
@@ -226,7 +226,7 @@ def test_float32_emulation_explains_degenerate_outlier():
     through (almost) the origin, so the feasible region is a single point: float32 (pyrvo) and
     float64 round it differently.  The same code run un-jitted in float32 (NumPy 2 keeps
     float32 arithmetic) reproduces pyrvo."""
-    pytest.importorskip("pyrvo")
+    import pyrvo  # noqa: F401  (a dev dependency: an ImportError is a failure)
     pos = f32([[1.5505871772766113, -1.182091236114502], [0.7887635827064514, 1.5238404273986816],
                [0.4195623993873596, -0.05278560891747475], [-1.272367238998413, 0.2092563807964325],
                [-1.6129952669143677, -1.9476755857467651]])
@@ -335,14 +335,9 @@ def test_neighbor_mask_equals_removing_agents():
     np.testing.assert_array_equal(out[keep], alone)
     # An invisible agent still gets its own velocity computed (it sees the others).
     assert not np.allclose(out[~keep], vel[~keep])
-    try:
-        import pyrvo  # noqa: F401
-    except ImportError:
-        return
-    else:
-        ref = pyrvo_step(pos[keep], vel[keep], pref[keep], radius[keep], max_speed[keep],
-                         params, POLYGONS)
-        assert np.mean(np.linalg.norm(out[keep] - ref, axis=1) <= TOL) >= 0.9
+    ref = pyrvo_step(pos[keep], vel[keep], pref[keep], radius[keep], max_speed[keep],
+                     params, POLYGONS)  # pyrvo is a dev dependency: no skip
+    assert np.mean(np.linalg.norm(out[keep] - ref, axis=1) <= TOL) >= 0.9
 
 
 def test_worlds_are_independent():

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -379,11 +380,8 @@ def test_ray_task_options():
 
 
 def _real_stack():
-    try:
-        import multiprox.eval.runner
-        import multiprox.mappo.trainer  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"trainer/simulator not importable: {e}")
+    import multiprox.eval.runner
+    import multiprox.mappo.trainer  # noqa: F401  (an ImportError is a failure, not a skip)
 
 
 def _files(d: Path) -> dict:
@@ -428,7 +426,10 @@ def test_tiny_sweep_local_end_to_end_and_resume(tmp_path, monkeypatch):
     res = json.loads((out / "results.json").read_text())
     assert [r["group"] for r in res["rows"]] == ["base", "proxemic"]
     assert all(r["n_episodes"] == 4 for r in res["rows"])
-    assert 0.0 <= res["rows"][0]["SR"] <= 1.0
+    cached = json.loads(sweep.eval_cache_path(base, 4, 7).read_text())
+    outcomes = [e["outcome"] for e in cached["per_episode"]]
+    assert len(outcomes) == 4
+    assert res["rows"][0]["SR"] == pytest.approx(np.mean([o == "success" for o in outcomes]))
     assert "Circle crossing" in (out / "table.md").read_text()
 
     calls.clear()
@@ -439,7 +440,8 @@ def test_tiny_sweep_local_end_to_end_and_resume(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_tiny_sweep_ray(tmp_path):
-    pytest.importorskip("ray")
+    import ray  # noqa: F401  (the clients extra installs it; CI runs this test)
+
     _real_stack()
     p = write_exp(tmp_path, seeds=[0], resources={"num_cpus": 1})
     out = tmp_path / "sweep"

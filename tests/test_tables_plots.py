@@ -132,7 +132,7 @@ def test_metrics_to_row_pipeline():
 
 
 # ----------------------------------------------------------------------------- plots
-from multiprox.eval import plots
+from multiprox.eval import plots  # noqa: E402
 
 
 def _episode(n=21, h=3, walls=False):
@@ -194,7 +194,7 @@ def test_plot_metric_vs_param_and_heatmaps(tmp_path):
         "mean only": {"mean": [0.5, 0.6, 0.7]},
     }
     fig = plots.plot_metric_vs_param(x, curves, str(tmp_path / "c.png"), "SR", "humans")
-    assert (tmp_path / "c.png").exists()
+    _assert_picture(tmp_path / "c.png")
     assert len(fig.axes[0].lines) == 3
     with pytest.raises(ValueError):
         plots.plot_metric_vs_param(x, {"bad": [1, 2]}, None, "SR", "humans")
@@ -205,7 +205,7 @@ def test_plot_metric_vs_param_and_heatmaps(tmp_path):
     fig = plots.plot_heatmaps(
         angles, ranges, sr, sr * 0.5, str(tmp_path / "h.png"), sr_std=sr * 0.1
     )
-    assert (tmp_path / "h.png").exists()
+    _assert_picture(tmp_path / "h.png")
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert "0.50\n±0.05" in texts and len(texts) == 5
     with pytest.raises(ValueError):
@@ -226,3 +226,11 @@ def test_single_seed_rows_show_no_std_and_the_note_says_so():
     two = [summarise_seeds(a, "corridor", "attngraph", rw) for a, rw in zip(seeds, ("base", "proxemic"))]
     md2 = format_markdown(two)
     assert "0.85 ± 0.05" in md2 and "n_seeds = 2" in md2 and "bold: best" in md2
+
+
+def _assert_picture(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.format == "PNG" and min(im.size) > 100
+        assert np.asarray(im.convert("L")).std() > 1.0  # something drawn, not a blank canvas

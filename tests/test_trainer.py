@@ -137,9 +137,14 @@ def test_errors_name_the_problem(tmp_path):
 @pytest.mark.parametrize("critic", ["local", "centralised"])
 def test_three_robot_run_and_load_policy(tmp_path, network, critic):
     cfg = tiny(**{"env.num_robots": 3, "policy.network": network, "train.critic": critic,
-                  "train.total_steps": 2 * 16 * 2, "train.value_norm": critic == "centralised"})
-    s = train(cfg, tmp_path / "run")
-    assert s["completed"] and s["robot_steps"] > s["env_steps"]
+                  "train.total_steps": 2 * 16, "train.value_norm": critic == "centralised"})
+    from multiprox.mappo.trainer import Trainer
+
+    tr = Trainer(cfg, tmp_path / "run")
+    s = tr.run()  # one update: its rollout is the buffer
+    # robot_steps counts exactly the acting robot-steps (robots that finished early do not count)
+    assert s["completed"] and s["env_steps"] == 2 * 16
+    assert s["robot_steps"] == int(tr.buffer.acting.sum())
     policy, cfg2 = load_policy(tmp_path / "run")
     assert cfg2.env.num_robots == 3 and not policy.training
     from multiprox.env.vector_env import VectorEnv

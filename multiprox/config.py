@@ -18,6 +18,8 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
+from multiprox.contract import DEFAULT_ZONES, HEADING_SPEED_THRESHOLD, SCENARIOS, SOCIAL_TERM_NAMES
+
 
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is invalid."""
@@ -57,7 +59,7 @@ class RobotConfig:
     # Robots are invisible to the ORCA humans by default (the CrowdNav++ / MultiSoc setting).
     visible_to_humans: bool = False
     # Speed under which the heading is kept (holonomic robots: heading = last non-negligible velocity).
-    heading_speed_threshold: float = 0.05
+    heading_speed_threshold: float = HEADING_SPEED_THRESHOLD
 
     def validate(self, p: str) -> None:
         _positive(self.radius, f"{p}.radius")
@@ -234,19 +236,11 @@ def max_dt(e: EnvConfig) -> float:
     return (OBS_BOUND / 2.0 - _scene_extent(e)) / (_max_speed(e) * e.time_limit)
 
 
-SCENARIOS = ("circle_crossing", "corridor")
 
 # --------------------------------------------------------------------------------------------
 # Rewards
 # --------------------------------------------------------------------------------------------
 
-DEFAULT_ZONES = {
-    # name: [mu (m), sigma (m), A]  (paper, Table "proxemic parameters")
-    "intimate": [0.00, 0.20, 0.50],
-    "personal": [0.45, 0.30, 0.30],
-    "social": [1.00, 0.50, 0.15],
-    "public": [2.60, 0.90, 0.05],
-}
 
 
 # The proxemic cost map has (2 n + 1)^2 cells per robot with n = fov_range / resolution: 1001^2
@@ -259,7 +253,8 @@ class ProxemicConfig:
     lam: float = 15.0
     resolution: float = 0.1
     kernel_sigma: float | None = None  # None: fov_range / 1.5
-    zones: dict[str, list[float]] = field(default_factory=lambda: copy.deepcopy(DEFAULT_ZONES))
+    zones: dict[str, list[float]] = field(
+        default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()})
     aniso_speed_threshold: float = 0.05
 
     def validate(self, p: str) -> None:
@@ -301,7 +296,6 @@ class VelocityRewardConfig:
         _nonneg(self.k_v, f"{p}.k_v")
 
 
-SOCIAL_TERM_NAMES = ("base", "distance", "velocity", "proxemic", "proxemic_anisotropic")
 
 
 @dataclass

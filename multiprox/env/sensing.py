@@ -25,12 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-EGO_DIM = 12
-EGO_FIELDS = ("px", "py", "gx", "gy", "gx_r", "gy_r", "vx_r", "vy_r", "cos_theta", "sin_theta",
-              "radius", "v_pref")
-# Bound of the flat observation spaces (m, m/s): far beyond anything an episode can reach.
-OBS_BOUND = 1.0e3
-OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
+from multiprox.contract import EGO_DIM, EGO_FIELDS, OBS_BOUND, OBS_KEYS, flat_obs_dim  # noqa: F401
 
 
 def rotate_to_frame(vec: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -64,10 +59,6 @@ def other_robot_index(K: int) -> np.ndarray:
         return np.zeros((K, 0), dtype=np.int64)
     idx = np.arange(K)
     return np.stack([np.delete(idx, k) for k in range(K)])
-
-
-def flat_obs_dim(H: int, R: int) -> int:
-    return EGO_DIM + 3 * H + 5 * R
 
 
 def flatten_obs(obs: dict[str, np.ndarray]) -> np.ndarray:

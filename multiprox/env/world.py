@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from enum import IntEnum
 
 import numpy as np
 
 from multiprox.config import Config
+from multiprox.contract import OUTCOME_NAMES, Outcome  # noqa: F401  (re-exported)
 from multiprox.env.orca import OrcaParams, compute_velocities, prepare_obstacles
 from multiprox.env.scenarios import make_scenario
 from multiprox.env.sensing import in_fov, other_robot_index, rotate_from_frame, rotate_to_frame
@@ -35,18 +35,7 @@ from multiprox.reward.base import base_reward
 from multiprox.reward.terms import SocialInputs, make_social_term
 
 
-
-class Outcome(IntEnum):
-    """How a robot's episode ended (``StepResult.outcome``, ``infos["outcome"]``)."""
-
-    NONE = 0  # still running (or finished in an earlier step)
-    SUCCESS = 1  # reached its goal
-    COLLISION = 2  # hit a human, another robot or a wall (wins over success in the same step)
-    TIMEOUT = 3  # still running at the time limit
-
-
 OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = (int(o) for o in Outcome)
-OUTCOME_NAMES = {int(o): o.name.lower() for o in Outcome if o is not Outcome.NONE}
 
 
 @dataclass

@@ -33,6 +33,8 @@ import tempfile
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+
+from multiprox.contract import HEADING_SPEED_THRESHOLD
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
@@ -54,7 +56,7 @@ DETECTED_COLOR = "#f28e2b"
 UNDETECTED_COLOR = "white"
 GOAL_COLOR = "#d62728"
 WALL_COLOR = "#9e9e9e"
-_HEADING_SPEED = 0.05
+_HEADING_SPEED = HEADING_SPEED_THRESHOLD
 
 
 # ----------------------------------------------------------------------------- helpers

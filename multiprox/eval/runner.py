@@ -24,6 +24,7 @@ import numpy as np
 
 from multiprox.config import CONFIG_DIR, Config, load_config
 from multiprox.env.orca import compute_velocities
+from multiprox.contract import EGO_GXR, EGO_GYR
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
 from multiprox.eval.metrics import aggregate, episode_metrics
@@ -40,7 +41,7 @@ class StraightPolicy:
     name = "straight"
 
     def __call__(self, obs, world, first):
-        g = obs["ego"][..., 4:6].astype(np.float64)
+        g = obs["ego"][..., EGO_GXR:EGO_GYR + 1].astype(np.float64)
         n = np.linalg.norm(g, axis=-1, keepdims=True)
         vp = world.state.robot_vpref[..., None]
         return np.where(n > 1e-9, g / np.maximum(n, 1e-9) * np.minimum(vp, n / world.dt), 0.0)

@@ -21,6 +21,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from multiprox.contract import SOCIAL_TERM_NAMES
+
 __all__ = [
     "HIGHER_IS_BETTER",
     "OPTIONAL_METRICS",
@@ -61,7 +63,7 @@ _ALIASES = {
     "SC_0.45_back": "SC045_back",
 }
 _ID_COLS = ("scenario", "method", "reward")
-_REWARD_ORDER = ("base", "distance", "velocity", "proxemic", "proxemic_anisotropic")
+_REWARD_ORDER = SOCIAL_TERM_NAMES
 _NAMES_TEX = {
     "circle_crossing": "Circle crossing",
     "corridor": "Corridor",

@@ -16,17 +16,25 @@ from torch import nn
 # ---------------------------------------------------------------------------------------------
 # Observation layout (produced by multiprox.env; see docs/networks.md)
 # ---------------------------------------------------------------------------------------------
-EGO_DIM = 12
-EGO_PX, EGO_PY = 0, 1            # world position
-EGO_GX, EGO_GY = 2, 3            # world goal
-EGO_GXR, EGO_GYR = 4, 5          # goal offset in the robot frame
-EGO_VXR, EGO_VYR = 6, 7          # robot velocity in the robot frame
-EGO_COS, EGO_SIN = 8, 9          # heading
-EGO_RADIUS, EGO_VPREF = 10, 11
-HUMAN_DIM = 2                    # robot-frame position
-ROBOT_DIM = 4                    # robot-frame position and velocity
-
-OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
+# one source: multiprox.contract (the env produces exactly this layout; tests/test_contract.py)
+from multiprox.contract import (  # noqa: E402,F401
+    EGO_COS,
+    EGO_DIM,
+    EGO_GX,
+    EGO_GXR,
+    EGO_GY,
+    EGO_GYR,
+    EGO_PX,
+    EGO_PY,
+    EGO_RADIUS,
+    EGO_SIN,
+    EGO_VPREF,
+    EGO_VXR,
+    EGO_VYR,
+    HUMAN_DIM,
+    OBS_KEYS,
+    ROBOT_DIM,
+)
 
 
 def check_obs(obs: Mapping[str, torch.Tensor]) -> None:

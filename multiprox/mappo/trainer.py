@@ -53,6 +53,7 @@ import numpy as np
 import torch
 
 from multiprox.config import Config, ConfigError, load_config, save_config
+from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
                                         check_architecture, load_checkpoint, numpy_rng_state,
@@ -300,13 +301,13 @@ class Trainer:
             s["term_sums"][name] = s["term_sums"].get(name, 0.0) + float(
                 np.asarray(terms[name]).reshape(-1)[acting].sum())
         for n in np.flatnonzero(done):
-            ret, success = float(self.ep_return[n]), int(outcome[n] == 1)
+            ret, success = float(self.ep_return[n]), int(outcome[n] == Outcome.SUCCESS)
             s["episodes"] += 1
             s["return"] += ret
             s["length"] += int(self.ep_len[n])
             s["success"] += success
-            s["collision"] += int(outcome[n] == 2)
-            s["timeout"] += int(outcome[n] == 3)
+            s["collision"] += int(outcome[n] == Outcome.COLLISION)
+            s["timeout"] += int(outcome[n] == Outcome.TIMEOUT)
             self.window.append((ret, success))
             self.ep_return[n] = 0.0
             self.ep_len[n] = 0

@@ -80,6 +80,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
+from multiprox.contract import DEFAULT_ZONES as _PAPER_ZONES
+
 __all__ = [
     "DEFAULT_ZONES",
     "ProxemicParams",
@@ -110,12 +112,8 @@ class ProxemicZone:
     amplitude: float
 
 
-DEFAULT_ZONES: tuple[ProxemicZone, ...] = (
-    ProxemicZone("intimate", 0.00, 0.20, 0.50),
-    ProxemicZone("personal", 0.45, 0.30, 0.30),
-    ProxemicZone("social", 1.00, 0.50, 0.15),
-    ProxemicZone("public", 2.60, 0.90, 0.05),
-)
+DEFAULT_ZONES: tuple[ProxemicZone, ...] = tuple(
+    ProxemicZone(name, *z) for name, z in _PAPER_ZONES.items())  # the paper's (multiprox.contract)
 
 
 @dataclass(frozen=True)

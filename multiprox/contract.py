@@ -1,0 +1,69 @@
+"""The contracts shared by the simulator, the rewards, the networks and the evaluation, defined
+once: the observation layout, the names of scenarios and social terms, outcome codes, and the
+constants more than one module reads. A leaf module (it imports nothing from multiprox), so every
+layer can depend on it.
+
+Observation layout (identical spaces for every robot, so one shared policy serves all):
+
+* ``ego`` (EGO_DIM = 12): ``EGO_FIELDS`` -- the paper's w_t = [p, v, g, theta, rho] with the goal
+  offset and the velocity also given in the observation frame (suffix ``_r``);
+* ``humans`` (H, HUMAN_DIM = 2): detected humans' centre positions in the observation frame, 0
+  where not detected; ``human_mask`` (H,) bool;
+* ``robots`` (R = K-1, ROBOT_DIM = 4): the other robots' ``[x, y, vx, vy]`` in the ego frame,
+  0 where not seen; ``robot_mask`` (R,) bool.
+
+The flat vector of the PettingZoo / Gymnasium shells is ``ego | humans | human_mask | robots |
+robot_mask`` (:func:`flat_obs_dim` features).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+EGO_FIELDS = ("px", "py", "gx", "gy", "gx_r", "gy_r", "vx_r", "vy_r", "cos_theta", "sin_theta",
+              "radius", "v_pref")
+EGO_DIM = len(EGO_FIELDS)
+EGO_INDEX = {name: i for i, name in enumerate(EGO_FIELDS)}
+EGO_PX, EGO_PY = EGO_INDEX["px"], EGO_INDEX["py"]              # world position
+EGO_GX, EGO_GY = EGO_INDEX["gx"], EGO_INDEX["gy"]              # world goal
+EGO_GXR, EGO_GYR = EGO_INDEX["gx_r"], EGO_INDEX["gy_r"]        # goal offset, observation frame
+EGO_VXR, EGO_VYR = EGO_INDEX["vx_r"], EGO_INDEX["vy_r"]        # velocity, observation frame
+EGO_COS, EGO_SIN = EGO_INDEX["cos_theta"], EGO_INDEX["sin_theta"]  # frame angle
+EGO_RADIUS, EGO_VPREF = EGO_INDEX["radius"], EGO_INDEX["v_pref"]
+HUMAN_DIM = 2   # observation-frame position
+ROBOT_DIM = 4   # observation-frame position and velocity
+OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
+# Bound of the flat observation spaces (m, m/s): far beyond anything an episode can reach.
+OBS_BOUND = 1.0e3
+
+
+def flat_obs_dim(num_humans: int, num_other_robots: int) -> int:
+    """Features of the flat observation vector."""
+    return EGO_DIM + (HUMAN_DIM + 1) * num_humans + (ROBOT_DIM + 1) * num_other_robots
+
+
+SCENARIOS = ("circle_crossing", "corridor")
+SOCIAL_TERM_NAMES = ("base", "distance", "velocity", "proxemic", "proxemic_anisotropic")
+
+# Speed (m/s) under which a holonomic robot keeps its heading (and plots draw no heading arrow).
+HEADING_SPEED_THRESHOLD = 0.05
+
+# The proxemic zones of the paper (Table "proxemic parameters"): name -> (mu m, sigma m, A).
+DEFAULT_ZONES = {
+    "intimate": (0.00, 0.20, 0.50),
+    "personal": (0.45, 0.30, 0.30),
+    "social": (1.00, 0.50, 0.15),
+    "public": (2.60, 0.90, 0.05),
+}
+
+
+class Outcome(IntEnum):
+    """How a robot's episode ended (``StepResult.outcome``, ``infos["outcome"]``)."""
+
+    NONE = 0  # still running (or finished in an earlier step)
+    SUCCESS = 1  # reached its goal
+    COLLISION = 2  # hit a human, another robot or a wall (wins over success in the same step)
+    TIMEOUT = 3  # still running at the time limit
+
+
+OUTCOME_NAMES = {int(o): o.name.lower() for o in Outcome if o is not Outcome.NONE}

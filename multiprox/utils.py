@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -14,26 +15,36 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace).
-
-    The file gets the mode of an ordinary new file (0666 less the umask, e.g. 0644), not
-    mkstemp's 0600. A process killed mid-write leaves ``.NAME.XXXXXXXX.tmp`` behind, which
-    :func:`remove_stale_temp_files` deletes."""
+@contextmanager
+def atomic_output(path: str | os.PathLike, suffix: str = ".tmp"):
+    """The one atomic writer: yields a temporary path in ``path``'s folder to write to (by any
+    means: our own writes, ``savefig``, an animation writer); when the block succeeds the file
+    gets the mode of an ordinary new file (0666 less the umask, e.g. 0644, not mkstemp's 0600)
+    and replaces ``path`` in one ``os.replace``; when it fails the temporary file is removed.
+    A process killed inside the block leaves ``.NAME.XXXXXXXX<suffix>`` behind, which
+    :func:`remove_stale_temp_files` deletes (``suffix`` may carry a format extension, e.g.
+    ``".tmp.png"``, for writers that infer the format from the name)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically and durably (:func:`atomic_output`, fsync)."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

@@ -448,6 +448,25 @@ def test_atomic_writes_make_ordinary_files(tmp_path):
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
 
 
+def test_every_output_writer_makes_ordinary_files(tmp_path):
+    # tables, figures and animations go through the one atomic writer too: 0644, no litter
+    from multiprox.eval import plots
+    from multiprox.eval.tables import write_tables
+
+    old = os.umask(0o022)
+    try:
+        write_tables([{"scenario": "circle_crossing", "method": "attngraph", "reward": "base",
+                       "SR": 0.5}], str(tmp_path / "t"))
+        plots.plot_metric_vs_param([1, 2], {"a": [0.1, 0.2]}, str(tmp_path / "f.png"), "SR", "x")
+    finally:
+        os.umask(old)
+    files = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    assert {p.name for p in files} >= {"table.csv", "table.md", "table.tex", "f.png"}
+    modes = {p.name: oct(p.stat().st_mode & 0o777) for p in files}
+    assert set(modes.values()) == {"0o644"}, modes
+    assert not [p for p in files if p.name.startswith(".")]
+
+
 # ----------------------------------------------------------------------------------------------
 # 8. values outside their physical range
 # ----------------------------------------------------------------------------------------------

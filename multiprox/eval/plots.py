@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from multiprox.contract import HEADING_SPEED_THRESHOLD
+from multiprox.utils import atomic_output
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
@@ -66,36 +66,16 @@ def _new_figure(figsize, layout=None) -> Figure:
     return fig
 
 
-def _tmp_path(path: str) -> str:
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    base, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{base}.", suffix=ext)
-    os.close(fd)
-    return tmp
-
-
-def _publish(tmp: str, path: str) -> None:
-    """Give the temporary file normal permissions (mkstemp makes it 0600) and move it in place."""
-    try:
-        mode = os.stat(path).st_mode & 0o777
-    except OSError:
-        mode = 0o644
-    os.chmod(tmp, mode)
-    os.replace(tmp, path)
+def _atomic(path: str):
+    """multiprox.utils.atomic_output with the format extension kept (savefig, PIL infer it)."""
+    return atomic_output(path, suffix=".tmp" + os.path.splitext(path)[1])
 
 
 def _save(fig: Figure, path: str | None, dpi: int) -> None:
     if path is None:
         return
-    tmp = _tmp_path(path)
-    try:
+    with _atomic(path) as tmp:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        _publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _radii(r, n, name):
@@ -492,18 +472,12 @@ def animate_episode(
         n_det = int(det[t].sum())
         txt.set_text(f"t = {t * e['dt']:.2f} s   detected {n_det}/{hum.shape[1]}")
 
-    tmp = _tmp_path(path_gif)
-    try:
+    with _atomic(path_gif) as tmp:
         writer = PillowWriter(fps=fps)
         with writer.saving(fig, tmp, dpi):
             for t in frames:
                 update(t)
                 writer.grab_frame()
-        _publish(tmp, path_gif)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return fig
 
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from multiprox.contract import SOCIAL_TERM_NAMES
+from multiprox.utils import atomic_write_text
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -360,27 +360,6 @@ def _csv_text(rows: Sequence[Mapping]) -> str:
     return buf.getvalue()
 
 
-def _atomic_write(path: str, text: str) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        try:  # mkstemp creates 0600; keep an existing file's mode, else 0644
-            mode = os.stat(path).st_mode & 0o777
-        except OSError:
-            mode = 0o644
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_tables(
     rows: Sequence[Mapping],
     out_dir: str,
@@ -394,9 +373,9 @@ def write_tables(
     """
     rows = list(rows)
     md = format_markdown(rows, title=title, digits=digits)
-    _atomic_write(os.path.join(out_dir, f"{stem}.csv"), _csv_text(rows))
-    _atomic_write(os.path.join(out_dir, f"{stem}.md"), md)
-    _atomic_write(os.path.join(out_dir, f"{stem}.tex"), format_latex(rows, title, digits))
+    atomic_write_text(os.path.join(out_dir, f"{stem}.csv"), _csv_text(rows))
+    atomic_write_text(os.path.join(out_dir, f"{stem}.md"), md)
+    atomic_write_text(os.path.join(out_dir, f"{stem}.tex"), format_latex(rows, title, digits))
     return md
 
 

@@ -42,19 +42,26 @@ class HumanConfig:
     randomize_attributes: bool = False
     v_pref_range: tuple[float, float] = (0.5, 1.5)
     radius_range: tuple[float, float] = (0.3, 0.5)
+    # env.human_model = mixed: each human follows social force with this probability (drawn per
+    # human at every reset from the world's generator), ORCA otherwise
+    social_force_fraction: float = 0.5
 
     def validate(self, p: str) -> None:
         _positive(self.radius, f"{p}.radius")
         _positive(self.v_pref, f"{p}.v_pref")
         _range_pair(self.v_pref_range, f"{p}.v_pref_range")
         _range_pair(self.radius_range, f"{p}.radius_range")
+        f = self.social_force_fraction
+        if not (isinstance(f, (int, float)) and 0.0 <= f <= 1.0):
+            raise ConfigError(f"{p}.social_force_fraction must be in [0, 1], got {f!r}")
 
 
 @dataclass
 class RobotConfig:
     radius: float = 0.3
     v_pref: float = 1.0
-    # Robots are invisible to the ORCA humans by default (the CrowdNav++ / MultiSoc setting).
+    # Robots are invisible to the humans by default (the CrowdNav++ / MultiSoc setting), whatever
+    # env.human_model; visible robots repel social-force humans and are ORCA agents to ORCA ones.
     visible_to_humans: bool = False
     # Speed under which the heading is kept (holonomic robots: heading = last non-negligible velocity).
     heading_speed_threshold: float = 0.05
@@ -83,6 +90,24 @@ class OrcaConfig:
         _positive(self.time_horizon_obst, f"{p}.time_horizon_obst")
         _nonneg(self.safety_space, f"{p}.safety_space")
         _nonneg(self.radius_pad, f"{p}.radius_pad")
+
+
+@dataclass
+class SocialForceConfig:
+    """Social-force humans (docs/humans.md). A, B, KI: CrowdNav's / MultiSoc's ``config.sf``."""
+
+    A: float = 2.0  # m/s^2, repulsion strength between agents
+    B: float = 1.0  # m, repulsion range
+    KI: float = 1.0  # 1/s, inverse relaxation time of the goal attraction
+    wall_A: float = 2.0  # m/s^2, wall repulsion strength
+    wall_B: float = 0.2  # m, wall repulsion range
+
+    def validate(self, p: str) -> None:
+        _nonneg(self.A, f"{p}.A")
+        _positive(self.B, f"{p}.B")
+        _positive(self.KI, f"{p}.KI")
+        _nonneg(self.wall_A, f"{p}.wall_A")
+        _positive(self.wall_B, f"{p}.wall_B")
 
 
 @dataclass
@@ -156,6 +181,9 @@ class CorridorConfig:
 @dataclass
 class EnvConfig:
     scenario: str = "circle_crossing"
+    # How humans move: orca (RVO2), social_force (CrowdNav / MultiSoc's model, docs/humans.md) or
+    # mixed (each human drawn at reset, env.humans.social_force_fraction social force)
+    human_model: str = "orca"
     num_humans: int = 15
     num_robots: int = 1
     dt: float = 0.25
@@ -167,6 +195,7 @@ class EnvConfig:
     humans: HumanConfig = field(default_factory=HumanConfig)
     robots: RobotConfig = field(default_factory=RobotConfig)
     orca: OrcaConfig = field(default_factory=OrcaConfig)
+    social_force: SocialForceConfig = field(default_factory=SocialForceConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     circle_crossing: CircleCrossingConfig = field(default_factory=CircleCrossingConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
@@ -174,6 +203,8 @@ class EnvConfig:
     def validate(self, p: str) -> None:
         if self.scenario not in SCENARIOS:
             raise ConfigError(f"{p}.scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        if self.human_model not in HUMAN_MODELS:
+            raise ConfigError(f"{p}.human_model must be one of {HUMAN_MODELS}, got {self.human_model!r}")
         if not isinstance(self.num_humans, int) or self.num_humans < 0:
             raise ConfigError(f"{p}.num_humans must be an int >= 0, got {self.num_humans!r}")
         if not isinstance(self.num_robots, int) or self.num_robots < 1:
@@ -224,10 +255,11 @@ def max_dt(e: EnvConfig) -> float:
     """The largest ``env.dt`` for which observations stay inside their Box, ``+-OBS_BOUND``.
 
     Every agent starts and every goal lies within the scene extent E of the origin, and no agent
-    moves faster than the largest v_pref (robot actions are clipped to it; ORCA caps human speeds
-    at theirs), so after ``time_limit`` steps an agent is within E + v dt T of the origin. Every
-    observed quantity is a position, a goal, a difference of two of them (at most 2 (E + v dt T)),
-    a velocity or a bounded constant, so ``2 (E + v dt T) <= OBS_BOUND`` keeps all of them inside.
+    moves faster than the largest v_pref (robot actions are clipped to it; ORCA and social force
+    cap human speeds at theirs), so after ``time_limit`` steps an agent is within E + v dt T of
+    the origin. Every observed quantity is a position, a goal, a difference of two of them (at
+    most 2 (E + v dt T)), a velocity or a bounded constant, so ``2 (E + v dt T) <= OBS_BOUND``
+    keeps all of them inside.
     """
     from multiprox.env.sensing import OBS_BOUND
 
@@ -235,6 +267,7 @@ def max_dt(e: EnvConfig) -> float:
 
 
 SCENARIOS = ("circle_crossing", "corridor")
+HUMAN_MODELS = ("orca", "social_force", "mixed")
 
 # --------------------------------------------------------------------------------------------
 # Rewards

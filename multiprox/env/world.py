@@ -3,12 +3,13 @@
 All state lives in :class:`WorldState` (numpy arrays with a leading world axis B). One step is a
 sequence of array functions, with no Python loop over worlds, humans or robots on the hot path::
 
-    actions -> robot kinematics -> ORCA humans -> collisions / goals -> human goal resampling
-            -> sensing (FOV) -> reward terms -> observations
+    actions -> robot kinematics -> humans (ORCA / social force) -> collisions / goals
+            -> human goal resampling -> sensing (FOV) -> reward terms -> observations
 
 Order of evaluation (SPEC section 1): every new velocity (robots from their actions, humans from
-one joint ORCA step) is computed from the state *before* the step; then all positions advance by
-``v * dt``; collisions, goals and rewards are evaluated on the state *after* the action.
+one joint step of their model, ``env.human_model``) is computed from the state *before* the
+step; then all positions advance by ``v * dt``; collisions, goals and rewards are evaluated on
+the state *after* the action.
 
 Collisions are checked continuously over the step: a robot collides with a human (or with another
 active robot) when the minimum centre distance along their straight-line motion during the step
@@ -16,13 +17,13 @@ falls below the sum of radii, so fast crossings cannot tunnel through each other
 checked at the end of the step (walls are thicker than a step). Collision wins over success.
 
 Robots that collide or reach their goal are terminated and leave the world: they are frozen in
-place, invisible to sensing, to collisions and to ORCA, and their rewards are 0 from then on.
+place, invisible to sensing, to collisions and to the humans, and their rewards are 0 from then on.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 import numpy as np
@@ -30,6 +31,7 @@ import numpy as np
 from multiprox.config import Config
 from multiprox.env.orca import OrcaParams, compute_velocities, prepare_obstacles
 from multiprox.env.scenarios import make_scenario
+from multiprox.env.social_force import SocialForceParams, prepare_walls, social_force_velocities
 from multiprox.env.sensing import in_fov, other_robot_index, rotate_from_frame, rotate_to_frame
 from multiprox.reward.base import base_reward
 from multiprox.reward.terms import SocialInputs, make_social_term
@@ -68,6 +70,13 @@ class WorldState:
     t: np.ndarray  # (B,) steps taken in the current episode
     d_goal: np.ndarray  # (B, K) goal distance after the last step
     social_carry: np.ndarray  # (B, K) the social term's carry (C_{t-1} for R_p)
+    # (B, H) bool: the human follows social force (else ORCA), fixed for an episode; None (a
+    # state saved before human models existed) means ORCA for all
+    human_sf: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        if self.human_sf is None:
+            self.human_sf = np.zeros(self.human_radius.shape, dtype=bool)
 
     def copy(self) -> "WorldState":
         return WorldState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
@@ -115,6 +124,10 @@ class World:
                                       time_horizon=e.orca.time_horizon,
                                       time_horizon_obst=e.orca.time_horizon_obst)
         self._orca_pad = e.orca.radius_pad + e.orca.safety_space
+        self.human_model = e.human_model
+        sf = e.social_force
+        self.sf_params = SocialForceParams(A=sf.A, B=sf.B, KI=sf.KI, wall_A=sf.wall_A, wall_B=sf.wall_B)
+        self._sf_walls = prepare_walls(self.walls)
         self.fov_range = e.sensing.fov_range
         self.fov_angle = math.radians(e.sensing.fov_angle)
         self.robot_range = e.sensing.robot_range if e.sensing.robot_range is not None else self.fov_range
@@ -146,6 +159,7 @@ class World:
             human_pos=z2(H), human_vel=z2(H), human_goal=z2(H),
             human_radius=np.zeros((B, H)), human_vpref=np.zeros((B, H)),
             t=np.zeros(B, dtype=np.int64), d_goal=np.zeros((B, K)), social_carry=np.zeros((B, K)),
+            human_sf=np.zeros((B, H), dtype=bool),
         )
         self._commit_rows(state, np.arange(B), spawns)
         self.state = state
@@ -163,17 +177,25 @@ class World:
     def _spawn_rows(self, rows: np.ndarray) -> list:
         saved = [self.rngs[b].bit_generator.state for b in rows]
         try:
-            return [self.scenario.spawn(self.rngs[b]) for b in rows]
+            return [(self.scenario.spawn(self.rngs[b]), self._draw_human_models(self.rngs[b])) for b in rows]
         except BaseException:
             for b, st in zip(rows, saved):
                 self.rngs[b].bit_generator.state = st
             raise
 
+    def _draw_human_models(self, rng: np.random.Generator) -> np.ndarray:
+        """(H,) bool, the humans that follow social force this episode. Only ``mixed`` draws from
+        the generator (so ORCA and social-force worlds keep the same episode sequence)."""
+        if self.human_model == "mixed":
+            return rng.random(self.H) < self.cfg.env.humans.social_force_fraction
+        return np.full(self.H, self.human_model == "social_force")
+
     def _commit_rows(self, s: WorldState, rows: np.ndarray, spawns: list) -> None:
-        for b, sp in zip(rows, spawns):
+        for b, (sp, sf) in zip(rows, spawns):
             s.robot_pos[b], s.robot_goal[b] = sp.robot_pos, sp.robot_goal
             s.human_pos[b], s.human_goal[b] = sp.human_pos, sp.human_goal
             s.human_radius[b], s.human_vpref[b] = sp.human_radius, sp.human_vpref
+            s.human_sf[b] = sf
         s.robot_vel[rows] = 0.0
         s.human_vel[rows] = 0.0
         s.robot_active[rows] = True
@@ -218,8 +240,8 @@ class World:
         v_robot = rotate_from_frame(a, s.robot_theta)
         v_robot[~acting] = 0.0
 
-        # humans: one joint ORCA step from the previous state
-        v_human = self._orca(s) if H > 0 else s.human_vel
+        # humans: one joint ORCA / social-force step from the previous state
+        v_human = self._human_velocities(s) if H > 0 else s.human_vel
 
         old_robot, old_human = s.robot_pos, s.human_pos
         new_robot = old_robot + v_robot * dt
@@ -284,7 +306,38 @@ class World:
     # ------------------------------------------------------------------------------------------
     # pieces
     # ------------------------------------------------------------------------------------------
-    def _orca(self, s: WorldState) -> np.ndarray:
+    def _human_velocities(self, s: WorldState) -> np.ndarray:
+        """New human velocities (B, H, 2) from the state before the step, each human by its model
+        (``s.human_sf``); every human and every visible active robot is a neighbour of each."""
+        if self.human_model == "orca":
+            return self._orca(s)
+        if self.human_model == "social_force":
+            return self._social_force(s)
+        sf = s.human_sf
+        if not sf.any():
+            return self._orca(s)
+        if sf.all():
+            return self._social_force(s)
+        return np.where(sf[..., None], self._social_force(s, sf), self._orca(s, ~sf))
+
+    def _social_force(self, s: WorldState, compute: np.ndarray | None = None) -> np.ndarray:
+        if self.cfg.env.robots.visible_to_humans:
+            pos = np.concatenate([s.human_pos, s.robot_pos], axis=1)
+            vel = np.concatenate([s.human_vel, s.robot_vel], axis=1)
+            goal = np.concatenate([s.human_goal, s.robot_goal], axis=1)
+            radius = np.concatenate([s.human_radius, s.robot_radius], axis=1)
+            vpref = np.concatenate([s.human_vpref, s.robot_vpref], axis=1)
+            cm = np.zeros(pos.shape[:2], dtype=bool)
+            cm[:, : self.H] = True if compute is None else compute
+            neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
+            out = social_force_velocities(pos, vel, goal, radius, vpref, params=self.sf_params, dt=self.dt,
+                                          walls=self._sf_walls, compute_mask=cm, neighbor_mask=neighbor)
+            return out[:, : self.H]
+        return social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref,
+                                       params=self.sf_params, dt=self.dt, walls=self._sf_walls,
+                                       compute_mask=compute)
+
+    def _orca(self, s: WorldState, compute_humans: np.ndarray | None = None) -> np.ndarray:
         e = self.cfg.env
         to_goal = s.human_goal - s.human_pos
         dist = np.linalg.norm(to_goal, axis=-1, keepdims=True)
@@ -297,14 +350,15 @@ class World:
             radius = np.concatenate([radius, s.robot_radius + self._orca_pad], axis=1)
             vmax = np.concatenate([s.human_vpref, s.robot_vpref], axis=1)
             compute = np.zeros(pos.shape[:2], dtype=bool)
-            compute[:, : self.H] = True
+            compute[:, : self.H] = True if compute_humans is None else compute_humans
             neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
             out = compute_velocities(pos, vel, pref, radius, vmax, params=self.orca_params, dt=self.dt,
                                      obstacles=self.obstacles, compute_mask=compute,
                                      neighbor_mask=neighbor)
             return out[:, : self.H]
         return compute_velocities(s.human_pos, s.human_vel, pref, radius, s.human_vpref,
-                                  params=self.orca_params, dt=self.dt, obstacles=self.obstacles)
+                                  params=self.orca_params, dt=self.dt, obstacles=self.obstacles,
+                                  compute_mask=compute_humans)
 
     def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray) -> np.ndarray:
         rr = s.robot_radius

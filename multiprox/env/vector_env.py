@@ -35,7 +35,7 @@ def env_overrides(**overrides) -> dict:
     short = {"scenario": "env.scenario", "num_robots": "env.num_robots", "num_humans": "env.num_humans",
              "social": "reward.social", "fov_angle": "env.sensing.fov_angle",
              "fov_range": "env.sensing.fov_range", "time_limit": "env.time_limit",
-             "keep_finished": "env.keep_finished"}
+             "keep_finished": "env.keep_finished", "human_model": "env.human_model"}
     out = {}
     for k, v in overrides.items():
         if k in short:

@@ -35,6 +35,25 @@ def test_parallel_seed(scenario, k, h, keep):
                                             keep_finished=keep))
 
 
+# every human model through the PettingZoo contract (ORCA: the cases above), with and without
+# robots visible to the humans
+MODEL_CASES = [(sc, model, vis) for sc in ("circle_crossing", "corridor")
+               for model in ("social_force", "mixed") for vis in (False, True)]
+
+
+@pytest.mark.parametrize("scenario,model,visible", MODEL_CASES)
+def test_parallel_api_every_human_model(scenario, model, visible):
+    env = parallel_env(scenario=scenario, num_robots=3, num_humans=15, human_model=model,
+                       **{"env.robots.visible_to_humans": visible})
+    parallel_api_test(env, num_cycles=120)
+
+
+@pytest.mark.parametrize("scenario,model,visible", MODEL_CASES)
+def test_parallel_seed_every_human_model(scenario, model, visible):
+    parallel_seed_test(lambda: parallel_env(scenario=scenario, num_robots=3, num_humans=15, human_model=model,
+                                            **{"env.robots.visible_to_humans": visible}))
+
+
 def _is_scalar(v):
     return isinstance(v, (bool, int, float)) and not isinstance(v, np.generic)
 
@@ -196,6 +215,16 @@ def test_gymnasium_check_env(scenario):
     assert env.observation_space.contains(obs)
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert set(info) == set(info0) and "reward_potential" in info and np.isfinite(r)
+
+
+@pytest.mark.parametrize("model", ["orca", "social_force", "mixed"])
+def test_gymnasium_check_env_every_human_model(model):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("multiprox/CrowdNav-v0", scenario="corridor", num_humans=5, human_model=model,
+                   **{"env.robots.visible_to_humans": True})
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.unwrapped.world.cfg.env.human_model == model
 
 
 def test_gym_env_rejects_several_robots():

@@ -50,6 +50,34 @@ def test_same_seed_same_episode_bit_for_bit():
     assert not np.array_equal(a[0], c[0])
 
 
+@pytest.mark.parametrize("model", ["orca", "social_force", "mixed"])
+@pytest.mark.parametrize("scenario", ["circle_crossing", "corridor"])
+def test_vector_env_seeding_is_deterministic_for_every_human_model(model, scenario):
+    """Same seed: the same episodes bit for bit, auto-resets (and mixed crowds' model draws)
+    included, whatever ran before; another seed differs."""
+    def run(seed, B=3, noise_first=False):
+        if noise_first:
+            np.random.default_rng().random(100)
+            np.random.random(10)
+        env = VectorEnv(B, scenario=scenario, num_robots=2, num_humans=8, time_limit=30, human_model=model,
+                        **{"env.robots.visible_to_humans": True})
+        env.reset(seed=seed)
+        rng = np.random.default_rng(123)
+        traj = []
+        for _ in range(80):  # several episodes per world
+            obs, r, te, tr, info = env.step(rng.uniform(-1, 1, (B, 2, 2)))
+            traj.append(np.concatenate([env.world.state.human_pos.reshape(-1), r.reshape(-1),
+                                        env.world.state.human_sf.reshape(-1)]))
+        return traj, env
+
+    (a, env), (b, _) = run(7), run(7, noise_first=True)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    c, _ = run(8)
+    assert not np.array_equal(a[0], c[0])
+    if model == "mixed":
+        assert 0 < env.world.state.human_sf.mean() < 1
+
+
 def test_robot_moves_in_robot_frame_and_potential_reward():
     w = make_world(**{"env.num_humans": 0})
     place(w, [[0.0, 0.0]], [[0.0, 5.0]], np.zeros((0, 2)), theta=np.pi / 2)  # heading +y

@@ -17,8 +17,8 @@ def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
     for ep, tr in zip(out["episodes"], out["trajectories"]):
         start, goal = tr["robot_xy"][0], tr["goal"]
         # a straight line, stopping inside the goal radius
-        assert ep["TL"] == pytest.approx(np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1]),
-                                         abs=1e-9)
+        straight = np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1])
+        assert ep["TL"] == pytest.approx(straight, abs=1e-9)
         assert np.linalg.norm(goal - tr["robot_xy"][-1]) < 0.3
 
 
@@ -75,6 +75,42 @@ def test_eval_of_a_trained_checkpoint(tmp_path):
     assert res["runs"][0]["method"] == "attngraph" and res["runs"][0]["reward"] == "proxemic"
     assert (out / "trajectories_circle_crossing.png").exists()
     assert (out / "episode_circle_crossing.gif").exists()
+
+
+def test_eval_of_a_trained_run_against_another_crowd(tmp_path, capsys):
+    from multiprox.cli import main
+    from multiprox.mappo.trainer import train
+
+    cfg = load_config(None, {"env.num_humans": 2, "train.total_steps": 32, "train.num_worlds": 2,
+                             "train.rollout_steps": 16, "train.chunk_len": 8, "train.progress_bar": False,
+                             "train.tensorboard": False})
+    run = tmp_path / "run"
+    train(cfg, str(run))
+    out = tmp_path / "ev_sf"
+    assert main_eval([str(run), "--episodes", "2", "--out", str(out), "--set", "env.human_model=social_force",
+                      "--set", "env.robots.visible_to_humans=true"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    r = res["runs"][0]
+    assert r["trained_crowd"] == "orca, blind to robots"
+    assert r["crowd"] == "social_force, sees robots"
+    assert r["env_overrides"] == {"env.human_model": "social_force", "env.robots.visible_to_humans": True}
+    assert res["crowds"] == ["social_force, sees robots"]
+    assert res["rows"][0]["method"] == "attngraph [trained: orca, blind to robots]"
+    printed = capsys.readouterr().out
+    assert "crowd: social_force, sees robots" in printed and "[trained: orca, blind to robots]" in printed
+    # its own crowd: a plain row
+    out2 = tmp_path / "ev_orca"
+    assert main_eval([str(run), "--episodes", "2", "--out", str(out2), "--set", "env.human_model=mixed"]) == 0
+    res2 = json.loads((out2 / "results.json").read_text())
+    assert res2["runs"][0]["crowd"] == "mixed 0.5 social_force, blind to robots"
+    capsys.readouterr()
+    # shape-changing and non-env keys: one-line errors
+    for key, msg in (("env.num_humans=4", "observation and action shapes"),
+                     ("env.num_robots=2", "observation and action shapes"),
+                     ("reward.social=proxemic", "takes env.* overrides")):
+        assert main(["eval", str(run), "--episodes", "2", "--out", str(tmp_path / "x"), "--set", key]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and msg in err and key.split("=")[0] in err, err
 
 
 def test_eval_missing_run_is_a_clear_error(tmp_path):

@@ -185,10 +185,25 @@ def _jsonable(x):
     return x
 
 
+def crowd_label(cfg: Config) -> str:
+    """The crowd a config's humans make: their model and whether they see the robots, e.g.
+    ``orca, blind to robots``, ``social_force, sees robots``, ``mixed 0.5 social_force, ...``."""
+    e = cfg.env
+    model = e.human_model
+    if model == "mixed":
+        model = f"mixed {e.humans.social_force_fraction:g} social_force"
+    return f"{model}, {'sees robots' if e.robots.visible_to_humans else 'blind to robots'}"
+
+
 def evaluate(models: list[tuple[dict, Config, object]], episodes: int, seed: int, out_dir: str | None,
              figures: bool = False, title: str = "Evaluation") -> tuple[list[dict], str]:
     """Evaluate ``models`` = [(identity {scenario, method, reward, run}, cfg, policy)], group runs
-    of the same (scenario, method, reward) as training seeds, write results and tables."""
+    of the same (scenario, method, reward) as training seeds, write results and tables.
+
+    Every result names the crowd it met (``crowd``, :func:`crowd_label` of ``cfg``); a learned
+    run also the crowd it was trained with (``trained_crowd``, set by the caller). Runs trained
+    with another crowd than the one they meet form their own rows, their method labelled
+    ``attngraph [trained: orca, blind to robots]``; the title names the crowds met."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
     results = []
@@ -196,18 +211,26 @@ def evaluate(models: list[tuple[dict, Config, object]], episodes: int, seed: int
     samples: dict[tuple, dict] = {}
     for ident, cfg, policy in models:
         out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
-        key = (ident["scenario"], ident["method"], ident["reward"])
+        ident = {**ident, "crowd": crowd_label(cfg)}
+        trained = ident.get("trained_crowd")
+        method = ident["method"]
+        if trained not in (None, ident["crowd"]):
+            method = f"{method} [trained: {trained}]"
+        key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained)
         groups[key].append(out["aggregate"])
         results.append({**ident, "aggregate": out["aggregate"], "episodes": out["episodes"]})
-        if figures and key not in samples and out["trajectories"]:
-            samples[key] = out["trajectories"]
-    rows = [summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]) for k, aggs in groups.items()]
+        if figures and key[:3] not in samples and out["trajectories"]:
+            samples[key[:3]] = out["trajectories"]
+    rows = [{**summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]), "crowd": k[3],
+             "trained_crowd": k[4]} for k, aggs in groups.items()]
+    crowds = sorted({k[3] for k in groups})
+    title = f"{title}; crowd: {' | '.join(crowds)}"
     md = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
         atomic_write_text(os.path.join(out_dir, "results.json"),
-                          json.dumps(_jsonable({"episodes": episodes, "seed": seed, "runs": results,
-                                                "rows": rows}), indent=1))
+                          json.dumps(_jsonable({"episodes": episodes, "seed": seed, "crowds": crowds,
+                                                "runs": results, "rows": rows}), indent=1))
         md = write_tables(rows, out_dir, title=title)
         if figures:
             _figures(samples, out_dir)
@@ -232,9 +255,32 @@ def _figures(samples: dict, out_dir: str) -> None:
                         fov_angle=ep["fov_angle"])
 
 
-def _run_identity(cfg: Config, run_dir: str) -> dict:
+def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> dict:
+    """A learned run's identity; ``trained``: its training config (default ``cfg``)."""
+    trained = cfg if trained is None else trained
     return {"scenario": cfg.env.scenario, "method": cfg.policy.network, "reward": cfg.reward.social,
-            "run": str(run_dir), "seed": cfg.seed}
+            "run": str(run_dir), "seed": cfg.seed, "trained_crowd": crowd_label(trained),
+            "trained_scenario": trained.env.scenario}
+
+
+# Keys that change a policy's observation or action shapes: a trained run cannot meet them.
+SHAPE_KEYS = ("env.num_humans", "env.num_robots")
+
+
+def check_run_overrides(overrides: dict) -> None:
+    """``--set`` keys allowed when evaluating trained runs: ``env.*`` (another crowd, scenario,
+    sensing...) except :data:`SHAPE_KEYS`, and ``eval.*``. Anything else is a one-line
+    :class:`~multiprox.config.ConfigError`."""
+    from multiprox.config import ConfigError
+
+    for k in overrides:
+        if k in SHAPE_KEYS:
+            raise ConfigError(f"--set {k}: a trained run keeps its observation and action shapes, so "
+                              f"{' and '.join(SHAPE_KEYS)} cannot change when evaluating it")
+        if not (k.startswith("env.") or k.startswith("eval.")):
+            raise ConfigError(f"--set {k}: evaluating a trained run takes env.* overrides (e.g. "
+                              "env.human_model=social_force) and eval.*; its network, reward and training "
+                              "settings are those it was trained with")
 
 
 def main_eval(argv=None) -> int:
@@ -252,7 +298,9 @@ def main_eval(argv=None) -> int:
     ap.add_argument("--seed", type=nonneg_int, default=None,
                     help="seed of the episode set (default: eval.seed)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
-                    help="config override key=value applied to every model (e.g. env.num_robots=5)")
+                    help="config override key=value applied to every model, e.g. "
+                         "env.human_model=social_force (trained runs: env.* and eval.* keys, not "
+                         "env.num_humans / env.num_robots)")
     ap.add_argument("--out", default=None,
                     help="output folder (default: eval_out/ or the single run's eval/)")
     ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
@@ -268,11 +316,15 @@ def main_eval(argv=None) -> int:
     except ValueError as e:
         raise ConfigError(str(e)) from None
     overrides = parse_overrides(args.overrides)
+    if args.runs:
+        check_run_overrides(overrides)
     models = []
     for run in args.runs:
         pol = LearnedPolicy(run, device=args.device)
         cfg = load_config(pol.cfg, overrides)
-        models.append((_run_identity(cfg, run), cfg, pol))
+        ident = _run_identity(cfg, run, trained=pol.cfg)
+        ident["env_overrides"] = {k: v for k, v in overrides.items() if k.startswith("env.")}
+        models.append((ident, cfg, pol))
     if args.policy:
         cfgs = args.config or [str(p) for p in _default_scenario_configs()]
         for c in cfgs:

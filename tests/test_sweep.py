@@ -107,6 +107,17 @@ def test_ablation_grids():
     assert {r.config.reward.social for r in multi} == {"base", "proxemic"}
     assert "multisoc-proxemic-k5-s2" in {r.name for r in multi}
 
+    hm = expand(load_experiment(EXP / "human_models.yaml"))
+    assert len(hm) == 2 * 2 * 3 and len({r.name for r in hm}) == 12
+    assert {(r.config.env.human_model, r.config.reward.social) for r in hm} == {
+        (m, s) for m in ("orca", "social_force") for s in ("base", "proxemic")}
+    assert {(r.config.policy.network, r.config.policy.preset, r.config.env.num_robots) for r in hm} == {
+        ("attngraph", "small", 1)}
+    cpu = expand(load_experiment(EXP / "cpu_repro.yaml"))[0].config
+    assert all(vars(r.config.train) == vars(cpu.train) for r in hm)  # the CPU budget of cpu_repro
+    assert not any(r.config.env.robots.visible_to_humans for r in hm)
+    assert "cc15-attngraph_small-social_force-proxemic-s2" in {r.name for r in hm}
+
 
 def test_steps_and_set_apply_to_every_run():
     exp = load_experiment(EXP / "iso_aniso.yaml")

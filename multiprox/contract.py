@@ -43,6 +43,7 @@ def flat_obs_dim(num_humans: int, num_other_robots: int) -> int:
 
 
 SCENARIOS = ("circle_crossing", "corridor")
+HUMAN_MODELS = ("orca", "social_force", "mixed")
 SOCIAL_TERM_NAMES = ("base", "distance", "velocity", "proxemic", "proxemic_anisotropic")
 
 # Speed (m/s) under which a holonomic robot keeps its heading (and plots draw no heading arrow).

@@ -82,6 +82,42 @@ def test_eval_of_a_trained_checkpoint(tmp_path):
         assert gif.format == "GIF" and gif.n_frames > 3  # an animation of the episode
 
 
+def test_eval_of_a_trained_run_against_another_crowd(tmp_path, capsys):
+    from multiprox.cli import main
+    from multiprox.mappo.trainer import train
+
+    cfg = load_config(None, {"env.num_humans": 2, "train.total_steps": 32, "train.num_worlds": 2,
+                             "train.rollout_steps": 16, "train.chunk_len": 8, "train.progress_bar": False,
+                             "train.tensorboard": False})
+    run = tmp_path / "run"
+    train(cfg, str(run))
+    out = tmp_path / "ev_sf"
+    assert main_eval([str(run), "--episodes", "2", "--out", str(out), "--set", "env.human_model=social_force",
+                      "--set", "env.robots.visible_to_humans=true"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    r = res["runs"][0]
+    assert r["trained_crowd"] == "orca, blind to robots"
+    assert r["crowd"] == "social_force, sees robots"
+    assert r["env_overrides"] == {"env.human_model": "social_force", "env.robots.visible_to_humans": True}
+    assert res["crowds"] == ["social_force, sees robots"]
+    assert res["rows"][0]["method"] == "attngraph [trained: orca, blind to robots]"
+    printed = capsys.readouterr().out
+    assert "crowd: social_force, sees robots" in printed and "[trained: orca, blind to robots]" in printed
+    # its own crowd: a plain row
+    out2 = tmp_path / "ev_orca"
+    assert main_eval([str(run), "--episodes", "2", "--out", str(out2), "--set", "env.human_model=mixed"]) == 0
+    res2 = json.loads((out2 / "results.json").read_text())
+    assert res2["runs"][0]["crowd"] == "mixed 0.5 social_force, blind to robots"
+    capsys.readouterr()
+    # shape-changing and non-env keys: one-line errors
+    for key, msg in (("env.num_humans=4", "observation and action shapes"),
+                     ("env.num_robots=2", "observation and action shapes"),
+                     ("reward.social=proxemic", "takes env.* overrides")):
+        assert main(["eval", str(run), "--episodes", "2", "--out", str(tmp_path / "x"), "--set", key]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and msg in err and key.split("=")[0] in err, err
+
+
 def test_eval_missing_run_is_a_clear_error(tmp_path):
     from multiprox.mappo.checkpoint import CheckpointError
 

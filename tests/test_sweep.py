@@ -464,3 +464,27 @@ def test_tiny_sweep_ray(tmp_path):
     assert len(res["rows"]) == 2
     for name in ("base-s0", "proxemic-s0"):
         assert (out / "runs" / name / "final.pt").is_file()
+
+
+def test_one_override_parser_for_train_eval_and_sweep():
+    # the same --set text means the same value in every command (3e-4 is a number everywhere)
+    from multiprox.config import parse_overrides
+
+    items = ["train.lr=3e-4", "env.num_humans=5", "reward.social=proxemic", "train.value_norm=true"]
+    want = {"train.lr": 3e-4, "env.num_humans": 5, "reward.social": "proxemic", "train.value_norm": True}
+    assert parse_overrides(items) == want
+    assert sweep._parse_set(items) == want
+    with pytest.raises(ExperimentError, match="key=value"):
+        sweep._parse_set(["train.lr"])
+    runs = expand(load_experiment(EXP / "iso_aniso.yaml"), sweep._parse_set(["train.lr=3e-4"]))
+    assert {r.config.train.lr for r in runs} == {3e-4}
+
+
+def test_ray_backend_does_not_import_the_sweep():
+    import ast
+
+    from multiprox.experiments import ray_backend
+
+    tree = ast.parse(Path(ray_backend.__file__).read_text())
+    mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert not any(m and m.startswith("multiprox.experiments") for m in mods), mods

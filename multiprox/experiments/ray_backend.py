@@ -67,15 +67,17 @@ def _check_fits(opts: dict, cluster: dict, name: str, local: bool) -> None:
         print(f"multiprox sweep: warning: {msg} (waiting for the autoscaler)", file=sys.stderr)
 
 
-def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None], address: str | None = None,
+def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None],
+            execute_run: Callable[[dict], dict],
+            failed_result: Callable[[dict, str, BaseException], dict], address: str | None = None,
             resources: dict | None = None, num_cpus: int | None = None,
             on_start: Callable[..., None] | None = None) -> None:
-    """Run :func:`multiprox.experiments.sweep.execute_run` for every task as a Ray task and call
+    """Run ``execute_run(task)`` (the sweep's :func:`multiprox.experiments.sweep.execute_run`,
+    passed in, so this module does not import the sweep) for every task as a Ray task and call
     ``on_result(task, result)`` as each finishes (in completion order). A task that Ray reports as
-    failed (worker crash after its retries, cancelled, ...) becomes a failed result; the others go
-    on."""
+    failed (worker crash after its retries, cancelled, ...) becomes ``failed_result(task, "ray",
+    exc)``; the others go on."""
     ray = import_ray()
-    from multiprox.experiments.sweep import execute_run, failed_result
 
     resources = dict(resources or {})
     started = False

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import CONFIG_DIR, ConfigError, load_config, yaml_load
+from multiprox.config import CONFIG_DIR, ConfigError, load_config, parse_overrides
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -511,16 +511,12 @@ def _resolve_experiment_path(arg: str) -> str:
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ExperimentError(f"--set {item!r} must look like key=value")
-        k, v = item.split("=", 1)
-        try:
-            out[k.strip()] = yaml_load(v, f"--set {k.strip()}")
-        except ConfigError as e:
-            raise ExperimentError(str(e)) from None
-    return out
+    """``--set key=value`` items, parsed as ``multiprox train`` and ``eval`` parse them
+    (:func:`multiprox.config.parse_overrides`: ``3e-4`` is a number), errors as ExperimentError."""
+    try:
+        return parse_overrides(items)
+    except ConfigError as e:
+        raise ExperimentError(str(e)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -644,7 +640,8 @@ def main_sweep(argv: list[str] | None = None) -> int:
             from multiprox.experiments.ray_backend import run_ray
 
             try:
-                run_ray(pending, on_result, address=args.address, resources=exp.resources,
+                run_ray(pending, on_result, execute_run, failed_result, address=args.address,
+                        resources=exp.resources,
                         num_cpus=args.workers if args.workers > 1 else None, on_start=on_start)
             except RuntimeError as e:  # ray missing, impossible resource request
                 print(f"multiprox sweep: error: {e}", file=sys.stderr)

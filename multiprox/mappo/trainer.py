@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multiprox.config import Config, ConfigError, load_config, save_config
+from multiprox.config import Config, ConfigError, load_config, parse_overrides, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
@@ -525,13 +525,6 @@ def train(cfg: Config, out_dir: str | os.PathLike, resume: bool = False,
     that many updates in this call without the final save, as a kill would.
     """
     return Trainer(cfg, out_dir, resume=resume).run(max_updates=max_updates)
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """``["key=value", ...]`` -> dict (see :func:`multiprox.config.parse_overrides`)."""
-    from multiprox.config import parse_overrides as _parse
-
-    return _parse(items)
 
 
 def main_train(argv: list[str] | None = None) -> int:

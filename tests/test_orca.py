@@ -182,19 +182,6 @@ def test_obstacle_ring_and_kd_splits_match_pyrvo():
     assert [sim.get_prev_obstacle_vertex(k) for k in range(nv)] == prep.prev.tolist()
 
 
-def test_kd_splits_change_results(oracle_runs):
-    """Without RVO2's edge splits, many more agents disagree with pyrvo."""
-    nosplit = prepare_obstacles(POLYGONS, kd_split=False)
-    bad_split = bad_nosplit = 0
-    for r in oracle_runs[True]:
-        alt = compute_velocities(*(a[None] for a in r["scene"]), params=r["params"], dt=DT,
-                                 obstacles=nosplit)[0]
-        bad_split += int(np.sum(np.linalg.norm(r["ours"] - r["ref"], axis=1) > TOL))
-        bad_nosplit += int(np.sum(np.linalg.norm(alt - r["ref"], axis=1) > TOL))
-    print(f"\nagents off pyrvo by > 1e-4: with splits {bad_split}, without {bad_nosplit}")
-    assert bad_nosplit >= bad_split + 10
-
-
 _EMULATE = textwrap.dedent("""
     import importlib.util, json, sys
     import numpy as np

@@ -167,35 +167,9 @@ def test_proxemic_anisotropic_term_uses_velocities():
     assert an_moving[0] > iso[0]  # the stretched front covers the robot's side
 
 
-def test_reset_rows():
-    term = make_social_term("proxemic")
-    rng = np.random.default_rng(1)
-    pos_a = rng.uniform(-4, 4, (4, 5, 2))
-    pos_b = rng.uniform(-4, 4, (4, 5, 2))
-    carry = term.init(_inputs(pos_a))
-    new_inputs = _inputs(pos_b)
-    rows = np.array([False, True, False, True])
-    out = term.reset_rows(carry, rows, new_inputs)
-    full_b = term.init(new_inputs)
-    np.testing.assert_allclose(out[[1, 3]], full_b[[1, 3]])
-    np.testing.assert_array_equal(out[[0, 2]], carry[[0, 2]])
-    assert not np.shares_memory(out, carry)
-    np.testing.assert_allclose(term.reset_rows(carry, [3, 1], new_inputs), out)
-    np.testing.assert_array_equal(term.reset_rows(carry, np.zeros(4, bool), new_inputs), carry)
-    # the next step after a reset measures C_1 - C_0 within the new episode
-    r, _ = term(new_inputs, out)
-    assert r[1] == pytest.approx(0.0, abs=1e-12) and r[3] == pytest.approx(0.0, abs=1e-12)
-    with pytest.raises(ValueError):
-        term.reset_rows(carry, np.ones(3, bool), new_inputs)
-    z = make_social_term("distance").reset_rows(np.zeros(4), [0], new_inputs)
-    assert z.tolist() == [0.0] * 4
-
-
-def test_inputs_validation_and_take():
+def test_inputs_validation():
     inp = _inputs(np.zeros((3, 2, 2)))
-    assert inp.n_rows == 3 and inp.n_humans == 2
-    sub = inp.take([2, 0])
-    assert sub.n_rows == 2 and sub.detected.dtype == bool
+    assert inp.n_rows == 3 and inp.n_humans == 2 and inp.detected.dtype == bool
     with pytest.raises(ValueError):
         SocialInputs(np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.zeros((3, 2)),
                      np.zeros((3, 3)), np.ones((3, 2), bool), np.ones((3, 2), bool))  # fmt: skip

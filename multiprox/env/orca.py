@@ -87,7 +87,7 @@ class PreparedObstacles:
     tree_obstacle: np.ndarray  # (M,) int64 vertex of each tree node
     tree_left: np.ndarray  # (M,) int64, -1 = none
     tree_right: np.ndarray  # (M,) int64, -1 = none
-    tree_root: int  # -1: no obstacles; -2: no tree, brute-force over edges (kd_split=False)
+    tree_root: int  # -1: no obstacles
     n_input_vertices: int
     polygons: tuple
 
@@ -110,15 +110,13 @@ def _normalize(v):
     return [v[0] / n, v[1] / n]
 
 
-def prepare_obstacles(polygons, *, kd_split: bool = True) -> PreparedObstacles:
+def prepare_obstacles(polygons) -> PreparedObstacles:
     """Preprocess static polygon obstacles once, exactly as RVO2's ``addObstacle`` +
     ``processObstacles`` do.
 
     polygons: sequence of (K, 2) vertex arrays, K >= 2, in RVO2's order (counter-clockwise for a
-    solid obstacle; K == 2 is a two-sided segment).
-    kd_split: True (default) reproduces RVO2's obstacle kd-tree, including the edge splits it
-    performs.  False keeps the input edges unsplit and scans them brute force; it exists only to
-    measure what the splits change (docs/orca.md) and does NOT match pyrvo.
+    solid obstacle; K == 2 is a two-sided segment). RVO2's obstacle kd-tree is reproduced,
+    including the edge splits it performs (they change results: docs/orca.md).
     """
     if isinstance(polygons, PreparedObstacles):
         return polygons
@@ -165,11 +163,9 @@ def prepare_obstacles(polygons, *, kd_split: bool = True) -> PreparedObstacles:
     t_right: list = []
     if n_input == 0:
         root = -1
-    elif kd_split:
+    else:
         root = _build_obstacle_tree(list(range(n_input)), point, direction, convex, nxt, prv,
                                     t_obst, t_left, t_right)
-    else:
-        root = -2
 
     V = len(point)
     return PreparedObstacles(
@@ -490,16 +486,6 @@ def computeObstacleNeighbors(px, py, rangeSq, o_point, o_next, t_obst, t_left, t
     count = 0
     if t_root == -1:
         return 0
-    if t_root == -2:
-        # Unsplit edges, brute force (kd_split=False; not RVO2).
-        for o1 in range(o_point.shape[0]):
-            o2 = o_next[o1]
-            left = _det2(o_point[o1, 0] - px, o_point[o1, 1] - py,
-                         o_point[o2, 0] - o_point[o1, 0], o_point[o2, 1] - o_point[o1, 1])
-            if left < 0.0:
-                count = insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next,
-                                               obDist, obIdx, count)
-        return count
     # stack entries: node * 2 + phase; phase 0 = enter node, 1 = after near subtree.
     top = 0
     stack[top] = t_root * 2

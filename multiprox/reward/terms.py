@@ -6,18 +6,15 @@ Interface (the world calls exactly this)::
     term = make_social_term(name, params)    # params: the term's dataclass, or None
     carry = term.init(inputs)                # (M,) float64 state at reset
     r, carry = term(inputs, carry)           # reward (M,) and the new carry
-    carry = term.reset_rows(carry, rows, inputs)
 
 Terms are pure: no hidden state, the carry is the only memory and is returned, never
 mutated.  For ``proxemic``/``proxemic_anisotropic`` the carry is C_{t-1} (C_0 from
 ``init``) and ``r = -lam * (C_t - C_{t-1})`` (eq. 5); for the other terms it is zeros.
 
-Resetting part of a batch: when some worlds reset (their robots get new poses and crowds),
-call ``term.reset_rows(carry, rows, inputs)`` with ``rows`` a bool mask (M,) or integer row
-indices and ``inputs`` the *post-reset* SocialInputs of all M rows.  It returns a new carry
-equal to ``carry`` except that the selected rows hold ``init`` evaluated on just those rows
-(the cost is only computed for them), so the first step after a reset measures
-C_1 - C_0 of the new episode and never a jump across episodes.
+Resetting part of a batch: when some worlds reset, the world calls ``init`` on the *post-reset*
+inputs of just those rows and writes the result into their carry, so the first step after a
+reset measures C_1 - C_0 of the new episode and never a jump across episodes
+(tests/test_world_rewards.py checks it through an auto-reset).
 
 Which humans each term sees: ``proxemic`` uses only the humans the robot detects
 (``detected & present``, the paper's partial-observability setting); ``distance`` and
@@ -87,26 +84,6 @@ class SocialInputs:
     def n_humans(self) -> int:
         return self.human_rel_pos.shape[1]
 
-    def take(self, rows) -> SocialInputs:
-        """The inputs of the selected rows (bool mask (M,) or integer indices)."""
-        idx = _rows_index(rows, self.n_rows)
-        return SocialInputs(
-            self.human_rel_pos[idx], self.human_rel_vel[idx], self.robot_vel[idx],
-            self.surface_dist[idx], self.detected[idx], self.present[idx],
-        )  # fmt: skip
-
-
-def _rows_index(rows, n: int) -> np.ndarray:
-    r = np.asarray(rows)
-    if r.dtype == bool:
-        if r.shape != (n,):
-            raise ValueError(f"a bool rows mask must have shape ({n},), got {r.shape}")
-        return np.flatnonzero(r)
-    r = r.astype(np.int64).reshape(-1)
-    if r.size and (r.min() < -n or r.max() >= n):
-        raise IndexError(f"row index out of range for {n} rows")
-    return r
-
 
 class SocialTerm:
     """Base class: a pure reward term with an (M,) float64 carry."""
@@ -139,14 +116,6 @@ class SocialTerm:
     def __call__(self, inputs: SocialInputs, carry: np.ndarray):
         carry = _check_carry(carry, inputs.n_rows)
         return self.reward(inputs), carry.copy()
-
-    def reset_rows(self, carry: np.ndarray, rows, inputs: SocialInputs) -> np.ndarray:
-        carry = _check_carry(carry, inputs.n_rows)
-        idx = _rows_index(rows, inputs.n_rows)
-        new = carry.copy()
-        if idx.size:
-            new[idx] = self.init(inputs.take(idx))
-        return new
 
 
 def _check_carry(carry, n: int) -> np.ndarray:

@@ -488,3 +488,12 @@ def test_ray_backend_does_not_import_the_sweep():
     tree = ast.parse(Path(ray_backend.__file__).read_text())
     mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert not any(m and m.startswith("multiprox.experiments") for m in mods), mods
+
+
+def test_potential_weight_experiment_resolves():
+    runs = expand(load_experiment(EXP / "potential_weight.yaml"))
+    assert len(runs) == 2 * 2 * 3 and len({r.name for r in runs}) == 12
+    assert {(r.config.reward.social, r.config.reward.potential_weight) for r in runs} == {
+        (s, w) for s in ("base", "proxemic") for w in (1.0, 2.0)}
+    assert {r.config.train.total_steps for r in runs} == {2_000_000}
+

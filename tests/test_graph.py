@@ -396,6 +396,7 @@ def test_multisoc_two_hops_reach_human_human_relations():
     # ego's own) sees, must still change the robot's output; a one-hop network would not see it
     torch.manual_seed(0)
     net = MultiSoc("small").eval()
+    net.pack_entities = False     # the hooks below act on the padded path (the packed one equals it)
     obs = make_obs(n=1, h=2, r=0, p_detect=1.0, seed=3)
     keep = torch.tensor([[False, True, False]])                       # ego, A, B: A only
     hook = net.gat.register_forward_pre_hook(lambda mod, args: (args[0], keep))
@@ -420,15 +421,24 @@ def test_multisoc_two_hops_reach_human_human_relations():
         hook.remove()
 
 
-def test_multisoc_hard_mask_drops_weak_edges():
+@pytest.mark.parametrize("pack", [False, True])
+def test_multisoc_hard_mask_drops_weak_edges(pack):
     torch.manual_seed(0)
     net = MultiSoc("small").train()
+    net.pack_entities = pack
     obs = make_obs(n=8, h=10, r=2, p_detect=0.8, seed=4)
     noise = {"gumbel": net.draw_extras(obs)["gumbel"]}
     seen = []
-    hook = net.gat.register_forward_pre_hook(lambda mod, args: seen.append(args[1]))
-    step(net, {**obs, **noise})
-    hook.remove()
+    if pack:  # keep is on the packed layout there: map it back to the node slots
+        packed = net.gat.forward_packed
+        net.gat.forward_packed = lambda x, keep, pk: (seen.append(pk.scatter(keep)),
+                                                      packed(x, keep, pk))[1]
+        step(net, {**obs, **noise})
+        del net.gat.forward_packed
+    else:
+        hook = net.gat.register_forward_pre_hook(lambda mod, args: seen.append(args[1]))
+        step(net, {**obs, **noise})
+        hook.remove()
     _, mask, s = net.graph({**obs, **noise})
     (keep,) = seen
     assert torch.equal(keep, (s >= 0.1) & mask)
@@ -489,3 +499,103 @@ def test_parameter_counts(capsys):
     assert counts[("multisoc", "small")] < 150_000
     # the authors' GHR network uses 1,747,591 parameters (its unused heads left out): within 15%
     assert abs(counts[("multisoc", "paper")] / 1_747_591 - 1) < 0.15
+
+
+# ---------------------------------------------------------------------------------------------
+# packed encoders (per-entity layers on the present entities only)
+# ---------------------------------------------------------------------------------------------
+def test_packing_layout_and_round_trip():
+    from multiprox.graph.common import Packing
+
+    mask = torch.tensor([[True, False, True, False], [False, False, False, False],
+                         [True, True, True, True]])
+    x = torch.arange(12.0).reshape(3, 4, 1) + 1
+    pk = Packing(mask)
+    assert pk.width == 4 and pk.counts.tolist() == [2, 0, 4] and pk.starts.tolist() == [0, 2, 2]
+    assert pk.pack(x).squeeze(1).tolist() == [1.0, 3.0, 9.0, 10.0, 11.0, 12.0]
+    assert pk.gather(x).squeeze(-1).tolist() == [[1, 3, 0, 0], [0, 0, 0, 0], [9, 10, 11, 12]]
+    assert pk.mask.tolist() == [[True, True, False, False], [False] * 4, [True] * 4]
+    assert torch.equal(pk.scatter(pk.gather(x)), x * mask.unsqueeze(-1))
+    assert torch.equal(pk.unpad(pk.pad(pk.pack(x))), pk.pack(x))
+    narrow = Packing(mask[:2])                        # the width is the batch's largest count
+    assert narrow.width == 2 and narrow.gather(x[:2]).shape == (2, 2, 1)
+    empty = Packing(torch.zeros(3, 5, dtype=torch.bool))
+    assert empty.width == 0 and empty.gather(torch.ones(3, 5, 2)).shape == (3, 0, 2)
+    assert torch.equal(empty.scatter(empty.gather(torch.ones(3, 5, 2))), torch.zeros(3, 5, 2))
+
+
+def _packed_vs_padded(net, obs, state=None):
+    """Outputs and parameter gradients of both encoder paths on the same inputs."""
+    out = {}
+    n = obs["ego"].shape[0]
+    h = torch.randn(n, net.hidden_size, generator=torch.Generator().manual_seed(5))
+    for pack in (False, True):
+        net.pack_entities = pack
+        net.zero_grad()
+        mean, value, h1 = net(obs, h, torch.zeros(n), state=state)
+        (mean.square().sum() + value.square().sum() + h1.sum()).backward()
+        grads = {k: p.grad.clone() for k, p in net.named_parameters() if p.grad is not None}
+        out[pack] = (mean, value, h1, grads)
+    net.pack_entities = True
+    return out[False], out[True]
+
+
+@pytest.mark.parametrize("cls", NETS)
+@pytest.mark.parametrize("preset", ["small", "paper"])
+@pytest.mark.parametrize("r", [0, 3])
+def test_packed_encoder_equals_padded(cls, preset, r):
+    torch.manual_seed(0)
+    net = cls(preset, critic_state_dim=4).train()
+    obs = make_obs(n=24, h=15, r=max(r, 1), p_detect=0.3, seed=7)
+    if r == 0:
+        del obs["robots"], obs["robot_mask"]
+    else:
+        obs["robot_mask"][3] = True
+    obs["human_mask"][0] = False                      # nobody detected
+    obs["human_mask"][1] = True                       # everybody detected
+    obs["humans"][2][~obs["human_mask"][2]] = float("nan")   # padding may hold anything
+    obs.update(net.draw_extras(obs))
+    state = torch.randn(24, 4)
+    (m0, v0, h0, g0), (m1, v1, h1, g1) = _packed_vs_padded(net, obs, state)
+    assert torch.isfinite(m1).all() and torch.isfinite(v1).all()
+    for a, b in ((m0, m1), (v0, v1), (h0, h1)):
+        assert torch.allclose(a, b, atol=1e-5, rtol=0)
+        assert (a - b).abs().max() < 1e-5
+    assert g0.keys() == g1.keys() == {k for k, _ in net.named_parameters()} - {"log_std"}
+    for k in g0:
+        scale = max(1.0, g0[k].abs().max().item())
+        assert (g0[k] - g1[k]).abs().max() <= 1e-4 * scale, k
+    # the packed path really differs from a broken one: a human that is dropped changes the output
+    obs2 = {k: v.clone() for k, v in obs.items()}
+    obs2["human_mask"][1, 0] = False
+    x2, x3 = net.encode(obs2), net.encode(obs)
+    assert (x2[1] - x3[1]).abs().max() > 1e-6 and torch.allclose(x2[2:], x3[2:], atol=1e-6)
+
+
+@pytest.mark.parametrize("cls", NETS)
+def test_packed_encoder_with_nobody_detected_in_the_batch(cls):
+    torch.manual_seed(0)
+    net = cls("small").eval()
+    obs = make_obs(n=5, h=6, r=2, p_detect=0.0)
+    obs["robot_mask"][:] = False
+    (m0, v0, h0, _), (m1, v1, h1, _) = _packed_vs_padded(net, obs)
+    assert torch.allclose(m0, m1, atol=1e-6) and torch.allclose(v0, v1, atol=1e-6)
+
+
+def test_packed_attention_weights_and_multisoc_graph_match_padded():
+    torch.manual_seed(0)
+    obs = make_obs(n=16, h=15, r=2, p_detect=0.4, seed=2)
+    net = AttnGraph("small")
+    w1 = net.attention_weights(obs)
+    net.pack_entities = False
+    w0 = net.attention_weights(obs)
+    assert w1.shape == (16, 15) and torch.allclose(w0, w1, atol=1e-6)
+    assert torch.equal(w1 > 0, obs["human_mask"])
+    ms = MultiSoc("small").train()
+    obs.update(ms.draw_extras(obs))
+    n1, k1, s1 = ms.graph(obs)
+    ms.pack_entities = False
+    n0, k0, s0 = ms.graph(obs)
+    assert torch.equal(n0, n1) and torch.equal(k0, k1)
+    assert s1.shape == (16, 18) and torch.allclose(s0, s1, atol=1e-5)
+    assert torch.equal(s1[~k1], torch.zeros_like(s1[~k1]))

@@ -127,6 +127,20 @@ class MultiHeadAttention(nn.Module):
             return out, w.mean(dim=1)
         return out
 
+    def forward_packed(self, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor,
+                       packing) -> torch.Tensor:
+        """Self-attention within each row of a packed set: ``query``, ``key``, ``value`` are flat
+        ``(n, ·)`` entities of a :class:`multiprox.graph.common.Packing`; every entity attends to
+        the entities of its own row. Returns the flat ``(n, E)`` outputs, equal (up to rounding)
+        to :meth:`forward` on the padded layout with ``key_mask`` = the packing's mask."""
+        e = self.embed_dim
+        qkv = packing.pad(torch.cat([self.q_proj(query), self.k_proj(key), self.v_proj(value)], -1))
+        b, w, _ = qkv.shape
+        heads = qkv.reshape(b, w, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        out = masked_attention(heads[0], heads[1], heads[2], packing.mask[:, None, :])
+        out = out.transpose(1, 2).reshape(b, w, e)                           # (B, W, E)
+        return self.out_proj(packing.unpad(out))
+
     @torch.no_grad()
     def load_from_torch(self, mha: nn.MultiheadAttention) -> MultiHeadAttention:
         """Copy the weights of a ``torch.nn.MultiheadAttention`` of the same sizes."""

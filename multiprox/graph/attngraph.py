@@ -23,7 +23,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from .attention import MultiHeadAttention, masked_attention
-from .common import EGO_DIM, RecurrentGraphPolicy, check_obs, masked_entities, mlp
+from .common import EGO_DIM, Packing, RecurrentGraphPolicy, check_obs, masked_entities, mlp
 
 HUMAN_FEATURES = 3  # robot-frame x, y and distance
 
@@ -84,6 +84,31 @@ class AttnGraph(RecurrentGraphPolicy):
 
     def encode(self, obs: Mapping[str, torch.Tensor], return_weights: bool = False):
         check_obs(obs)
+        if not self.pack_entities:
+            return self._encode_padded(obs, return_weights)
+        pk = Packing(obs["human_mask"])
+        pos = pk.pack(obs["humans"])                                             # (n, 2)
+        dist = torch.sqrt((pos * pos).sum(-1, keepdim=True))
+        e = self.human_mlp(torch.cat([pos, dist], dim=-1))                       # (n, e_h)
+        if self.hh_q is not None:
+            q, k, v = self.hh_q(e), self.hh_k(e), self.hh_v(e)
+        else:
+            q = k = v = e
+        s = self.hh_out(self.hh_attn.forward_packed(q, k, v, pk))               # (n, d_out)
+        d_out = s.shape[-1]
+        sk = pk.pad(torch.cat([s, self.rh_key(s)], dim=-1))                      # (M, W, ...)
+        r = self.robot_mlp(obs["ego"])                                           # (M, e_r)
+        query = self.rh_query(r).unsqueeze(1)                                    # (M, 1, d_att)
+        ctx, w = masked_attention(query, sk[..., d_out:], sk[..., :d_out], pk.mask,
+                                  scale=self.rh_scale, return_weights=True)      # (M, 1, d_out)
+        x = torch.cat([F.relu(self.robot_to_gru(r)),
+                       F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
+        if return_weights:
+            return x, pk.scatter(w.squeeze(1))
+        return x
+
+    def _encode_padded(self, obs: Mapping[str, torch.Tensor], return_weights: bool = False):
+        """:meth:`encode` on every padded human slot (``pack_entities = False``)."""
         ego = obs["ego"]
         hmask = obs["human_mask"].to(torch.bool)
         pos = masked_entities(obs["humans"], hmask)

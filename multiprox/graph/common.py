@@ -61,6 +61,62 @@ def masked_entities(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
                                                                           device=x.device))
 
 
+class Packing:
+    """The present entities of a padded set ``mask (M, L)``, in their original order.
+
+    Per-entity layers (MLPs, projections) only need to run on the present entities: ``pack``
+    takes them out as one flat ``(n, ...)`` tensor. Attention needs them per row: ``pad`` lays a
+    flat tensor out as ``(M, W, ...)`` with every row's entities moved to its front and ``W`` the
+    largest count of the batch (``self.mask`` marks the real slots; the rest are zeros). Moving
+    entities changes nothing under masked attention (padding gets weight exactly 0), so the
+    encoders give the padded computation's outputs up to float rounding, for a fraction of the
+    work when few slots are filled (about a third of the 15 human slots in a crowd).
+    ``scatter`` maps ``(M, W, ...)`` back to the original ``(M, L, ...)`` layout (zeros at absent
+    slots). All index maps are built once per forward pass; on an accelerator ``W`` costs one
+    synchronisation.
+    """
+
+    def __init__(self, mask: torch.Tensor):
+        mask = mask.to(torch.bool)
+        self.shape = tuple(mask.shape)
+        m, n = self.shape
+        device = mask.device
+        counts = mask.sum(1)
+        self.width = int(counts.max()) if m > 0 and n > 0 else 0
+        self.src = mask.reshape(-1).nonzero().squeeze(1)                     # (n,) into M*L
+        slot = mask.cumsum(1) - 1
+        row = torch.arange(m, device=device).unsqueeze(1) * self.width
+        self.dst = (row + slot)[mask]                                        # (n,) into M*W
+        self.mask = torch.arange(self.width, device=device) < counts.unsqueeze(1)  # (M, W)
+        self.counts = counts
+        self.starts = counts.cumsum(0) - counts        # (M,) flat index of each row's first entity
+
+    def pack(self, x: torch.Tensor) -> torch.Tensor:
+        """``(M, L, ...)`` -> the present entities ``(n, ...)``."""
+        return x.reshape(-1, *x.shape[2:]).index_select(0, self.src)
+
+    def pad(self, y: torch.Tensor) -> torch.Tensor:
+        """Flat ``(n, ...)`` -> ``(M, W, ...)``, zeros in the empty slots."""
+        m = self.shape[0]
+        out = y.new_zeros(m * self.width, *y.shape[1:])
+        return out.index_copy(0, self.dst, y).reshape(m, self.width, *y.shape[1:])
+
+    def unpad(self, z: torch.Tensor) -> torch.Tensor:
+        """``(M, W, ...)`` -> the flat ``(n, ...)`` entities (inverse of :meth:`pad`)."""
+        return z.reshape(-1, *z.shape[2:]).index_select(0, self.dst)
+
+    def gather(self, x: torch.Tensor) -> torch.Tensor:
+        """``(M, L, ...)`` -> ``(M, W, ...)`` (``pad(pack(x))``)."""
+        return self.pad(self.pack(x))
+
+    def scatter(self, z: torch.Tensor) -> torch.Tensor:
+        """``(M, W, ...)`` -> ``(M, L, ...)`` in the original layout, zeros at absent slots."""
+        m, n = self.shape
+        flat = self.unpad(z)
+        out = flat.new_zeros(m * n, *flat.shape[1:])
+        return out.index_copy(0, self.src, flat).reshape(m, n, *flat.shape[1:])
+
+
 def init_linear(layer: nn.Linear, gain: float = 1.0) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, gain=gain)
     if layer.bias is not None:
@@ -107,6 +163,9 @@ class RecurrentGraphPolicy(nn.Module):
 
     name = "base"
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+    #: Run the per-entity layers on the present entities only (:class:`Packing`); False runs
+    #: them on every padded slot (the reference computation: same outputs up to rounding).
+    pack_entities: bool = True
 
     def __init__(self, preset: str = "small", critic_state_dim: int = 0, **size_overrides: Any):
         super().__init__()

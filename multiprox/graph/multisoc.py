@@ -63,6 +63,7 @@ from .common import (
     EGO_VXR,
     EGO_VYR,
     ROBOT_DIM,
+    Packing,
     RecurrentGraphPolicy,
     check_obs,
     masked_entities,
@@ -149,6 +150,19 @@ class EdgeSelector(nn.Module):
         ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape)
         return self.dense(ctx), p
 
+    def forward_packed(self, nodes: torch.Tensor, edge_mask: torch.Tensor, packing: Packing):
+        """:meth:`forward` on the present nodes only: ``nodes (n, in)`` flat (a
+        :class:`Packing`), ``edge_mask (M, W, W)`` on the packed layout -> flat outputs
+        ``(n, out)`` and the probabilities ``(M, K, W, W)``."""
+        e = self.embed(nodes)
+        qkv = packing.pad(torch.cat([self.q(e), self.k(e), self.v(e)], -1))    # (M, W, 3E)
+        m, w, _ = qkv.shape
+        q, k, v = qkv.reshape(m, w, 3, self.num_heads, -1).permute(2, 0, 3, 1, 4)
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
+        p = masked_softmax(scores, edge_mask.unsqueeze(1), dim=-1)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, w, -1)
+        return self.dense(packing.unpad(ctx)), p
+
 
 class EgoGraphAttention(nn.Module):
     """Hop 2: multi-head attention from the ego node over the edges the sampler kept (the authors'
@@ -174,6 +188,19 @@ class EgoGraphAttention(nn.Module):
         scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, L)
         p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
         ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape[0], -1)         # (M, embed)
+        return self.dense(ctx)
+
+    def forward_packed(self, x: torch.Tensor, keep: torch.Tensor, packing: Packing) -> torch.Tensor:
+        """:meth:`forward` on the present nodes only: ``x (n, in)`` flat (a :class:`Packing`
+        whose rows start with the ego), ``keep (M, W)`` on the packed layout -> ``(M, embed)``."""
+        e = self.embed(x)
+        q = _heads(self.q(e.index_select(0, packing.starts)).unsqueeze(1), self.num_heads)
+        kv = packing.pad(torch.cat([self.k(e), self.v(e)], -1))                  # (M, W, 2E)
+        m, w, _ = kv.shape
+        k, v = kv.reshape(m, w, 2, self.num_heads, -1).permute(2, 0, 3, 1, 4)
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, W)
+        p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, -1)                  # (M, embed)
         return self.dense(ctx)
 
 
@@ -261,13 +288,13 @@ class MultiSoc(RecurrentGraphPolicy):
         ``(M, L)`` (the sum over heads of the Gumbel-softmax samples, before the hard mask)."""
         with torch.no_grad():
             nodes, mask = build_nodes(obs)
-            _, s = self._encode_nodes(nodes, mask, self._robot_nodes(obs), self._noise(obs))
+            _, s = self._encode(nodes, mask, self._robot_nodes(obs), self._noise(obs))
         return nodes, mask, s
 
     def encode(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         check_obs(obs)
         nodes, mask = build_nodes(obs)
-        ctx, _ = self._encode_nodes(nodes, mask, self._robot_nodes(obs), self._noise(obs))
+        ctx, _ = self._encode(nodes, mask, self._robot_nodes(obs), self._noise(obs))
         r = self.robot_mlp(obs["ego"])
         return torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx))], dim=-1)
 
@@ -279,6 +306,42 @@ class MultiSoc(RecurrentGraphPolicy):
         if "gumbel" in obs:
             return obs["gumbel"]
         return self.draw_extras(obs).get("gumbel")
+
+    def _encode(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
+                noise: torch.Tensor | None):
+        if self.pack_entities:
+            return self._encode_packed(nodes, mask, robot_nodes, noise)
+        return self._encode_nodes(nodes, mask, robot_nodes, noise)
+
+    def _sample_edges(self, p0: torch.Tensor, ego_ok: torch.Tensor, noise: torch.Tensor | None):
+        """The ego row's summed Gumbel-softmax edge samples ``(M, L)`` from its hop-1
+        probabilities ``p0 (M, K, L)`` over the allowed edges ``ego_ok (M, 1, L)``."""
+        logits = torch.log(masked_softmax(self.edge_logit_scale * p0, ego_ok, dim=-1)
+                           .clamp_min(1e-10))
+        if noise is not None:
+            logits = logits + noise
+        samples = masked_softmax(logits / self._temperature(), ego_ok, dim=-1)   # (M, K, L)
+        return samples.sum(dim=1)
+
+    def _encode_packed(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
+                       noise: torch.Tensor | None):
+        """:meth:`_encode_nodes` on the present nodes only (:class:`Packing`): the ego stays in
+        slot 0, the present robots follow it, then the present humans."""
+        pk = Packing(mask)
+        w = pk.width
+        robots_c = 1 + mask[:, 1:robot_nodes].sum(1)           # present robot nodes (with ego)
+        slot = torch.arange(w, device=nodes.device)
+        eye = torch.eye(w, dtype=torch.bool, device=nodes.device)
+        self_ok = eye & (slot < robots_c.unsqueeze(1)).unsqueeze(2)             # (M, W, W)
+        allowed = pk.mask.unsqueeze(2) & pk.mask.unsqueeze(1) & (~eye | self_ok)
+
+        x1, p = self.edge_selector.forward_packed(pk.pack(nodes), allowed, pk)  # (n, E)
+        ego_ok = allowed[:, :1]                                                   # (M, 1, W)
+        if noise is not None:
+            noise = pk.gather(noise.transpose(1, 2)).transpose(1, 2)              # (M, K, W)
+        s = self._sample_edges(p[:, :, 0], ego_ok, noise)                         # (M, W)
+        keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]
+        return self.gat.forward_packed(x1, keep, pk), pk.scatter(s)
 
     def _encode_nodes(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
                       noise: torch.Tensor | None):
@@ -294,12 +357,7 @@ class MultiSoc(RecurrentGraphPolicy):
 
         # edge sampling for the ego's row: Gumbel-softmax over the categorical softmax(c * P)
         ego_ok = allowed[:, :1]                                                   # (M, 1, L)
-        logits = torch.log(masked_softmax(self.edge_logit_scale * p[:, :, 0], ego_ok, dim=-1)
-                           .clamp_min(1e-10))
-        if noise is not None:
-            logits = logits + noise
-        samples = masked_softmax(logits / self._temperature(), ego_ok, dim=-1)   # (M, K, L)
-        s = samples.sum(dim=1)                                                   # (M, L)
+        s = self._sample_edges(p[:, :, 0], ego_ok, noise)                         # (M, L)
 
         # hop 2: the ego attends over the kept edges only (a hard mask, no gradient through it)
         keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]

@@ -296,3 +296,59 @@ def test_all_shipped_configs_load():
                         else ("corridor", f.stem[9:]))
             net, rw = rest.split("_", 1)
             assert (cfg.env.scenario, cfg.policy.network, cfg.reward.social) == (sc, net, rw), f
+
+
+@pytest.mark.parametrize("social", ["proxemic", "proxemic_anisotropic", "distance", "velocity"])
+def test_social_term_on_acting_robots_only_is_bit_identical(social):
+    """The world evaluates the social term on the acting robots only; the result equals the
+    term on all B x K rows (the previous computation, written out here) bit for bit."""
+    from multiprox.env.sensing import rotate_to_frame
+    from multiprox.reward.terms import SocialInputs
+
+    w = World(load_config(None, {"env.num_humans": 6, "env.num_robots": 3,
+                                 "reward.social": social}), 6)
+    w.reset(seed=3)
+    checked = {"steps": 0, "inactive": 0}
+    own = w._social_step
+
+    def all_rows(s, acting):
+        r, c = own(s, acting)
+        sen, th = w.sensed, s.robot_theta
+        hv = rotate_to_frame(np.broadcast_to(s.human_vel[:, None], sen.human_rel.shape),
+                             th[:, :, None])
+        n = w.B * w.K
+        inputs = SocialInputs(sen.human_rel.reshape(n, -1, 2), hv.reshape(n, -1, 2),
+                              rotate_to_frame(s.robot_vel, th).reshape(n, 2),
+                              sen.human_surface.reshape(n, -1), sen.human_detected.reshape(n, -1),
+                              np.ones((n, w.H), dtype=bool))
+        r_all, c_all = w.social(inputs, s.social_carry.reshape(-1))
+        r_all, c_all = r_all.reshape(w.B, w.K), c_all.reshape(w.B, w.K)
+        assert np.array_equal(r[acting], r_all[acting]) and np.array_equal(c[acting], c_all[acting])
+        assert (r[~acting] == 0).all() and np.array_equal(c[~acting], s.social_carry[~acting])
+        checked["steps"] += 1
+        checked["inactive"] += int((~acting).sum())
+        return r, c
+
+    w._social_step = all_rows
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        w.step(rng.uniform(-1.5, 1.5, (6, 3, 2)))
+        done = w.episode_done()
+        if done.any():
+            w.reset_worlds(np.flatnonzero(done))
+    assert checked["steps"] == 60 and checked["inactive"] > 20   # robots that had left were seen
+
+
+def test_base_reward_builds_no_social_inputs():
+    w = make_world(B=4, **{"env.num_humans": 5, "env.num_robots": 2})
+
+    def boom(*a, **k):
+        raise AssertionError("social inputs built for the base reward")
+
+    w._social_inputs = boom
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        res = w.step(rng.uniform(-1, 1, (4, 2, 2)))
+        assert (res.reward_terms["social"] == 0).all() and (w.state.social_carry == 0).all()
+        w.reset_worlds(np.flatnonzero(w.episode_done()))
+    w.refresh()

@@ -182,8 +182,11 @@ class World:
         s.robot_theta[rows] = np.arctan2(to_goal[..., 1], to_goal[..., 0])
         s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
         sensed = self._sense(s)
-        inputs = self._social_inputs(s, sensed, rows)
-        s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
+        if self.social.needs_inputs:
+            inputs = self._social_inputs(s, sensed, rows)
+            s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
+        else:
+            s.social_carry[rows] = 0.0
         self.sensed = sensed
 
     def refresh(self) -> None:
@@ -192,7 +195,10 @@ class World:
         s = self.state
         s.d_goal = np.linalg.norm(s.robot_goal - s.robot_pos, axis=-1)
         self.sensed = self._sense(s)
-        s.social_carry = self.social.init(self._social_inputs(s, self.sensed)).reshape(self.B, self.K)
+        if self.social.needs_inputs:
+            s.social_carry = self.social.init(self._social_inputs(s, self.sensed)).reshape(self.B, self.K)
+        else:
+            s.social_carry = np.zeros((self.B, self.K))
 
     # ------------------------------------------------------------------------------------------
     # step
@@ -251,10 +257,8 @@ class World:
         # their final observation and reward are those of the pose they ended in)
         visible = acting
         self.sensed = self._sense(s, visible)
-        inputs = self._social_inputs(s, self.sensed)
-        r_social, carry = self.social(inputs, s.social_carry.reshape(-1))
-        r_social = r_social.reshape(B, K)
-        s.social_carry = np.where(acting, carry.reshape(B, K), s.social_carry)
+        r_social, carry = self._social_step(s, acting)
+        s.social_carry = np.where(acting, carry, s.social_carry)
         rc = self.cfg.reward
         r_base = base_reward(collided.reshape(-1), reached.reshape(-1), d_prev.reshape(-1),
                              d_goal.reshape(-1), r_collision=rc.collision, r_success=rc.success,
@@ -273,7 +277,7 @@ class World:
             "social": r_social,
         }
         if self.cfg.reward.social.startswith("proxemic"):
-            terms["proxemic_cost"] = np.where(acting, carry.reshape(B, K), 0.0)
+            terms["proxemic_cost"] = np.where(acting, carry, 0.0)
         return StepResult(reward=reward, terminated=terminated, truncated=truncated, outcome=outcome,
                           acting=acting, reward_terms=terms)
 
@@ -352,17 +356,42 @@ class World:
             seen = np.zeros((self.B, self.K, 0), dtype=bool)
         return Sensed(human_rel, surf, det, robot_rel, robot_rel_vel, seen)
 
-    def _social_inputs(self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None) -> SocialInputs:
-        th = s.robot_theta
-        hv = rotate_to_frame(np.broadcast_to(s.human_vel[:, None], sen.human_rel.shape), th[:, :, None])
-        rv = rotate_to_frame(s.robot_vel, th)
-        parts = [sen.human_rel, hv, rv, sen.human_surface, sen.human_detected]
-        if rows is not None:
-            parts = [p[rows] for p in parts]
-        n = parts[0].shape[0] * self.K
-        hr, hv, rv, surf, det = (p.reshape(n, *p.shape[2:]) for p in parts)
-        return SocialInputs(human_rel_pos=hr, human_rel_vel=hv, robot_vel=rv, surface_dist=surf,
-                            detected=det, present=np.ones_like(det))
+    def _social_step(self, s: WorldState, acting: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The social term's reward and new carry, (B, K) each, evaluated on the robots that were
+        acting only (the world discards the others' values: their reward is 0, their carry
+        kept); ``base`` builds no inputs at all. Every row is computed independently, so this
+        is bit-identical to evaluating all B x K rows."""
+        B, K = self.B, self.K
+        if not self.social.needs_inputs:
+            return np.zeros((B, K)), s.social_carry.copy()
+        reward = np.zeros(B * K)
+        carry = s.social_carry.reshape(-1).copy()
+        rows = np.flatnonzero(acting.reshape(-1))
+        if rows.size:
+            r, c = self.social(self._social_inputs(s, self.sensed, robot_rows=rows), carry[rows])
+            reward[rows], carry[rows] = r, c
+        return reward.reshape(B, K), carry.reshape(B, K)
+
+    def _social_inputs(self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None,
+                       robot_rows: np.ndarray | None = None) -> SocialInputs:
+        """The social term's inputs of the robots of worlds ``rows`` (all when None), or of the
+        flat robot rows ``robot_rows`` (indices into B*K), in that order."""
+        B, K = self.B, self.K
+        if robot_rows is None:
+            worlds = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
+            robot_rows = (worlds[:, None] * K + np.arange(K)).reshape(-1)
+        robot_rows = np.asarray(robot_rows, dtype=np.int64)
+
+        def take(a: np.ndarray) -> np.ndarray:
+            return a.reshape(B * K, *a.shape[2:])[robot_rows]
+
+        th = take(s.robot_theta)
+        hv = rotate_to_frame(s.human_vel[robot_rows // K], th[:, None])
+        rv = rotate_to_frame(take(s.robot_vel), th)
+        det = take(sen.human_detected)
+        return SocialInputs(human_rel_pos=take(sen.human_rel), human_rel_vel=hv, robot_vel=rv,
+                            surface_dist=take(sen.human_surface), detected=det,
+                            present=np.ones_like(det))
 
     # ------------------------------------------------------------------------------------------
     # observations and global state

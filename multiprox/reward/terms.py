@@ -113,6 +113,8 @@ class SocialTerm:
 
     name: str = ""
     params_type: type | None = None
+    #: False for a term that reads nothing of its inputs (``base``): the world then builds none.
+    needs_inputs: bool = True
 
     def __init__(self, params=None) -> None:
         if self.params_type is None:
@@ -160,6 +162,7 @@ class BaseTerm(SocialTerm):
     """r_soc = 0."""
 
     name = "base"
+    needs_inputs = False
 
     def reward(self, inputs):
         return np.zeros(inputs.n_rows)

@@ -368,11 +368,19 @@ class TrainConfig:
     value_norm: bool = False
     anneal_lr: bool = False
     device: str = "cpu"  # "cpu" | "cuda" | "auto"
-    # torch intra-op threads. 1 by default: the policy networks work on small matrices, where
-    # OpenMP threads cost more than they give (measured: a 16x64 linear layer takes 13 us on one
-    # thread and up to 8 ms on two when the other core is busy, e.g. with numba kernels).
-    # 0: leave torch's default.
+    # torch intra-op threads during the rollout (and evaluation). 1 by default: the policy works
+    # on small matrices there, where OpenMP threads cost more than they give (measured: a 16x64
+    # linear layer takes 13 us on one thread and up to 8 ms on two when the other core is busy,
+    # e.g. with numba kernels). 0: leave torch's default.
     torch_threads: int = 1
+    # torch threads during the PPO update (large matrices, nothing else running): 0 = every core
+    # this process may use (capped by OMP_NUM_THREADS / MULTIPROX_MAX_THREADS when set, as Ray
+    # and `multiprox sweep --workers N` do); -1 = the same as torch_threads.
+    update_threads: int = -1
+    # numba threads of the simulator and the reward kernels; 0 = every core this process may
+    # use (as update_threads). 1 by default: on a shared machine a numba kernel waits for its
+    # slowest thread (measured under load: the env ran 3.5-4.3x slower with 2 threads than 1).
+    numba_threads: int = 1
     checkpoint_every: int = 10  # updates
     log_every: int = 1  # updates
     tensorboard: bool = True
@@ -402,6 +410,12 @@ class TrainConfig:
             raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {self.device!r}")
         if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
             raise ConfigError(f"{p}.torch_threads must be an int >= 0")
+        if not isinstance(self.update_threads, int) or self.update_threads < -1:
+            raise ConfigError(f"{p}.update_threads must be an int >= -1 (0: all cores, -1: as "
+                              f"{p}.torch_threads), got {self.update_threads!r}")
+        if not isinstance(self.numba_threads, int) or self.numba_threads < 0:
+            raise ConfigError(f"{p}.numba_threads must be an int >= 0 (0: all cores), "
+                              f"got {self.numba_threads!r}")
 
 
 @dataclass

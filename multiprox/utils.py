@@ -75,3 +75,36 @@ def resolve_torch_device(name: str, what: str = "device"):
             raise ValueError(f"{what} is {name!r} but this machine has {torch.cuda.device_count()} "
                              "CUDA device(s)")
     return dev
+
+
+#: Environment variable capping "all cores" (``train.update_threads = 0``, ``numba_threads = 0``):
+#: ``multiprox sweep --workers N`` sets it in each worker process.
+MAX_THREADS_ENV = "MULTIPROX_MAX_THREADS"
+
+
+def available_cores() -> int:
+    """The cores this process may use: its CPU affinity, capped by ``OMP_NUM_THREADS`` (Ray sets
+    it to a task's ``num_cpus``) and :data:`MAX_THREADS_ENV` when they are set."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        n = os.cpu_count() or 1
+    for var in ("OMP_NUM_THREADS", MAX_THREADS_ENV):
+        try:
+            cap = int(os.environ.get(var, "0"))
+        except ValueError:
+            cap = 0
+        if cap > 0:
+            n = min(n, cap)
+    return max(1, n)
+
+
+def set_numba_threads(n: int) -> int:
+    """Limit numba's parallel kernels to ``n`` threads (0: :func:`available_cores`), at most the
+    size of numba's pool; returns the number set."""
+    import numba
+
+    n = available_cores() if n == 0 else n
+    n = max(1, min(int(n), int(numba.config.NUMBA_NUM_THREADS)))
+    numba.set_num_threads(n)
+    return n

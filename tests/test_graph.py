@@ -599,3 +599,18 @@ def test_packed_attention_weights_and_multisoc_graph_match_padded():
     assert torch.equal(n0, n1) and torch.equal(k0, k1)
     assert s1.shape == (16, 18) and torch.allclose(s0, s1, atol=1e-5)
     assert torch.equal(s1[~k1], torch.zeros_like(s1[~k1]))
+
+
+@pytest.mark.parametrize("n", [2, 5, 15, 16, 23])
+def test_masked_softmax_short_axis_padding(n):
+    # short axes are padded on the CPU (torch's scalar path is 10x slower): same weights
+    torch.manual_seed(n)
+    scores = torch.randn(7, 3, n, dtype=torch.float64) * 20
+    mask = torch.rand(7, 3, n) < 0.6
+    mask[0] = False
+    w = masked_softmax(scores, mask)
+    ref = torch.softmax(scores.masked_fill(~mask, float("-inf")), -1).nan_to_num(0.0)
+    assert w.shape == scores.shape and torch.allclose(w, ref, atol=1e-12, rtol=0)
+    assert torch.equal(w[~mask], torch.zeros_like(w[~mask])) and torch.equal(w[0], torch.zeros(3, n))
+    assert torch.allclose(masked_softmax(scores, mask, dim=1).sum(1)[mask.any(1)],
+                          torch.ones(()).double(), atol=1e-12)

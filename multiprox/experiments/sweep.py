@@ -56,7 +56,8 @@ EVAL_FORMAT = "multiprox-sweep-eval"
 #: Config keys that do not change what a run computes; a finished run whose saved config differs
 #: from the requested one only in these still counts as the requested run.
 RUNTIME_KEYS = ("train.progress_bar", "train.tensorboard", "train.log_every",
-                "train.checkpoint_every", "train.device", "train.torch_threads")
+                "train.checkpoint_every", "train.device", "train.torch_threads",
+                "train.update_threads", "train.numba_threads")
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
 TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
 
@@ -282,7 +283,10 @@ def failed_result(task: dict, stage: str, exc: BaseException) -> dict:
 def _init_worker(threads: int) -> None:
     import torch
 
+    from multiprox.utils import MAX_THREADS_ENV
+
     torch.set_num_threads(threads)
+    os.environ[MAX_THREADS_ENV] = str(threads)  # "all cores" (update_threads = 0) means its share
 
 
 def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], workers: int = 1,

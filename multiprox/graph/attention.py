@@ -16,6 +16,9 @@ import torch
 from torch import nn
 
 
+_CPU_SOFTMAX_MIN = 16  # shorter softmax axes are padded to this length on the CPU
+
+
 def masked_softmax(scores: torch.Tensor, mask: torch.Tensor | None, dim: int = -1) -> torch.Tensor:
     """Softmax of ``scores`` along ``dim`` restricted to entries where ``mask`` is True.
 
@@ -27,8 +30,17 @@ def masked_softmax(scores: torch.Tensor, mask: torch.Tensor | None, dim: int = -
     mask = mask.to(torch.bool)
     # A finite fill keeps fully-masked rows NaN-free (they become uniform, then zeroed below);
     # in rows with a valid entry exp(fill - max) underflows to exactly 0.
-    filled = scores.masked_fill(~mask, torch.finfo(scores.dtype).min)
-    weights = torch.softmax(filled, dim=dim)
+    fill = torch.finfo(scores.dtype).min
+    filled = scores.masked_fill(~mask, fill)
+    n = scores.shape[dim]
+    if scores.device.type == "cpu" and 1 < n < _CPU_SOFTMAX_MIN and dim in (-1, scores.dim() - 1):
+        # torch's CPU softmax over a last axis shorter than its vector width takes a scalar path
+        # (measured: 8 ms for 512 x 4 x 15 x 15 scores, against 0.5 ms with 16 columns): pad the
+        # axis with the fill, which gets weight exactly 0, and drop the padding again
+        padded = torch.nn.functional.pad(filled, (0, _CPU_SOFTMAX_MIN - n), value=fill)
+        weights = torch.softmax(padded, dim=-1)[..., :n]
+    else:
+        weights = torch.softmax(filled, dim=dim)
     return weights * mask.to(weights.dtype)
 
 
@@ -136,8 +148,9 @@ class MultiHeadAttention(nn.Module):
         e = self.embed_dim
         qkv = packing.pad(torch.cat([self.q_proj(query), self.k_proj(key), self.v_proj(value)], -1))
         b, w, _ = qkv.shape
-        heads = qkv.reshape(b, w, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        out = masked_attention(heads[0], heads[1], heads[2], packing.mask[:, None, :])
+        # unbind, not indexing: the backward of three selects would fill three full-size zeros
+        q, k, v = qkv.reshape(b, w, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4).unbind(0)
+        out = masked_attention(q, k, v, packing.mask[:, None, :])
         out = out.transpose(1, 2).reshape(b, w, e)                           # (B, W, E)
         return self.out_proj(packing.unpad(out))
 

@@ -99,7 +99,7 @@ class Packing:
         """Flat ``(n, ...)`` -> ``(M, W, ...)``, zeros in the empty slots."""
         m = self.shape[0]
         out = y.new_zeros(m * self.width, *y.shape[1:])
-        return out.index_copy(0, self.dst, y).reshape(m, self.width, *y.shape[1:])
+        return out.index_copy_(0, self.dst, y).reshape(m, self.width, *y.shape[1:])
 
     def unpad(self, z: torch.Tensor) -> torch.Tensor:
         """``(M, W, ...)`` -> the flat ``(n, ...)`` entities (inverse of :meth:`pad`)."""
@@ -114,7 +114,7 @@ class Packing:
         m, n = self.shape
         flat = self.unpad(z)
         out = flat.new_zeros(m * n, *flat.shape[1:])
-        return out.index_copy(0, self.src, flat).reshape(m, n, *flat.shape[1:])
+        return out.index_copy_(0, self.src, flat).reshape(m, n, *flat.shape[1:])
 
 
 def init_linear(layer: nn.Linear, gain: float = 1.0) -> nn.Linear:

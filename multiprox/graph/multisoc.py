@@ -157,7 +157,7 @@ class EdgeSelector(nn.Module):
         e = self.embed(nodes)
         qkv = packing.pad(torch.cat([self.q(e), self.k(e), self.v(e)], -1))    # (M, W, 3E)
         m, w, _ = qkv.shape
-        q, k, v = qkv.reshape(m, w, 3, self.num_heads, -1).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.reshape(m, w, 3, self.num_heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
         scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
         p = masked_softmax(scores, edge_mask.unsqueeze(1), dim=-1)
         ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, w, -1)
@@ -197,7 +197,7 @@ class EgoGraphAttention(nn.Module):
         q = _heads(self.q(e.index_select(0, packing.starts)).unsqueeze(1), self.num_heads)
         kv = packing.pad(torch.cat([self.k(e), self.v(e)], -1))                  # (M, W, 2E)
         m, w, _ = kv.shape
-        k, v = kv.reshape(m, w, 2, self.num_heads, -1).permute(2, 0, 3, 1, 4)
+        k, v = kv.reshape(m, w, 2, self.num_heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
         scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, W)
         p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
         ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, -1)                  # (M, embed)

@@ -59,12 +59,14 @@ from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError
                                         save_checkpoint, set_numpy_rng_state, tensors_to_arrays)
 from multiprox.mappo.policy import Policy, build_network, obs_to_torch
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
-from multiprox.utils import atomic_write_text, remove_stale_temp_files, resolve_torch_device
+from multiprox.utils import (atomic_write_text, available_cores, remove_stale_temp_files,
+                             resolve_torch_device, set_numba_threads)
 
 # Config keys that may differ between a run and its resumption (they do not change the result,
 # except total_steps, which extends or shortens the run).
 RESUMABLE_KEYS = ("train.total_steps", "train.progress_bar", "train.tensorboard", "train.log_every",
-                  "train.checkpoint_every", "train.device", "train.torch_threads")
+                  "train.checkpoint_every", "train.device", "train.torch_threads",
+                  "train.update_threads", "train.numba_threads")
 
 CSV_BASE = ["update", "env_steps", "robot_steps", "time_s", "steps_per_s", "episodes",
             "mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length",
@@ -116,8 +118,16 @@ class Trainer:
         self.cfg, self.tc = cfg, cfg.train
         self.out = Path(out_dir)
         tc = self.tc
+        # threads: torch_threads for the rollout, update_threads for the PPO update (switched in
+        # collect_rollout / update_policy), numba_threads for the simulator and reward kernels
         if tc.torch_threads > 0:
             torch.set_num_threads(tc.torch_threads)
+        self.rollout_threads = torch.get_num_threads()
+        if tc.update_threads == -1:
+            self.update_threads = self.rollout_threads
+        else:
+            self.update_threads = available_cores() if tc.update_threads == 0 else tc.update_threads
+        self.numba_threads = set_numba_threads(tc.numba_threads)
         self.device = resolve_device(tc.device)
 
         ckpt = None
@@ -197,8 +207,7 @@ class Trainer:
 
                 self.policy.train()
                 self.collect_rollout()
-                losses = ppo_update(self.policy, self.optimizer, self.buffer, tc, self.value_norm,
-                                    clip_value_loss=tc.clip_value_loss)
+                losses = self.update_policy()
 
                 self.update += 1
                 done_here += 1
@@ -230,8 +239,18 @@ class Trainer:
             if writer is not None:
                 writer.close()
 
+    def update_policy(self) -> dict[str, float]:
+        """The PPO update on the collected rollout, with ``update_threads`` torch threads."""
+        torch.set_num_threads(self.update_threads)
+        try:
+            return ppo_update(self.policy, self.optimizer, self.buffer, self.tc, self.value_norm,
+                              clip_value_loss=self.tc.clip_value_loss)
+        finally:
+            torch.set_num_threads(self.rollout_threads)
+
     def collect_rollout(self) -> None:
         """``rollout_steps`` vector steps into the buffer, then GAE with bootstrapping."""
+        torch.set_num_threads(self.rollout_threads)
         B, K, T, dev = self.B, self.K, self.tc.rollout_steps, self.device
         buf, policy = self.buffer, self.policy
         no_reset = torch.zeros(self.N, dtype=torch.bool, device=dev)

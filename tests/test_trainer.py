@@ -165,3 +165,89 @@ def test_cli_train_and_resume(tmp_path, capsys):
     assert load_checkpoint(run / "final.pt")["update"] == 2
     assert main_train(["--resume", str(tmp_path / "runs" / "none")]) == 2
     assert "no config.yaml" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# device path (one copy each way per step) and the thread plan
+# ---------------------------------------------------------------------------------------------
+def test_device_batch_round_trip():
+    import numpy as np
+
+    from multiprox.mappo.transfer import DeviceBatch
+
+    rng = np.random.default_rng(0)
+    arrays = {"a": rng.standard_normal((4, 3, 2)).astype(np.float32), "m": rng.random((4, 5)) < 0.5,
+              "r": rng.standard_normal(4), "empty": np.zeros((4, 0, 2), dtype=np.float32)}
+    to_dev = DeviceBatch("cpu")
+    out = to_dev(arrays)
+    assert out.keys() == arrays.keys()
+    assert out["a"].dtype == torch.float32 and torch.equal(out["a"], torch.from_numpy(arrays["a"]))
+    assert out["m"].dtype == torch.bool and torch.equal(out["m"], torch.from_numpy(arrays["m"]))
+    assert torch.equal(out["r"], torch.as_tensor(arrays["r"], dtype=torch.float32))
+    assert out["empty"].shape == (4, 0, 2)
+    again = to_dev({"a": np.zeros((4, 3, 2), dtype=np.float32)})      # no aliasing between calls
+    assert torch.equal(out["a"], torch.from_numpy(arrays["a"])) and not again["a"].any()
+
+
+def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, monkeypatch):
+    import numpy as np
+
+    from multiprox.mappo import transfer
+    from multiprox.mappo.trainer import Trainer
+
+    calls = []
+    real = transfer.DeviceBatch.__call__
+    monkeypatch.setattr(transfer.DeviceBatch, "__call__",
+                        lambda self, arrays: calls.append(sorted(arrays)) or real(self, arrays))
+    tr = Trainer(tiny(**{"env.num_robots": 2, "train.critic": "centralised"}), tmp_path / "r")
+    seen = []
+    step = tr.env.step
+
+    def spy(a):
+        out = step(a)
+        seen.append((out[1].copy(), out[4]["acting"].copy(), out[3].copy()))
+        return out
+
+    tr.env.step = spy
+    T = tr.tc.rollout_steps
+    tr.collect_rollout()
+    seen.clear()
+    tr.collect_rollout()                                        # steps 16-31: the time limit 20
+    assert len(calls) == 2 * (T + 1)                            # the first observation + one per step
+    assert sum("final/ego" in c for c in calls) >= 1            # with the final observation
+    buf = tr.buffer
+    for t, (rew, acting, trunc) in enumerate(seen):
+        assert torch.equal(buf.rewards[t], torch.as_tensor(rew.reshape(-1), dtype=torch.float32))
+        assert torch.equal(buf.acting[t], torch.from_numpy(acting.reshape(-1)))
+        assert torch.equal(buf.truncated[t], torch.from_numpy(trunc.reshape(-1)))
+    assert buf.truncated.any() and (buf.final_values[buf.truncated] != 0).all()
+    assert buf.state is not None and buf.state.abs().sum() > 0
+
+
+def test_thread_plan(tmp_path, monkeypatch):
+    import numba
+
+    from multiprox.mappo import trainer as trainer_mod
+
+    seen = {}
+    real_update = trainer_mod.ppo_update
+
+    def spy(*a, **k):
+        seen["update"] = torch.get_num_threads()
+        return real_update(*a, **k)
+
+    monkeypatch.setattr(trainer_mod, "ppo_update", spy)
+    monkeypatch.setenv("MULTIPROX_MAX_THREADS", "1")             # "all cores" capped to 1
+    tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 0, "train.numba_threads": 0}),
+                             tmp_path / "a")
+    assert tr.update_threads == 1 and tr.numba_threads == 1 and numba.get_num_threads() == 1
+    monkeypatch.delenv("MULTIPROX_MAX_THREADS")
+    tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 2}), tmp_path / "b")
+    step = tr.env.step
+    tr.env.step = lambda a: seen.setdefault("rollout", torch.get_num_threads()) and step(a)
+    tr.run(max_updates=1)
+    assert seen == {"rollout": 1, "update": 2} and torch.get_num_threads() == 1
+    with pytest.raises(ConfigError, match="update_threads"):
+        tiny(**{"train.update_threads": -2})
+    with pytest.raises(ConfigError, match="numba_threads"):
+        tiny(**{"train.numba_threads": -1})

@@ -156,7 +156,7 @@ def ppo_update(policy, optimizer: torch.optim.Optimizer, buffer: RolloutBuffer, 
     n_chunks = data["hidden"].shape[0]
     mb_size = math.ceil(n_chunks / tc.minibatches)
     params = [p for p in policy.parameters() if p.requires_grad]
-    sums: dict[str, float] = {}
+    sums: dict[str, torch.Tensor] = {}
     n = 0
     for _epoch in range(tc.epochs):
         perm = torch.randperm(n_chunks, device=data["hidden"].device)
@@ -168,10 +168,11 @@ def ppo_update(policy, optimizer: torch.optim.Optimizer, buffer: RolloutBuffer, 
             grad_norm = nn.utils.clip_grad_norm_(params, tc.max_grad_norm)
             optimizer.step()
             stats["grad_norm"] = grad_norm.detach()
-            for k, v in stats.items():
-                sums[k] = sums.get(k, 0.0) + float(v)
+            for k, v in stats.items():  # summed on the device: no synchronisation per minibatch
+                v = v.detach().double()
+                sums[k] = sums[k] + v if k in sums else v
             n += 1
-    out = {k: v / max(n, 1) for k, v in sums.items()}
+    out = {k: float(v) / max(n, 1) for k, v in sums.items()}
     out["explained_variance"] = explained_variance(buffer)
     return out
 

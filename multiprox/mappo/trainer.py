@@ -57,8 +57,9 @@ from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
                                         check_architecture, load_checkpoint, numpy_rng_state,
                                         save_checkpoint, set_numpy_rng_state, tensors_to_arrays)
-from multiprox.mappo.policy import Policy, build_network, obs_to_torch
+from multiprox.mappo.policy import Policy, build_network
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
+from multiprox.mappo.transfer import DeviceBatch, rows
 from multiprox.utils import (atomic_write_text, available_cores, remove_stale_temp_files,
                              resolve_torch_device, set_numba_threads)
 
@@ -249,14 +250,20 @@ class Trainer:
             torch.set_num_threads(self.rollout_threads)
 
     def collect_rollout(self) -> None:
-        """``rollout_steps`` vector steps into the buffer, then GAE with bootstrapping."""
+        """``rollout_steps`` vector steps into the buffer, then GAE with bootstrapping.
+
+        Per step one host-to-device copy (:class:`DeviceBatch`: the next observation, rewards,
+        flags, state and, at time-limit steps, the final observation) and one device-to-host
+        copy (the actions); the worlds stay on the CPU."""
         torch.set_num_threads(self.rollout_threads)
         B, K, T, dev = self.B, self.K, self.tc.rollout_steps, self.device
         buf, policy = self.buffer, self.policy
         no_reset = torch.zeros(self.N, dtype=torch.bool, device=dev)
+        to_dev = DeviceBatch(dev)
+        first = self._stage(self.obs, self.env.state() if self.centralised else None)
+        sent = to_dev(first)
+        obs_t, state_t = self._unstage(sent)
         for t in range(T):
-            obs_t = obs_to_torch(self.obs, dev)
-            state_t = self._row_state(self.env.state()) if self.centralised else None
             h_in = self.h
             action, log_prob, v_raw, h_out = policy.act(obs_t, h_in, self.reset, state_t)
             buf.insert_policy_step(t, obs_t, state_t, h_in, self.reset, action, log_prob,
@@ -268,39 +275,56 @@ class Trainer:
             acting = infos["acting"].reshape(-1)
             term, trunc = term.reshape(-1), trunc.reshape(-1)
             rew = rew.reshape(-1)
+            world_done = infos["world_done"]
+
+            # everything the device needs from this step, in one copy
+            arrays = self._stage(obs, self.env.state() if self.centralised else None)
+            arrays.update({"step/reward": rew.astype(np.float32), "step/acting": acting,
+                           "step/term": term, "step/trunc": trunc,
+                           "step/reset": np.repeat(world_done, K)})
+            if trunc.any():
+                arrays.update(self._stage(infos["final_obs"], infos["final_state"]
+                                          if self.centralised else None, prefix="final"))
+            sent = to_dev(arrays)
 
             # bootstrap value of time-limited robots: V(final_obs) continuing their recurrence
             final_value = torch.zeros(self.N, device=dev)
             if trunc.any():
-                f_obs = obs_to_torch(infos["final_obs"], dev)
-                f_state = self._row_state(infos["final_state"]) if self.centralised else None
+                f_obs, f_state = self._unstage(sent, prefix="final")
                 fv = self._denorm(policy.value(f_obs, h_out, no_reset, f_state))
-                final_value = torch.where(torch.as_tensor(trunc, device=dev), fv, final_value)
-            buf.insert_env_step(t, torch.as_tensor(rew, dtype=torch.float32, device=dev),
-                                torch.as_tensor(acting, device=dev),
-                                torch.as_tensor(term, device=dev),
-                                torch.as_tensor(trunc, device=dev), final_value)
+                final_value = torch.where(sent["step/trunc"], fv, final_value)
+            buf.insert_env_step(t, sent["step/reward"], sent["step/acting"], sent["step/term"],
+                                sent["step/trunc"], final_value)
 
             # the next step: worlds that auto-reset start new episodes on all their rows
             self.obs, self.h = obs, h_out
-            self.reset = torch.as_tensor(np.repeat(infos["world_done"], K), device=dev)
+            obs_t, state_t = self._unstage(sent)
+            self.reset = sent["step/reset"]
             self.env_steps += B
             self.robot_steps += int(acting.sum())
             self._record(rew, acting, term | trunc, infos["outcome"].reshape(-1),
                          infos["reward_terms"])
 
-        obs_t = obs_to_torch(self.obs, dev)
-        state_t = self._row_state(self.env.state()) if self.centralised else None
         next_value = self._denorm(policy.value(obs_t, self.h, self.reset, state_t))
         buf.compute_returns(next_value, self.tc.gamma, self.tc.gae_lambda)
+
+    def _stage(self, obs: dict, state: np.ndarray | None, prefix: str = "obs") -> dict:
+        """Host arrays with one row axis for :class:`DeviceBatch`, keys ``prefix/...``."""
+        out = {f"{prefix}/{k}": v for k, v in rows(obs).items()}
+        if state is not None:
+            out[f"{prefix}_state"] = np.repeat(state, self.K, axis=0)
+        return out
+
+    @staticmethod
+    def _unstage(sent: dict, prefix: str = "obs"):
+        """The observation dict and the row state (or None) of a :meth:`_stage` block."""
+        head = f"{prefix}/"
+        obs = {k[len(head):]: v for k, v in sent.items() if k.startswith(head)}
+        return obs, sent.get(f"{prefix}_state")
 
     # ------------------------------------------------------------------------------------------
     # helpers
     # ------------------------------------------------------------------------------------------
-    def _row_state(self, state: np.ndarray) -> torch.Tensor:
-        """(B, S) world states -> (N, S), one copy per robot row."""
-        return torch.as_tensor(np.repeat(state, self.K, axis=0), device=self.device)
-
     def _denorm(self, v: torch.Tensor) -> torch.Tensor:
         return v if self.value_norm is None else self.value_norm.denormalize(v)
 

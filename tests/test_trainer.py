@@ -190,8 +190,6 @@ def test_device_batch_round_trip():
 
 
 def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, monkeypatch):
-    import numpy as np
-
     from multiprox.mappo import transfer
     from multiprox.mappo.trainer import Trainer
 
@@ -205,7 +203,7 @@ def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, mo
 
     def spy(a):
         out = step(a)
-        seen.append((out[1].copy(), out[4]["acting"].copy(), out[3].copy()))
+        seen.append((out[1].copy(), out[4]["acting"].copy(), out[3].copy(), out[2].copy()))
         return out
 
     tr.env.step = spy
@@ -216,11 +214,13 @@ def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, mo
     assert len(calls) == 2 * (T + 1)                            # the first observation + one per step
     assert sum("final/ego" in c for c in calls) >= 1            # with the final observation
     buf = tr.buffer
-    for t, (rew, acting, trunc) in enumerate(seen):
+    for t, (rew, acting, trunc, term) in enumerate(seen):
+        assert torch.equal(buf.terminated[t], torch.from_numpy(term.reshape(-1)))
         assert torch.equal(buf.rewards[t], torch.as_tensor(rew.reshape(-1), dtype=torch.float32))
         assert torch.equal(buf.acting[t], torch.from_numpy(acting.reshape(-1)))
         assert torch.equal(buf.truncated[t], torch.from_numpy(trunc.reshape(-1)))
     assert buf.truncated.any() and (buf.final_values[buf.truncated] != 0).all()
+    assert buf.terminated.any() and not torch.equal(buf.terminated, buf.truncated)
     assert buf.state is not None and buf.state.abs().sum() > 0
 
 

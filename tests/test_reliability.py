@@ -18,26 +18,7 @@ from multiprox.config import ConfigError, EnvConfig, load_config
 from multiprox.mappo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from multiprox.mappo.trainer import main_train, train
 
-TINY = {
-    "seed": 3,
-    "env.num_humans": 3,
-    "env.time_limit": 20,
-    "train.num_worlds": 2,
-    "train.rollout_steps": 16,
-    "train.chunk_len": 8,
-    "train.total_steps": 2 * 16 * 4,  # 4 updates
-    "train.lr": 1e-3,
-    "train.checkpoint_every": 2,
-    "train.log_every": 1,
-    "train.tensorboard": False,
-    "train.progress_bar": False,
-    "train.torch_threads": 1,
-    "policy.sizes": {"hidden_size": 16, "head_hidden": 16},
-}
-
-
-def tiny(**extra):
-    return load_config(None, {**TINY, **extra})
+from test_trainer import TINY, tiny  # noqa: E402,F401  (one tiny training config for both files)
 
 
 def updates_logged(run):

@@ -124,21 +124,30 @@ def _heads(x: torch.Tensor, num_heads: int) -> torch.Tensor:
     return x.view(m, n, num_heads, -1).transpose(1, 2)
 
 
-class EdgeSelector(nn.Module):
-    """Hop 1: K-head self-attention over the node graph; returns every node's output and the
-    attention probabilities (the authors' ``edge_selector``)."""
+class _AttentionBlock(nn.Module):
+    """Node MLP (in -> hidden -> embed, ReLU) -> q, k, v (embed) -> heads -> dense (embed -> out):
+    the layout of both of the authors' attention modules."""
 
-    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int):
+    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int,
+                 what: str):
         super().__init__()
         if embed_dim % num_heads != 0:
-            raise ValueError(f"edge selector es_embed ({embed_dim}) must be divisible by its "
-                             f"number of heads ({num_heads})")
+            raise ValueError(f"{what} ({embed_dim}) must be divisible by its number of heads "
+                             f"({num_heads})")
         self.num_heads = num_heads
         self.embed = mlp([in_dim, hidden, embed_dim])
         self.q = nn.Linear(embed_dim, embed_dim)
         self.k = nn.Linear(embed_dim, embed_dim)
         self.v = nn.Linear(embed_dim, embed_dim)
         self.dense = nn.Linear(embed_dim, out_dim)
+
+
+class EdgeSelector(_AttentionBlock):
+    """Hop 1: K-head self-attention over the node graph; returns every node's output and the
+    attention probabilities (the authors' ``edge_selector``)."""
+
+    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int):
+        super().__init__(in_dim, hidden, embed_dim, out_dim, num_heads, "edge selector es_embed")
 
     def forward(self, nodes: torch.Tensor, edge_mask: torch.Tensor):
         """``nodes (M, L, in)``, ``edge_mask (M, L, L)`` -> outputs ``(M, L, out)``, probabilities
@@ -164,21 +173,12 @@ class EdgeSelector(nn.Module):
         return self.dense(packing.unpad(ctx)), p
 
 
-class EgoGraphAttention(nn.Module):
+class EgoGraphAttention(_AttentionBlock):
     """Hop 2: multi-head attention from the ego node over the edges the sampler kept (the authors'
     ``GATLayer``, evaluated for the ego's row only, which is all the policy reads)."""
 
     def __init__(self, in_dim: int, hidden: int, embed_dim: int, num_heads: int):
-        super().__init__()
-        if embed_dim % num_heads != 0:
-            raise ValueError(f"gat_embed ({embed_dim}) must be divisible by gat_heads "
-                             f"({num_heads})")
-        self.num_heads = num_heads
-        self.embed = mlp([in_dim, hidden, embed_dim])
-        self.q = nn.Linear(embed_dim, embed_dim)
-        self.k = nn.Linear(embed_dim, embed_dim)
-        self.v = nn.Linear(embed_dim, embed_dim)
-        self.dense = nn.Linear(embed_dim, embed_dim)
+        super().__init__(in_dim, hidden, embed_dim, embed_dim, num_heads, "gat_embed")
 
     def forward(self, x: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
         """``x (M, L, in)`` node features (node 0 = ego), ``keep (M, L)`` bool -> ``(M, embed)``."""

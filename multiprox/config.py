@@ -98,6 +98,21 @@ class SensingConfig:
             _positive(self.robot_range, f"{p}.robot_range")
 
 
+OBSERVATION_FRAMES = ("heading", "world", "goal")
+
+
+@dataclass
+class ObservationConfig:
+    # The frame of observations and actions (docs/environment.md): "heading" turns with the
+    # robot's heading (last non-negligible velocity), "world" keeps world-aligned axes centred on
+    # the robot (CrowdNav++), "goal" points its x axis at the goal, fixed per episode at reset.
+    frame: str = "heading"
+
+    def validate(self, p: str) -> None:
+        if self.frame not in OBSERVATION_FRAMES:
+            raise ConfigError(f"{p}.frame must be one of {OBSERVATION_FRAMES}, got {self.frame!r}")
+
+
 @dataclass
 class CircleCrossingConfig:
     circle_radius: float = 6.0 * math.sqrt(2.0)
@@ -142,6 +157,7 @@ class EnvConfig:
     robots: RobotConfig = field(default_factory=RobotConfig)
     orca: OrcaConfig = field(default_factory=OrcaConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     circle_crossing: CircleCrossingConfig = field(default_factory=CircleCrossingConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
 

@@ -1,22 +1,28 @@
 """Sensing and observations: pure array functions over all robots of all worlds at once.
 
-Frames. The robot frame has its x axis along the robot's heading ``theta`` (world angle); world
-vectors enter it by ``rotate_to_frame`` (rotation by -theta). The heading starts towards the goal
-and then follows the last velocity whose norm exceeds ``robots.heading_speed_threshold``
-(holonomic robots have no body orientation of their own).
+Frames. Two angles per robot live in the world state. The heading ``theta`` (``robot_theta``)
+starts towards the goal and then follows the last velocity whose norm exceeds
+``robots.heading_speed_threshold`` (holonomic robots have no body orientation of their own); it
+is where the sensor points: the FOV aperture and the social-reward inputs are in the *sensor
+frame*, x along theta. Observations and actions are in the *observation frame*, angle
+``robot_frame``, chosen by ``env.observation.frame``: ``heading`` (= theta, it turns with the
+robot), ``world`` (0: world-aligned axes centred on the robot, CrowdNav++'s convention) or
+``goal`` (x towards the goal, fixed per episode at reset). World vectors enter a frame by
+``rotate_to_frame`` (rotation by -angle). The frame choice changes no physics, detection or
+reward, only what the policy sees and how its action is read.
 
 Detection. A human (or another robot) is detected by robot i when its *surface* distance
-(centre distance minus both radii) is <= ``fov_range`` and its centre's bearing in the robot frame
+(centre distance minus both radii) is <= ``fov_range`` and its centre's bearing in the sensor frame
 lies within +-fov_angle/2 (always true for a 360 deg aperture).
 
 Observation layout (identical spaces for every robot, so one shared policy serves all):
 
 * ``ego`` (12): ``[px, py, gx, gy, gx_r, gy_r, vx_r, vy_r, cos th, sin th, radius, v_pref]`` --
   the paper's w_t = [p, v, g, theta, rho] with the goal offset and the velocity also given in the
-  robot frame (suffix ``_r``).
-* ``humans`` (H, 2): detected humans' centre positions in the robot frame, 0 where not detected;
+  observation frame (suffix ``_r``); ``th`` is the heading (the sensor's direction).
+* ``humans`` (H, 2): detected humans' centre positions in the observation frame, 0 where not detected;
   ``human_mask`` (H,) bool. Only positions are observed, never human velocities (paper).
-* ``robots`` (R = K-1, 4): the other robots' ``[x, y, vx, vy]`` in the ego robot frame (their
+* ``robots`` (R = K-1, 4): the other robots' ``[x, y, vx, vy]`` in the ego observation frame (their
   world velocity rotated), 0 where not seen; ``robot_mask`` (R,) bool. Other robots are listed
   in index order, skipping the ego robot.
 """
@@ -48,7 +54,7 @@ def rotate_from_frame(vec: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 def in_fov(rel_frame: np.ndarray, surface_dist: np.ndarray, fov_range: float, fov_angle: float) -> np.ndarray:
-    """Detection mask from offsets in the robot frame (..., 2) and surface distances (...).
+    """Detection mask from offsets in the sensor frame (..., 2) and surface distances (...).
 
     ``fov_angle`` in radians (full aperture)."""
     det = surface_dist <= fov_range

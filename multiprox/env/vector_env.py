@@ -2,7 +2,7 @@
 
     env = VectorEnv(64, config=None, scenario="circle_crossing", num_robots=3, num_humans=15)
     obs = env.reset(seed=0)                 # dict of (B, K, ...) arrays (see multiprox.env.sensing)
-    obs, rew, term, trunc, infos = env.step(actions)   # actions (B, K, 2) robot-frame velocities
+    obs, rew, term, trunc, infos = env.step(actions)   # actions (B, K, 2) observation-frame velocities
 
 ``rew``, ``term``, ``trunc`` are (B, K). Robots that were not active at the start of a step get
 reward 0 and False flags; their actions are ignored (they may be anything finite or NaN).

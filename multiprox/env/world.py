@@ -15,6 +15,10 @@ active robot) when the minimum centre distance along their straight-line motion 
 falls below the sum of radii, so fast crossings cannot tunnel through each other. Wall contact is
 checked at the end of the step (walls are thicker than a step). Collision wins over success.
 
+Frames (``multiprox.env.sensing``): sensing, the FOV and the reward inputs use each robot's
+heading ``robot_theta``; observations and actions use ``robot_frame`` (``env.observation.frame``),
+the one angle that both :meth:`World.observations` and :meth:`World.step` read.
+
 Robots that collide or reach their goal are terminated and leave the world: they are frozen in
 place, invisible to sensing, to collisions and to ORCA, and their rewards are 0 from then on.
 """
@@ -44,7 +48,8 @@ class WorldState:
     robot_pos: np.ndarray  # (B, K, 2)
     robot_vel: np.ndarray  # (B, K, 2) world frame
     robot_goal: np.ndarray  # (B, K, 2)
-    robot_theta: np.ndarray  # (B, K) heading
+    robot_theta: np.ndarray  # (B, K) heading: the sensor's direction (FOV aperture, reward inputs)
+    robot_frame: np.ndarray  # (B, K) angle of the observation / action frame (env.observation.frame)
     robot_radius: np.ndarray  # (B, K)
     robot_vpref: np.ndarray  # (B, K)
     robot_active: np.ndarray  # (B, K) bool
@@ -65,7 +70,7 @@ class WorldState:
 class Sensed:
     """What every robot perceives after a step (all arrays over B, K)."""
 
-    human_rel: np.ndarray  # (B, K, H, 2) human centres in the robot frame
+    human_rel: np.ndarray  # (B, K, H, 2) human centres in the sensor (heading) frame
     human_surface: np.ndarray  # (B, K, H) surface distances
     human_detected: np.ndarray  # (B, K, H) bool
     robot_rel: np.ndarray  # (B, K, R, 2) other robots in the ego frame
@@ -110,6 +115,7 @@ class World:
         self.robot_range = e.sensing.robot_range if e.sensing.robot_range is not None else self.fov_range
         self._others = other_robot_index(self.K)
         self.social = make_social_term(cfg.reward.social, social_params(cfg))
+        self.frame = e.observation.frame
         self.rngs: list[np.random.Generator] = []
         self.state: WorldState | None = None
         self.sensed: Sensed | None = None
@@ -129,6 +135,7 @@ class World:
         z2 = lambda n: np.zeros((B, n, 2))  # noqa: E731
         self.state = WorldState(
             robot_pos=z2(K), robot_vel=z2(K), robot_goal=z2(K), robot_theta=np.zeros((B, K)),
+            robot_frame=np.zeros((B, K)),
             robot_radius=np.full((B, K), self.cfg.env.robots.radius),
             robot_vpref=np.full((B, K), self.cfg.env.robots.v_pref),
             robot_active=np.ones((B, K), dtype=bool),
@@ -155,6 +162,7 @@ class World:
         s.t[rows] = 0
         to_goal = s.robot_goal[rows] - s.robot_pos[rows]
         s.robot_theta[rows] = np.arctan2(to_goal[..., 1], to_goal[..., 0])
+        s.robot_frame[rows] = self._reset_frame(s.robot_theta[rows])
         s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
         self.sensed = self._sense(s)
         inputs = self._social_inputs(s, self.sensed, rows)
@@ -164,7 +172,12 @@ class World:
         """Recompute derived quantities (sensing, goal distances, the social carry) after the
         state arrays were edited by hand, as if the current state were an episode start."""
         s = self.state
-        s.d_goal = np.linalg.norm(s.robot_goal - s.robot_pos, axis=-1)
+        to_goal = s.robot_goal - s.robot_pos
+        s.d_goal = np.linalg.norm(to_goal, axis=-1)
+        if self.frame == "goal":
+            s.robot_frame = np.arctan2(to_goal[..., 1], to_goal[..., 0])
+        else:
+            s.robot_frame = self._reset_frame(s.robot_theta)
         self.sensed = self._sense(s)
         s.social_carry = self.social.init(self._social_inputs(s, self.sensed)).reshape(self.B, self.K)
 
@@ -172,7 +185,8 @@ class World:
     # step
     # ------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> StepResult:
-        """Advance every world by one step. ``actions``: (B, K, 2) robot-frame velocities, finite.
+        """Advance every world by one step. ``actions``: (B, K, 2) velocities in each robot's
+        observation frame (``robot_frame`` before the step), finite.
 
         Actions of inactive robots are ignored. Validation of user input belongs to the shells;
         this method only asserts the shape."""
@@ -181,11 +195,11 @@ class World:
         assert actions.shape == (B, K, 2)
         acting = s.robot_active.copy()
 
-        # robot kinematics: clip the norm to v_pref, rotate to the world frame
+        # robot kinematics: clip the norm to v_pref, rotate from the observation frame to the world
         a = np.asarray(actions, dtype=np.float64)
         speed = np.linalg.norm(a, axis=-1)
         scale = np.where(speed > s.robot_vpref, s.robot_vpref / np.maximum(speed, 1e-12), 1.0)
-        v_robot = rotate_from_frame(a * scale[..., None], s.robot_theta)
+        v_robot = rotate_from_frame(a * scale[..., None], s.robot_frame)
         v_robot[~acting] = 0.0
 
         # humans: one joint ORCA step from the previous state
@@ -205,6 +219,8 @@ class World:
         s.robot_vel = v_robot
         moving = np.linalg.norm(v_robot, axis=-1) > self.cfg.env.robots.heading_speed_threshold
         s.robot_theta = np.where(moving & acting, np.arctan2(v_robot[..., 1], v_robot[..., 0]), s.robot_theta)
+        if self.frame == "heading":
+            s.robot_frame = s.robot_theta.copy()
         s.human_pos, s.human_vel = new_human, v_human
         s.t = s.t + 1
         d_prev = s.d_goal
@@ -252,6 +268,11 @@ class World:
     # ------------------------------------------------------------------------------------------
     # pieces
     # ------------------------------------------------------------------------------------------
+    def _reset_frame(self, theta: np.ndarray) -> np.ndarray:
+        """The observation-frame angle at an episode start, from the heading there (which points
+        at the goal): the heading itself for "heading" and "goal", 0 for "world"."""
+        return np.zeros_like(theta) if self.frame == "world" else theta.copy()
+
     def _orca(self, s: WorldState) -> np.ndarray:
         e = self.cfg.env
         to_goal = s.human_goal - s.human_pos
@@ -299,7 +320,8 @@ class World:
             s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j], s.human_goal[b, j])
 
     def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
-        """Robot-frame views of humans and robots. ``visible``: robots that others can see."""
+        """Views of humans and robots in each robot's sensor frame (x along the heading, where the
+        FOV aperture points). ``visible``: robots that others can see."""
         th = s.robot_theta
         rel_w = s.human_pos[:, None, :, :] - s.robot_pos[:, :, None, :]  # (B, K, H, 2)
         human_rel = rotate_to_frame(rel_w, th[:, :, None])
@@ -335,18 +357,23 @@ class World:
     # observations and global state
     # ------------------------------------------------------------------------------------------
     def observations(self) -> dict[str, np.ndarray]:
-        """Per-robot observations, arrays with leading (B, K) (see multiprox.env.sensing)."""
+        """Per-robot observations, arrays with leading (B, K) (see multiprox.env.sensing), in each
+        robot's observation frame ``robot_frame``; ``cos th, sin th`` give the heading."""
         s, sen = self.state, self.sensed
-        th = s.robot_theta
-        goal_r = rotate_to_frame(s.robot_goal - s.robot_pos, th)
-        vel_r = rotate_to_frame(s.robot_vel, th)
+        th, fr = s.robot_theta, s.robot_frame
+        goal_r = rotate_to_frame(s.robot_goal - s.robot_pos, fr)
+        vel_r = rotate_to_frame(s.robot_vel, fr)
+        turn = (fr - th)[..., None]  # sensor frame -> observation frame (exactly 0 for "heading")
+        human_rel = rotate_to_frame(sen.human_rel, turn)
+        robot_rel = rotate_to_frame(sen.robot_rel, turn)
+        robot_rel_vel = rotate_to_frame(sen.robot_rel_vel, turn)
         ego = np.concatenate([s.robot_pos, s.robot_goal, goal_r, vel_r, np.cos(th)[..., None],
                               np.sin(th)[..., None], s.robot_radius[..., None], s.robot_vpref[..., None]],
                              axis=-1)
         det = sen.human_detected
-        humans = np.where(det[..., None], sen.human_rel, 0.0)
+        humans = np.where(det[..., None], human_rel, 0.0)
         seen = sen.robot_seen
-        robots = np.where(seen[..., None], np.concatenate([sen.robot_rel, sen.robot_rel_vel], axis=-1), 0.0)
+        robots = np.where(seen[..., None], np.concatenate([robot_rel, robot_rel_vel], axis=-1), 0.0)
         return {
             "ego": ego.astype(np.float32),
             "humans": humans.astype(np.float32),

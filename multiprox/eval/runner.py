@@ -31,7 +31,7 @@ from multiprox.eval.metrics import aggregate, episode_metrics
 from multiprox.utils import atomic_write_text
 
 # ----------------------------------------------------------------------------------------------
-# policies: callables (obs, world, first) -> actions (B, K, 2) in the robot frame
+# policies: callables (obs, world, first) -> actions (B, K, 2) in the observation frame
 # ----------------------------------------------------------------------------------------------
 
 
@@ -75,7 +75,7 @@ class OrcaPolicy:
         params = dataclasses.replace(world.orca_params, max_neighbors=max(K + H - 1, 0))
         v = compute_velocities(pos, vel, pref, rad, vmax, params=params, dt=world.dt,
                                obstacles=world.obstacles, compute_mask=compute, neighbor_mask=neigh)
-        return rotate_to_frame(v[:, :K], s.robot_theta)
+        return rotate_to_frame(v[:, :K], s.robot_frame)
 
 
 class LearnedPolicy:

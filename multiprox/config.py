@@ -338,10 +338,15 @@ class EvalConfig:
     episodes: int = 100
     seed: int = 10_000  # the shared, fixed evaluation episode set
     deterministic: bool = True
+    # TTC horizon (s): a step whose time to collision exceeds it counts as "no collision course"
+    # (docs/metrics.md: pedestrians' interaction horizon, below ORCA's 5 s). None: keep every root.
+    ttc_horizon: float | None = 3.0
 
     def validate(self, p: str) -> None:
         if not isinstance(self.episodes, int) or self.episodes < 1:
             raise ConfigError(f"{p}.episodes must be an int >= 1, got {self.episodes!r}")
+        if self.ttc_horizon is not None:
+            _positive(self.ttc_horizon, f"{p}.ttc_horizon")
 
 
 @dataclass

@@ -80,3 +80,25 @@ def test_eval_of_a_trained_checkpoint(tmp_path):
 def test_eval_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(Exception, match="missing|not found|No such|does not exist"):
         main_eval([str(tmp_path / "nope"), "--episodes", "2"])
+
+
+def test_suite_ttc_uses_the_configured_horizon():
+    from multiprox.config import ConfigError
+
+    assert load_config(None).eval.ttc_horizon == 3.0
+    with pytest.raises(ConfigError, match="eval.ttc_horizon"):
+        load_config(None, {"eval.ttc_horizon": -1.0})
+    runs = {}
+    for h in (None, 3.0, 5.0):
+        cfg = load_config(None, {"env.num_humans": 5, "eval.ttc_horizon": h})
+        out = run_suite(cfg, OrcaPolicy(), episodes=10, seed=0, record=False)
+        runs[h] = np.array([e["TTC"] for e in out["episodes"]], dtype=float)
+    # without a horizon one near-parallel pass gives a TTC of tens of seconds
+    assert np.nanmax(runs[None]) > 20.0
+    for h in (3.0, 5.0):
+        v = runs[h]
+        assert np.all(v[np.isfinite(v)] <= h)
+        # a capped value is the mean over fewer, smaller steps: never above the uncapped one
+        both = np.isfinite(runs[h])
+        assert np.all(np.isfinite(runs[None][both])) and np.all(runs[h][both] <= runs[None][both] + 1e-12)
+    assert np.isfinite(runs[None]).sum() > np.isfinite(runs[5.0]).sum() > np.isfinite(runs[3.0]).sum()

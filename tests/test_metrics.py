@@ -79,6 +79,21 @@ def test_head_on_ttc():
     assert m2["TTC"] == pytest.approx(np.mean(kept))
 
 
+def test_ttc_horizon_is_inclusive_and_beyond_it_means_no_collision_course():
+    # head-on at closing speed 2 m/s, R = 0.6: at step k the gap is 10 - 0.5 k m, TTC = (9.4 - 0.5 k) / 2
+    t = np.arange(11) * DT
+    r = np.stack([t, 0 * t], -1)
+    h = np.stack([10 - t, 0 * t], -1)[:, None, :]
+    # steps 1..10 give 4.45, 4.2, ..., 2.2 s; a 3.2 s horizon keeps k = 6..10 (3.2 exactly included)
+    m = episode_metrics(r, h, dt=DT, ttc_horizon=3.2)
+    assert m["TTC"] == pytest.approx(np.mean([3.2, 2.95, 2.7, 2.45, 2.2]))
+    # every step beyond the horizon: the episode has no TTC (NaN), it is not counted as 0 or as the cap
+    assert math.isnan(episode_metrics(r, h, dt=DT, ttc_horizon=2.0)["TTC"])
+    # an episode without a value does not enter the aggregate
+    a = aggregate([episode_metrics(r, h, dt=DT, ttc_horizon=hz) for hz in (2.0, 3.2)])
+    assert a["TTC"] == pytest.approx(2.7) and a["n_TTC"] == 1
+
+
 def test_time_to_collision_cases():
     # offset hit: dp=(5, 0.3), dv=(-1,0), R=0.6 -> t = 5 - sqrt(0.36-0.09)
     assert time_to_collision([5, 0.3], [-1, 0], 0.6) == pytest.approx(5 - math.sqrt(0.27))

@@ -156,11 +156,13 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
             name = OUTCOME_NAMES.get(int(outcome[b, k]), "timeout")
             m = episode_metrics(robot_xy[: te + 1, b, k], human_xy[: te + 1, b], dt=world.dt,
                                 robot_radius=float(s.robot_radius[b, k]), human_radius=s.human_radius[b],
-                                outcome=name, human_vel=human_vel[: te + 1, b])
+                                outcome=name, human_vel=human_vel[: te + 1, b],
+                                ttc_horizon=cfg.eval.ttc_horizon)
             m.update(episode=b, robot=k)
             per_episode.append(m)
             if record:
                 trajs.append({"robot_xy": robot_xy[: te + 1, b, k], "human_xy": human_xy[: te + 1, b],
+                              "human_vel": human_vel[: te + 1, b],
                               "detected": detected[: te + 1, b, k], "goal": s.robot_goal[b, k].copy(),
                               "robot_radius": float(s.robot_radius[b, k]),
                               "human_radius": s.human_radius[b].copy(), "outcome": name,

@@ -35,6 +35,21 @@ the package, so a regular (non-editable) install has them; a checkout's top-leve
 
 
 @dataclass
+class RandomGoalChangeConfig:
+    # CrowdNav++'s random_goal_changing: every `period` seconds of simulated time (rounded to whole
+    # steps) each human, with probability `probability`, takes a new goal drawn like its scenario
+    # draws goals (docs/environment.md). Off by default.
+    enabled: bool = False
+    probability: float = 0.5
+    period: float = 5.0
+
+    def validate(self, p: str) -> None:
+        if not (isinstance(self.probability, (int, float)) and 0.0 <= self.probability <= 1.0):
+            raise ConfigError(f"{p}.probability must be in [0, 1], got {self.probability!r}")
+        _positive(self.period, f"{p}.period")
+
+
+@dataclass
 class HumanConfig:
     radius: float = 0.3
     v_pref: float = 1.0
@@ -42,6 +57,7 @@ class HumanConfig:
     randomize_attributes: bool = False
     v_pref_range: tuple[float, float] = (0.5, 1.5)
     radius_range: tuple[float, float] = (0.3, 0.5)
+    random_goal_change: RandomGoalChangeConfig = field(default_factory=RandomGoalChangeConfig)
 
     def validate(self, p: str) -> None:
         _positive(self.radius, f"{p}.radius")

@@ -17,6 +17,10 @@ Geometry (all in metres, world frame):
   goal is drawn in the band at the other end, so they walk back (humans never teleport). Robots
   start in the bottom band and walk to the top band, against the initial flow.
 
+With ``env.humans.random_goal_change`` on, a human may also change its goal on the way
+(:meth:`Scenario.changed_human_goals`): in circle crossing to a new point on the circle (as
+CrowdNav++), in the corridor to a new point in the band it is walking to.
+
 Spawns use rejection sampling: every start keeps ``r_i + r_j + spawn_gap`` from every other start
 and from every goal drawn so far (robots are placed first, then humans).
 """
@@ -75,6 +79,11 @@ class Scenario:
     def new_human_goals(self, rng: np.random.Generator, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """New goals for the humans at ``pos`` (n, 2) who reached ``goal`` (n, 2)."""
         raise NotImplementedError
+
+    def changed_human_goals(self, rng: np.random.Generator, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """New goals for the humans at ``pos`` (n, 2) who change their mind on the way to ``goal``
+        (``env.humans.random_goal_change``). Default: drawn like the goal after an arrival."""
+        return self.new_human_goals(rng, pos, goal)
 
     def spawn(self, rng: np.random.Generator) -> Spawn:
         cfg = self.cfg
@@ -224,6 +233,10 @@ class Corridor(Scenario):
         out[top] = self._band_point(rng, nt, False, r)
         out[~top] = self._band_point(rng, len(goal) - nt, True, r)
         return out
+
+    def changed_human_goals(self, rng, pos, goal):
+        # a new point in the band the human is walking to (no U-turn in the middle of the corridor)
+        return self.new_human_goals(rng, pos, -goal)
 
 
 SCENARIO_CLASSES = {"circle_crossing": CircleCrossing, "corridor": Corridor}

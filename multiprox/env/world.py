@@ -4,7 +4,7 @@ All state lives in :class:`WorldState` (numpy arrays with a leading world axis B
 sequence of array functions, with no Python loop over worlds, humans or robots on the hot path::
 
     actions -> robot kinematics -> ORCA humans -> collisions / goals -> human goal resampling
-            -> sensing (FOV) -> reward terms -> observations
+            (arrivals, then random goal changes) -> sensing (FOV) -> reward terms -> observations
 
 Order of evaluation (SPEC section 1): every new velocity (robots from their actions, humans from
 one joint ORCA step) is computed from the state *before* the step; then all positions advance by
@@ -116,6 +116,8 @@ class World:
         self._others = other_robot_index(self.K)
         self.social = make_social_term(cfg.reward.social, social_params(cfg))
         self.frame = e.observation.frame
+        gc = e.humans.random_goal_change  # period in whole steps, 0 = off
+        self._goal_change_steps = max(1, round(gc.period / self.dt)) if gc.enabled else 0
         self.rngs: list[np.random.Generator] = []
         self.state: WorldState | None = None
         self.sensed: Sensed | None = None
@@ -226,6 +228,7 @@ class World:
         d_prev = s.d_goal
         s.d_goal = np.where(acting, d_goal, d_prev)
         self._resample_human_goals(s)
+        self._random_goal_changes(s)
 
         terminated = collided | reached
         truncated = acting & ~terminated & (s.t >= self.cfg.env.time_limit)[:, None]
@@ -318,6 +321,19 @@ class World:
         for b in np.flatnonzero(arrived.any(axis=1)):
             j = np.flatnonzero(arrived[b])
             s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j], s.human_goal[b, j])
+
+    def _random_goal_changes(self, s: WorldState) -> None:
+        """CrowdNav++'s random goal changing: every ``period`` of simulated time since the episode
+        start, each human takes a new goal with ``probability`` (draws from the world's generator,
+        none at all when off)."""
+        if self._goal_change_steps == 0 or self.H == 0:
+            return
+        p = self.cfg.env.humans.random_goal_change.probability
+        for b in np.flatnonzero(s.t % self._goal_change_steps == 0):
+            j = np.flatnonzero(self.rngs[b].random(self.H) < p)
+            if j.size:
+                s.human_goal[b, j] = self.scenario.changed_human_goals(self.rngs[b], s.human_pos[b, j],
+                                                                       s.human_goal[b, j])
 
     def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
         """Views of humans and robots in each robot's sensor frame (x along the heading, where the

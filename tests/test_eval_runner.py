@@ -20,6 +20,10 @@ def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
         assert ep["TL"] == pytest.approx(np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-1]),
                                          abs=1e-9)
         assert np.linalg.norm(goal - tr["robot_xy"][-1]) < 0.3
+        # return: the progress terms telescope to d_goal(0) - d_goal(T-1); the arrival step pays
+        # the success reward instead of its progress
+        progress = np.linalg.norm(goal - start) - np.linalg.norm(goal - tr["robot_xy"][-2])
+        assert ep["return"] == pytest.approx(progress + 10.0, abs=1e-9)
 
 
 def test_episode_set_is_fixed_and_prefix_consistent():

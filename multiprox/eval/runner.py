@@ -118,8 +118,8 @@ REFERENCE_POLICIES = {"straight": StraightPolicy, "orca": OrcaPolicy}
 
 
 def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, record: bool = True) -> dict:
-    """Run the seeded episode set with ``policy``. Returns per-robot-episode metrics and, when
-    ``record``, the trajectories (for figures)."""
+    """Run the seeded episode set with ``policy``. Returns per-robot-episode metrics (plus the
+    episode's undiscounted ``return``) and, when ``record``, the trajectories (for figures)."""
     world = World(cfg, episodes)
     world.reset(seed)
     B, K, H, T = world.B, world.K, world.H, cfg.env.time_limit
@@ -132,6 +132,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
     end = np.full((B, K), T)
     outcome = np.zeros((B, K), dtype=np.int64)
     first = np.ones((B, K), dtype=bool)
+    ret = np.zeros((B, K))  # undiscounted episode return (0 per step once a robot has finished)
     for t in range(1, T + 1):
         obs = world.observations()
         actions = np.asarray(policy(obs, world, first), dtype=np.float64)
@@ -139,6 +140,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
         if not np.isfinite(actions).all():
             raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a non-finite action")
         res = world.step(actions)
+        ret += res.reward
         first[:] = False
         s = world.state
         robot_xy[t], human_xy[t], human_vel[t] = s.robot_pos, s.human_pos, s.human_vel
@@ -158,7 +160,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
                                 robot_radius=float(s.robot_radius[b, k]), human_radius=s.human_radius[b],
                                 outcome=name, human_vel=human_vel[: te + 1, b],
                                 ttc_horizon=cfg.eval.ttc_horizon)
-            m.update(episode=b, robot=k)
+            m.update(episode=b, robot=k, **{"return": float(ret[b, k])})
             per_episode.append(m)
             if record:
                 trajs.append({"robot_xy": robot_xy[: te + 1, b, k], "human_xy": human_xy[: te + 1, b],

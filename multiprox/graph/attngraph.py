@@ -25,7 +25,7 @@ from torch.nn import functional as F
 from .attention import MultiHeadAttention, masked_attention
 from .common import EGO_DIM, RecurrentGraphPolicy, check_obs, masked_entities, mlp
 
-HUMAN_FEATURES = 3  # robot-frame x, y and distance
+HUMAN_FEATURES = 3  # observation-frame x, y and distance
 
 
 class AttnGraph(RecurrentGraphPolicy):

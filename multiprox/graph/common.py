@@ -19,12 +19,12 @@ from torch import nn
 EGO_DIM = 12
 EGO_PX, EGO_PY = 0, 1            # world position
 EGO_GX, EGO_GY = 2, 3            # world goal
-EGO_GXR, EGO_GYR = 4, 5          # goal offset in the robot frame
-EGO_VXR, EGO_VYR = 6, 7          # robot velocity in the robot frame
+EGO_GXR, EGO_GYR = 4, 5          # goal offset in the observation frame
+EGO_VXR, EGO_VYR = 6, 7          # robot velocity in the observation frame
 EGO_COS, EGO_SIN = 8, 9          # heading
 EGO_RADIUS, EGO_VPREF = 10, 11
-HUMAN_DIM = 2                    # robot-frame position
-ROBOT_DIM = 4                    # robot-frame position and velocity
+HUMAN_DIM = 2                    # observation-frame position
+ROBOT_DIM = 4                    # observation-frame position and velocity
 
 OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
 

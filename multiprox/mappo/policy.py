@@ -6,7 +6,7 @@
     log_prob, entropy, value = policy.evaluate_actions(obs_seq, h0, resets, actions, state_seq)
 
 The mean comes from the network's actor head, the standard deviation is the network's learned,
-state-independent ``exp(log_std)`` (2,). Actions are the raw Gaussian samples in the robot frame
+state-independent ``exp(log_std)`` (2,). Actions are the raw Gaussian samples in the observation frame
 (m/s): they are not squashed or clipped here -- the environment clips the norm to the robot's
 ``v_pref`` -- so the log-probabilities that PPO uses are those of the samples actually drawn.
 

@@ -53,9 +53,9 @@ __all__ = [
 class SocialInputs:
     """Per-robot inputs of the social terms; M = flattened worlds x robots, H = max humans."""
 
-    human_rel_pos: np.ndarray  # (M, H, 2) human centres in the robot frame
-    human_rel_vel: np.ndarray  # (M, H, 2) human velocities in the robot frame (ground truth)
-    robot_vel: np.ndarray  # (M, 2) robot velocity in the robot frame
+    human_rel_pos: np.ndarray  # (M, H, 2) human centres in the robot (sensor, heading) frame
+    human_rel_vel: np.ndarray  # (M, H, 2) human velocities in that frame (ground truth)
+    robot_vel: np.ndarray  # (M, 2) robot velocity in that frame
     surface_dist: np.ndarray  # (M, H) centre distance minus both radii (may be negative)
     detected: np.ndarray  # (M, H) bool, humans inside this robot's FOV
     present: np.ndarray  # (M, H) bool, humans that exist (all True unless padding)

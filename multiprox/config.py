@@ -38,6 +38,21 @@ the package, so a regular (non-editable) install has them; a checkout's top-leve
 
 
 @dataclass
+class RandomGoalChangeConfig:
+    # CrowdNav++'s random_goal_changing: every `period` seconds of simulated time (rounded to whole
+    # steps) each human, with probability `probability`, takes a new goal drawn like its scenario
+    # draws goals (docs/environment.md). Off by default.
+    enabled: bool = False
+    probability: float = 0.5
+    period: float = 5.0
+
+    def validate(self, p: str) -> None:
+        if not (isinstance(self.probability, (int, float)) and 0.0 <= self.probability <= 1.0):
+            raise ConfigError(f"{p}.probability must be in [0, 1], got {self.probability!r}")
+        _positive(self.period, f"{p}.period")
+
+
+@dataclass
 class HumanConfig:
     radius: float = 0.3
     v_pref: float = 1.0
@@ -48,6 +63,7 @@ class HumanConfig:
     # env.human_model = mixed: each human follows social force with this probability (drawn per
     # human at every reset from the world's generator), ORCA otherwise
     social_force_fraction: float = 0.5
+    random_goal_change: RandomGoalChangeConfig = field(default_factory=RandomGoalChangeConfig)
 
     def validate(self, p: str) -> None:
         _positive(self.radius, f"{p}.radius")
@@ -127,6 +143,21 @@ class SensingConfig:
             _positive(self.robot_range, f"{p}.robot_range")
 
 
+OBSERVATION_FRAMES = ("heading", "world", "goal")
+
+
+@dataclass
+class ObservationConfig:
+    # The frame of observations and actions (docs/environment.md): "heading" turns with the
+    # robot's heading (last non-negligible velocity), "world" keeps world-aligned axes centred on
+    # the robot (CrowdNav++), "goal" points its x axis at the goal, fixed per episode at reset.
+    frame: str = "heading"
+
+    def validate(self, p: str) -> None:
+        if self.frame not in OBSERVATION_FRAMES:
+            raise ConfigError(f"{p}.frame must be one of {OBSERVATION_FRAMES}, got {self.frame!r}")
+
+
 @dataclass
 class CircleCrossingConfig:
     circle_radius: float = 6.0 * math.sqrt(2.0)
@@ -200,6 +231,7 @@ class EnvConfig:
     orca: OrcaConfig = field(default_factory=OrcaConfig)
     social_force: SocialForceConfig = field(default_factory=SocialForceConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     circle_crossing: CircleCrossingConfig = field(default_factory=CircleCrossingConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
 
@@ -450,11 +482,16 @@ class EvalConfig:
     episodes: int = 100
     seed: int = 10_000  # the shared, fixed evaluation episode set
     deterministic: bool = True
+    # TTC horizon (s): a step whose time to collision exceeds it counts as "no collision course"
+    # (docs/metrics.md: pedestrians' interaction horizon, below ORCA's 5 s). None: keep every root.
+    ttc_horizon: float | None = 3.0
 
     def validate(self, p: str) -> None:
         if not isinstance(self.episodes, int) or self.episodes < 1:
             raise ConfigError(f"{p}.episodes must be an int >= 1, got {self.episodes!r}")
         _seed(self.seed, f"{p}.seed")
+        if self.ttc_horizon is not None:
+            _positive(self.ttc_horizon, f"{p}.ttc_horizon")
 
 
 @dataclass

@@ -316,7 +316,8 @@ def test_huge_finite_actions_are_clipped_to_v_pref(action, direction):
     w = World(load_config(None, {"env.num_humans": 0}), 1)
     w.reset(0)
     s = w.state
-    s.robot_theta[:] = 0.0  # robot frame = world frame
+    s.robot_theta[:] = 0.0
+    s.robot_frame[:] = 0.0  # observation / action frame = world axes
     p0 = s.robot_pos.copy()
     w.step(np.array([[action]], dtype=np.float64))
     u = np.asarray(direction) / np.linalg.norm(direction)

@@ -86,3 +86,24 @@ def test_contract_is_a_leaf():
             assert not (node.module or "").startswith("multiprox")
         if isinstance(node, ast.Import):
             assert not any(a.name.startswith("multiprox") for a in node.names)
+
+
+def test_commands_live_in_cli_and_library_modules_parse_no_arguments():
+    import ast
+    import pathlib
+
+    import multiprox
+
+    root = pathlib.Path(multiprox.__file__).parent
+    for f in root.rglob("*.py"):
+        if f.name in ("cli.py", "__main__.py"):
+            continue
+        tree = ast.parse(f.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                assert "argparse" not in {a.name for a in node.names}, f"{f} imports argparse"
+            if isinstance(node, ast.ImportFrom):
+                assert node.module != "argparse", f"{f} imports argparse"
+                assert node.module != "multiprox.cli", f"{f} imports the command line"
+            if isinstance(node, ast.FunctionDef):
+                assert not node.name.startswith("main_"), f"{f}: {node.name} belongs in multiprox.cli"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from multiprox.config import load_config
-from multiprox.eval.runner import OrcaPolicy, StraightPolicy, main_eval, run_suite
+from multiprox.cli import main_eval
+from multiprox.eval.runner import OrcaPolicy, StraightPolicy, run_suite
 
 
 def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():

@@ -16,7 +16,8 @@ import yaml
 
 from multiprox.config import ConfigError, EnvConfig, load_config
 from multiprox.mappo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from multiprox.mappo.trainer import main_train, train
+from multiprox.cli import main_train
+from multiprox.mappo.trainer import train
 
 from test_trainer import TINY, tiny  # noqa: E402,F401  (one tiny training config for both files)
 

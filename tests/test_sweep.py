@@ -15,7 +15,7 @@ import yaml
 from multiprox.config import ConfigError
 from multiprox.experiments import sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment
-from multiprox.experiments.sweep import main_sweep
+from multiprox.cli import main_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP = ROOT / "configs" / "experiments"

@@ -8,7 +8,8 @@ import torch
 from multiprox.config import ConfigError, load_config
 from multiprox.mappo.checkpoint import CheckpointError, load_checkpoint, load_policy
 from multiprox.mappo.policy import obs_to_torch
-from multiprox.mappo.trainer import main_train, train
+from multiprox.cli import main_train
+from multiprox.mappo.trainer import train
 
 TINY = {
     "seed": 3,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiprox.config import CONFIG_DIR, Config, load_config
+from multiprox.config import CONFIG_DIR, Config
 from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR
 from multiprox.env.sensing import rotate_to_frame
@@ -288,68 +288,6 @@ def check_run_overrides(overrides: dict) -> None:
                               "settings are those it was trained with")
 
 
-def main_eval(argv=None) -> int:
-    from multiprox.cli import ArgParser, nonneg_int, positive_int
-
-    ap = ArgParser(prog="multiprox eval", description="Evaluate trained runs or reference "
-                                 "policies on a fixed, seeded episode set and print the paper's Table I.")
-    ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
-    ap.add_argument("--policy", choices=sorted(REFERENCE_POLICIES), action="append", default=[],
-                    help="evaluate a non-learned reference policy (repeatable)")
-    ap.add_argument("--config", action="append", default=[],
-                    help="env config for reference policies (default: both scenarios' configs)")
-    ap.add_argument("--episodes", type=positive_int, default=None,
-                    help="episodes per model, >= 1 (default: eval.episodes)")
-    ap.add_argument("--seed", type=nonneg_int, default=None,
-                    help="seed of the episode set (default: eval.seed)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[],
-                    help="config override key=value applied to every model, e.g. "
-                         "env.human_model=social_force (trained runs: env.* and eval.* keys, not "
-                         "env.num_humans / env.num_robots)")
-    ap.add_argument("--out", default=None,
-                    help="output folder (default: eval_out/ or the single run's eval/)")
-    ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
-    ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
-    args = ap.parse_args(argv)
-    if not args.runs and not args.policy:
-        ap.error("give run directories and/or --policy straight|orca")
-    from multiprox.config import ConfigError, parse_overrides
-    from multiprox.utils import resolve_torch_device
-
-    try:
-        resolve_torch_device(args.device, "--device")
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-    overrides = parse_overrides(args.overrides)
-    if args.runs:
-        check_run_overrides(overrides)
-    models = []
-    for run in args.runs:
-        pol = LearnedPolicy(run, device=args.device)
-        cfg = load_config(pol.cfg, overrides)
-        ident = _run_identity(cfg, run, trained=pol.cfg)
-        ident["env_overrides"] = {k: v for k, v in overrides.items() if k.startswith("env.")}
-        models.append((ident, cfg, pol))
-    if args.policy:
-        cfgs = args.config or [str(p) for p in _default_scenario_configs()]
-        for c in cfgs:
-            base = load_config(c, overrides) if os.path.exists(c) else load_config(
-                None, {"env.scenario": c, **overrides})
-            for name in args.policy:
-                ident = {"scenario": base.env.scenario, "method": name, "reward": "-", "run": name,
-                         "seed": base.seed}
-                models.append((ident, base, REFERENCE_POLICIES[name]()))
-    cfg0 = models[0][1]
-    episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
-    seed = cfg0.eval.seed if args.seed is None else args.seed
-    out = args.out or (os.path.join(args.runs[0], "eval") if len(args.runs) == 1 else "eval_out")
-    rows, md = evaluate(models, episodes, seed, out, figures=args.figures,
-                        title=f"{episodes} episodes, seed {seed}")
-    print(md)
-    print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
-    return 0
-
-
 def _default_scenario_configs():
     return [CONFIG_DIR / "circle_crossing.yaml", CONFIG_DIR / "corridor.yaml"]
 
@@ -357,79 +295,3 @@ def _default_scenario_configs():
 # ----------------------------------------------------------------------------------------------
 # render and quickstart
 # ----------------------------------------------------------------------------------------------
-
-
-def main_render(argv=None) -> int:
-    from multiprox.cli import ArgParser, nonneg_int
-
-    ap = ArgParser(prog="multiprox render", description="Pictures of a scene: a frame, "
-                                 "the proxemic cost map of the paper's Figure 2, or an episode GIF.")
-    ap.add_argument("config", nargs="?", default=None)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--seed", type=nonneg_int, default=0)
-    ap.add_argument("--steps", type=nonneg_int, default=20,
-                    help="steps of the straight policy before the picture")
-    ap.add_argument("--costmap", action="store_true", help="the cost map M_t, kernel and FOV of robot 0")
-    ap.add_argument("--gif", default=None, help="write an animated GIF of one episode (straight policy)")
-    ap.add_argument("--out", default="render.png")
-    args = ap.parse_args(argv)
-    cfg = load_config(args.config, args.overrides)
-    if args.gif:
-        from multiprox.eval.plots import animate_episode
-
-        out = run_suite(cfg, StraightPolicy(), episodes=1, seed=args.seed, record=True)
-        ep = out["trajectories"][0]
-        animate_episode(ep, args.gif, fov_range=ep["fov_range"], fov_angle=ep["fov_angle"])
-        print(f"wrote {args.gif}")
-        return 0
-    world = World(cfg, 1)
-    world.reset(args.seed)
-    pol = StraightPolicy()
-    for _ in range(args.steps):
-        world.step(pol(world.observations(), world, None))
-        if world.episode_done()[0]:
-            break
-    if args.costmap:
-        from multiprox.env.render import save_costmap_figure
-
-        maps = save_costmap_figure(world, args.out)
-        print(f"wrote {args.out} (C_t = {float(maps['C']):.4f})")
-    else:
-        from PIL import Image
-
-        from multiprox.env.render import render_frame
-
-        Image.fromarray(render_frame(world, 0)).save(args.out)
-        print(f"wrote {args.out}")
-    return 0
-
-
-def main_quickstart(argv=None) -> int:
-    """Train a small AttnGraph with R_p on circle crossing (5 humans) for a short budget, then
-    evaluate it beside the straight and ORCA reference policies and print the table."""
-    from multiprox.cli import ArgParser, positive_int
-
-    ap = ArgParser(prog="multiprox quickstart")
-    ap.add_argument("--steps", type=positive_int, default=None,
-                    help="environment steps to train (default: configs/quickstart.yaml, 150k)")
-    ap.add_argument("--episodes", type=positive_int, default=50)
-    ap.add_argument("--out", default="runs/quickstart")
-    args = ap.parse_args(argv)
-    from multiprox.mappo.trainer import run_outputs, train
-
-    src = CONFIG_DIR / "quickstart.yaml"
-    if not src.exists():
-        raise FileNotFoundError(f"{src} not found: the package's configs are missing (a broken "
-                                "install?); reinstall multiprox")
-    ov = {} if args.steps is None else {"train.total_steps": args.steps}
-    cfg = load_config(src, ov)
-    args.steps = cfg.train.total_steps
-    train(cfg, args.out, resume=bool(run_outputs(args.out)))  # a rerun continues (or restarts) its run
-    models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
-    for name in ("straight", "orca"):
-        models.append(({"scenario": cfg.env.scenario, "method": name, "reward": "-", "run": name, "seed": 0},
-                       cfg, REFERENCE_POLICIES[name]()))
-    rows, md = evaluate(models, args.episodes, cfg.eval.seed, os.path.join(args.out, "eval"),
-                        title=f"quickstart: {args.steps} training steps, {args.episodes} episodes")
-    print(md)
-    return 0

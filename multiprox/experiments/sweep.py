@@ -24,11 +24,9 @@ lost cluster node picks up exactly the work that is left.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
-import sys
 import time
 import traceback
 from collections import OrderedDict
@@ -44,9 +42,7 @@ from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
     Run,
-    expand,
     format_value,
-    load_experiment,
 )
 from multiprox.utils import atomic_write_text
 
@@ -521,153 +517,6 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
         return parse_overrides(items)
     except ConfigError as e:
         raise ExperimentError(str(e)) from None
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from multiprox.cli import ArgParser, nonneg_int, positive_int
-
-    ap = ArgParser(
-        prog="multiprox sweep",
-        description="Train, evaluate and tabulate every run of an experiment grid "
-                    "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
-                    "runs are skipped, interrupted ones resumed, cached evaluations reused.")
-    ap.add_argument("experiment", help="experiment YAML (or the name of one in configs/experiments/)")
-    ap.add_argument("--backend", choices=("local", "ray"), default="local")
-    ap.add_argument("--address", default=None,
-                    help="Ray cluster address (auto | HOST:PORT); default: start a local Ray instance")
-    ap.add_argument("--steps", type=positive_int, default=None,
-                    help="override train.total_steps for every run (the sweep folder gets a "
-                         "-steps<N> suffix unless --out is given)")
-    ap.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per run")
-    ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
-    ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override for every run (not a grid key), e.g. train.device=cuda")
-    ap.add_argument("--only", action="append", default=[], metavar="SUBSTRING",
-                    help="only the runs whose name contains SUBSTRING (repeatable: any of them)")
-    ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="local: parallel worker processes (1 = in this process); ray: CPUs of the "
-                         "local Ray instance started without --address (default: all)")
-    return ap
-
-
-def main_sweep(argv: list[str] | None = None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    if args.workers < 1:
-        ap.error("--workers must be >= 1")
-    if args.episodes is not None and args.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    if args.address and args.backend != "ray":
-        ap.error("--address needs --backend ray")
-    try:
-        exp = load_experiment(_resolve_experiment_path(args.experiment))
-        runs = expand(exp, _parse_set(args.overrides), steps=args.steps)
-    except ConfigError as e:
-        print(f"multiprox sweep: error: {e}", file=sys.stderr)
-        return 2
-    selected = [r for r in runs if not args.only or any(s in r.name for s in args.only)]
-    if args.only and not selected:
-        print(f"multiprox sweep: error: no run name contains {' or '.join(map(repr, args.only))} "
-              f"(e.g. {runs[0].name})", file=sys.stderr)
-        return 2
-    suffix = f"-steps{args.steps}" if args.steps else ""
-    out_dir = Path(args.out or (exp.out_dir + suffix))
-    # run folders: <sweep>/runs, or the experiment's output.runs (shared between experiments)
-    runs_root = out_dir / "runs" if (args.out or not exp.runs_dir) else Path(exp.runs_dir + suffix)
-    run_dirs = {r.name: runs_root / r.name for r in runs}
-    episodes = args.episodes or exp.eval_episodes or runs[0].config.eval.episodes
-    eseed = (args.eval_seed if args.eval_seed is not None else
-             exp.eval_seed if exp.eval_seed is not None else runs[0].config.eval.seed)
-
-    if args.dry_run:
-        for r in selected:
-            print(f"{r.name}  [{run_state(run_dirs[r.name])}]  {r.describe()}")
-        print(f"# {len(selected)} of {len(runs)} runs of {exp.name}; sweep folder {out_dir}; "
-              f"eval {episodes} episodes, seed {eseed}; nothing trained (--dry-run)",
-              file=sys.stderr)
-        return 0
-
-    quiet = args.backend == "ray" or args.workers > 1
-    tasks = [make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet) for r in selected]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    manifest = Manifest(out_dir / "sweep.json", exp, runs, run_dirs,
-                        {"sweep_dir": str(out_dir), "backend": args.backend,
-                         "argv": list(argv) if argv is not None else sys.argv[1:],
-                         "eval": {"episodes": episodes, "seed": eseed}})
-    results: dict[str, dict] = {}
-    pending = []
-    for r, t in zip(selected, tasks):
-        hit = cached_result(t)
-        if hit is not None:
-            results[r.name] = hit
-            manifest.data["runs"][r.name].update(status="done", trained="skipped", evaluated="cached")
-        else:
-            pending.append(t)
-    selected_names = {r.name for r in selected}
-    for r in runs:  # runs outside --only: report (and tabulate) what their folders already hold
-        if r.name in selected_names:
-            continue
-        t = make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet)
-        hit = cached_result(t)
-        if hit is not None:
-            results[r.name] = hit
-        manifest.data["runs"][r.name]["status"] = "done" if hit else "not_selected"
-    manifest.write()
-    print(f"multiprox sweep {exp.name}: {len(runs)} runs, {len(selected)} selected, "
-          f"{len(selected) - len(pending)} already done, {len(pending)} to run "
-          f"({args.backend}); folder {out_dir}", flush=True)
-
-    done_count = [0]
-
-    def on_start(task, status="running"):
-        manifest.update(task["name"], status=status, started=time.strftime("%Y-%m-%dT%H:%M:%S"))
-
-    def on_result(task, res):
-        done_count[0] += 1
-        results[task["name"]] = res
-        manifest.update(task["name"], **{k: v for k, v in res.items() if k != "aggregate"},
-                        finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
-        head = f"[{done_count[0]}/{len(pending)}] {task['name']}"
-        if res["status"] == "done":
-            a = res["aggregate"] or {}
-            secs = res["train_seconds"]
-            tr = res["trained"] + (f" {secs:.1f}s" if secs is not None else "")
-            print(f"{head}: trained {tr}, eval {res['evaluated']}: SR={_f(a.get('SR'))} "
-                  f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}", flush=True)
-        else:
-            print(f"{head}: FAILED in {res['stage']}: {res['error']}", file=sys.stderr, flush=True)
-
-    if pending:
-        if args.backend == "ray":
-            from multiprox.experiments.ray_backend import run_ray
-
-            try:
-                run_ray(pending, on_result, execute_run, failed_result, address=args.address,
-                        resources=exp.resources,
-                        num_cpus=args.workers if args.workers > 1 else None, on_start=on_start)
-            except RuntimeError as e:  # ray missing, impossible resource request
-                print(f"multiprox sweep: error: {e}", file=sys.stderr)
-                return 2
-        else:
-            run_local(pending, on_result, workers=args.workers, on_start=on_start)
-
-    out = write_outputs(exp, runs, results, out_dir, episodes, eseed)
-    if out["markdown"]:
-        print("\n" + out["markdown"])
-    failed = [n for n in (r.name for r in selected) if results.get(n, {}).get("status") != "done"]
-    print(f"wrote {out_dir}/results.json, table.{{csv,md,tex}}"
-          + (f", {', '.join(out['figures'])}" if out["figures"] else "") + ", sweep.json")
-    if failed:
-        print(f"multiprox sweep: {len(failed)} of {len(selected)} runs FAILED:", file=sys.stderr)
-        for n in failed:
-            res = results.get(n, {})
-            where = run_dirs[n] / "error.txt"
-            hint = f" (see {where})" if where.is_file() else ""
-            print(f"  {n}: {res.get('stage')}: {res.get('error')}{hint}", file=sys.stderr)
-        return 1
-    return 0
 
 
 def _f(v) -> str:

@@ -44,7 +44,6 @@ import json
 import math
 import os
 import shutil
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -52,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multiprox.config import Config, ConfigError, load_config, parse_overrides, save_config
+from multiprox.config import Config, ConfigError, load_config, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
@@ -568,38 +567,3 @@ def train(cfg: Config, out_dir: str | os.PathLike, resume: bool = False,
     that many updates in this call without the final save, as a kill would.
     """
     return Trainer(cfg, out_dir, resume=resume).run(max_updates=max_updates)
-
-
-def main_train(argv: list[str] | None = None) -> int:
-    """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``."""
-    from multiprox.cli import ArgParser
-
-    p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
-    p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
-    p.add_argument("--out", help="run folder to create, e.g. runs/NAME")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
-    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[],
-                   metavar="KEY=VALUE", help="dotted config overrides, e.g. train.lr=3e-4")
-    args = p.parse_args(argv)
-    try:
-        overrides = parse_overrides(args.overrides)
-        if args.resume:
-            if args.config:
-                p.error("give either CONFIG --out DIR or --resume DIR, not both")
-            run = Path(args.resume)
-            if args.out and Path(args.out) != run:
-                p.error("--out must be omitted (or equal the run folder) with --resume")
-            if not (run / "config.yaml").is_file():
-                raise CheckpointError(f"cannot resume: no config.yaml in run folder {run}")
-            cfg = load_config(run / "config.yaml", overrides)
-            summary = train(cfg, run, resume=True)
-        else:
-            if not args.config or not args.out:
-                p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
-            cfg = load_config(args.config, overrides)
-            summary = train(cfg, args.out)
-    except (ConfigError, CheckpointError, OSError) as e:
-        print(f"multiprox train: error: {' '.join(str(e).split())}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary, indent=2))
-    return 0

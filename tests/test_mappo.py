@@ -152,3 +152,26 @@ def test_centralised_critic_needs_state():
     a2, *_ = pol.act(obs, pol.initial_hidden(4), torch.ones(4, dtype=torch.bool),
                      deterministic=True)
     assert torch.isfinite(a2).all()
+
+
+def test_buffer_layout_dtypes_and_device():
+    """Every field has the documented shape and dtype, and lives on the buffer's device (the
+    meta device stands in for a GPU: a tensor that silently lands on the CPU shows up)."""
+    spec = {"ego": ((5,), torch.float32), "human_mask": ((2,), torch.bool)}
+    buf = RolloutBuffer(6, 3, spec, hidden_size=7, chunk_len=2, state_dim=1, device="meta")
+    assert (buf.T, buf.N, buf.L, buf.num_chunks) == (6, 3, 2, 3)
+    fields = {"obs.ego": buf.obs["ego"], "obs.human_mask": buf.obs["human_mask"], "state": buf.state,
+              "actions": buf.actions, "hidden": buf.hidden, "next_value": buf.next_value,
+              **{k: getattr(buf, k) for k in ("log_probs", "values", "values_raw", "rewards",
+                                              "final_values", "acting", "resets", "terminated",
+                                              "truncated", "advantages", "returns")}}
+    shapes = {"obs.ego": (6, 3, 5), "obs.human_mask": (6, 3, 2), "state": (6, 3, 1),
+              "actions": (6, 3, 2), "hidden": (3, 3, 7), "next_value": (3,)}
+    bools = {"obs.human_mask", "acting", "resets", "terminated", "truncated"}
+    for name, x in fields.items():
+        assert x.device.type == "meta", name
+        assert tuple(x.shape) == shapes.get(name, (6, 3)), name
+        assert x.dtype == (torch.bool if name in bools else torch.float32), name
+    assert RolloutBuffer(6, 3, spec, 7, 2).state is None          # no centralised critic
+    with pytest.raises(ValueError, match="rollout length 6 must be a multiple of chunk_len 4"):
+        RolloutBuffer(6, 3, spec, 7, 4)

@@ -1,6 +1,7 @@
 """Baseline terms, base reward and the social-term registry."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -198,3 +199,107 @@ def test_reward_package_is_a_leaf():
             if isinstance(node, ast.Import):
                 for a in node.names:
                     assert not a.name.startswith("multiprox.env"), f"{f.name} imports {a.name}"
+
+
+def test_params_validation_bounds():
+    # boundaries that are allowed: zero distances / weights where the docs say ">= 0"
+    assert DistanceParams(d_disc=0.0, k_d=0.0) == DistanceParams(0.0, 0.0)
+    assert DistanceParams(k_d=0.5).k_d == 0.5
+    assert VelocityParams(d_p=0.5, k_v=0.0) == VelocityParams(0.5, 0.0)
+    for kw, msg in [({"d_disc": -0.1}, "d_disc must be >= 0"), ({"d_disc": math.inf}, "d_disc must be >= 0"),
+                    ({"k_d": -1.0}, "k_d must be >= 0"), ({"k_d": math.inf}, "k_d must be >= 0")]:
+        with pytest.raises(ValueError, match=msg):
+            DistanceParams(**kw)
+    for kw, msg in [({"d_p": 0.0}, "d_p must be > 0"), ({"d_p": math.inf}, "d_p must be > 0"),
+                    ({"k_v": -1.0}, "k_v must be >= 0"), ({"k_v": math.inf}, "k_v must be >= 0")]:
+        with pytest.raises(ValueError, match=msg):
+            VelocityParams(**kw)
+
+
+def test_baseline_shape_validation_names_the_argument():
+    z3, z2 = np.zeros((2, 3, 2)), np.zeros((2, 3))
+    with pytest.raises(ValueError, match="surface_dist must have shape"):
+        distance_reward(np.zeros(3))
+    with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
+        velocity_reward(z3, np.zeros((2, 4, 2)), np.zeros((2, 2)), z2)      # vel differs from pos
+    with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
+        velocity_reward(z2, z2, np.zeros((2, 2)), z2)                        # pos is (M, 2)
+    for bad in (np.zeros((2, 2)), np.zeros((2, 3, 3))):                       # (M, 2), (M, H, 3)
+        with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
+            velocity_reward(bad, bad, np.zeros((2, 2)), bad[..., 0])
+    with pytest.raises(ValueError, match="robot_vel must be"):
+        velocity_reward(z3, z3, np.zeros((2, 3)), z2)                        # robot_vel wrong only
+    with pytest.raises(ValueError, match="robot_vel must be"):
+        velocity_reward(z3, z3, np.zeros((2, 2)), np.zeros((2, 4)))          # surface_dist wrong only
+
+
+def test_baselines_compute_in_float64():
+    # float32 inputs (exactly representable values) give the float64 result of the same values
+    d = np.array([[0.125, 2.0], [0.5, 1.0]], dtype=np.float32)
+    r = distance_reward(d)
+    assert r.dtype == np.float64
+    np.testing.assert_array_equal(r, [2.5 * (0.125 - 0.25), 0.0])
+    rng = np.random.default_rng(3)
+    q = lambda *s: (np.round(rng.uniform(-2, 2, s) * 64) / 64).astype(np.float32)  # noqa: E731
+    pos, vel, rv = q(4, 5, 2), q(4, 5, 2), q(4, 2)
+    sd = (np.round(rng.uniform(0, 1.5, (4, 5)) * 64) / 64).astype(np.float32)
+    r32 = velocity_reward(pos, vel, rv, sd)
+    r64 = velocity_reward(*(a.astype(np.float64) for a in (pos, vel, rv, sd)))
+    assert r32.dtype == np.float64 and np.any(r64 != 0.0)
+    np.testing.assert_allclose(r32, r64, rtol=1e-15, atol=0)
+
+
+def test_velocity_reward_human_at_centre_in_a_batch():
+    # rows whose human sits exactly at the robot centre contribute 0 whatever the robot does,
+    # next to rows that do get a penalty (the direction there must not be left undefined)
+    pos = np.zeros((8, 2, 2))
+    pos[:, 1] = [0.9, 0.0]
+    ang = np.arange(8) * np.pi / 4
+    rv = np.stack([np.cos(ang), np.sin(ang)], -1)
+    sd = np.tile([[-0.6, 0.3]], (8, 1))
+    present = np.tile([[True, False]], (8, 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")    # numpy warns when a masked ufunc leaves cells unset
+        r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd, present)
+    np.testing.assert_array_equal(r, np.zeros(8))
+    r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd)
+    np.testing.assert_allclose(r, -0.5 * np.maximum(np.cos(ang), 0) * 0.75, atol=1e-15)
+
+
+def test_terms_pass_presence_and_params_through():
+    # an absent human inside the discomfort distance is ignored; the params' slopes are used
+    pos = np.array([[[0.7, 0.0], [0.0, 1.0]]])           # surface distances 0.1 and 0.4
+    present = np.array([[False, True]])
+    inp = _inputs(pos, rvel=np.array([[0.0, 1.0]]), present=present)
+    d = make_social_term("distance", DistanceParams(d_disc=0.5, k_d=4.0))
+    r, _ = d(inp, np.zeros(1))
+    assert r[0] == pytest.approx(4.0 * (0.4 - 0.5))
+    v = make_social_term("velocity", VelocityParams(d_p=0.8, k_v=3.0))
+    r, _ = v(inp, np.zeros(1))
+    assert r[0] == pytest.approx(-3.0 * 1.0 * (1 - 0.4 / 0.8))
+    assert repr(d) == "DistanceTerm(name='distance', params=DistanceParams(d_disc=0.5, k_d=4.0))"
+
+
+def test_present_may_be_given_as_numbers():
+    # a 0/1 float or int mask (e.g. from a tensor) means the same as the bool one
+    rng = np.random.default_rng(5)
+    pos, vel, rv = rng.uniform(-1.5, 1.5, (4, 6, 2)), rng.normal(0, 1, (4, 6, 2)), rng.normal(0, 1, (4, 2))
+    sd = np.linalg.norm(pos, axis=-1) - 0.6
+    present = rng.uniform(size=(4, 6)) < 0.6
+    for as_num in (present.astype(np.float64), present.astype(np.int64)):
+        np.testing.assert_array_equal(velocity_reward(pos, vel, rv, sd, as_num),
+                                      velocity_reward(pos, vel, rv, sd, present))
+        np.testing.assert_array_equal(distance_reward(sd, as_num), distance_reward(sd, present))
+    with pytest.raises(ValueError, match="present must have shape"):
+        distance_reward(sd, present[:, :3])
+
+
+def test_proxemic_term_uses_its_params():
+    # a half-aperture FOV (the robot's front) ignores the human behind; the term must build
+    # the cost with its own params, not the defaults
+    params = ProxemicParams(fov_range=3.0, fov_angle=math.pi, resolution=0.2)
+    pos = np.array([[[1.0, 0.3], [-1.0, 0.0]]])
+    inp = _inputs(pos)
+    c = make_social_term("proxemic", params).init(inp)
+    np.testing.assert_allclose(c, proxemic_cost(pos, np.ones((1, 2), bool), params))
+    assert c[0] < 0.999 * proxemic_cost(pos, np.ones((1, 2), bool), ProxemicParams(fov_range=3.0))[0]

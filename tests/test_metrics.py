@@ -1,4 +1,5 @@
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -219,3 +220,138 @@ def test_aggregate_end_to_end():
     assert a["SR"] == pytest.approx(2 / 3)
     assert a["MD"] == pytest.approx(0.2)
     assert a["SC_0.45"] == pytest.approx(12.5)
+
+
+# ----------------------------------------------------------------- pinned by mutation testing
+def test_validation_errors_name_the_argument():
+    r = straight(0, 1)
+    for bad in (np.zeros(3), np.zeros((3, 3)), np.zeros((0, 2))):           # 1-D, (T+1, 3), no step
+        with pytest.raises(ValueError, match="robot_xy must have shape"):
+            episode_metrics(bad, None)
+    with pytest.raises(ValueError, match="robot_xy contains non-finite values"):
+        episode_metrics(np.array([[0.0, 0.0], [np.nan, 0.0]]), None)
+    for bad in (np.zeros((len(r) + 1, 1, 2)), np.zeros((len(r), 2)), np.zeros((len(r), 1, 3))):
+        with pytest.raises(ValueError, match="human_xy must have shape"):
+            episode_metrics(r, bad)
+    with pytest.raises(ValueError, match="human_radius must be a float or shape"):
+        episode_metrics(r, np.zeros((len(r), 2, 2)), human_radius=[0.3])
+    with pytest.raises(ValueError, match="outcome must be one of"):
+        episode_metrics(r, None, outcome="win")
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        episode_metrics(r, None, dt=0.0)
+    with pytest.raises(ValueError, match="human_vel must have shape"):
+        episode_metrics(r, np.zeros((len(r), 1, 2)), human_vel=np.zeros((len(r), 2, 2)))
+    with pytest.raises(ValueError, match="unknown outcome 'win'"):
+        aggregate([{"outcome": "win"}])
+
+
+def test_empty_human_arrays_mean_no_humans():
+    r = straight(0, 1)
+    ref = episode_metrics(r, None)
+    for h in ([], np.zeros((len(r), 0)), np.zeros((0,))):
+        m = episode_metrics(r, h)
+        assert m["SC_0.45"] == ref["SC_0.45"] == 0.0 and math.isnan(m["MD"])
+
+
+def test_surface_distance_default_radii_and_episode_radius():
+    r = np.zeros((2, 2))
+    h = np.array([[[2.0, 0.0]]] * 2)
+    np.testing.assert_allclose(surface_distances(r, h), [[1.4], [1.4]])     # 2 - 0.3 - 0.3
+    m = episode_metrics(np.array([[0.0, 0.0], [0.0, 0.25]]), h, human_radius=0.5)
+    assert m["MD"] == pytest.approx(math.hypot(2.0, 0.25) - 0.8)
+
+
+def test_one_step_episode_has_distance_metrics():
+    m = episode_metrics(np.array([[0.0, 0.0], [0.25, 0.0]]), np.array([[[1.0, 0.0]], [[1.0, 0.0]]]))
+    assert m["MD"] == pytest.approx(0.15)
+    assert m["SC_0.25"] == 100.0 and m["SC_0.45_front"] == 100.0
+    assert m["TTC"] == pytest.approx(0.15)          # robot at 1 m/s, human standing
+
+
+def test_time_to_collision_edge_cases():
+    # grazing: disc in (0, 1), and exactly tangent (disc == 0) still collides
+    disc = 100 - 4 * (25 + 0.59**2 - 0.36)
+    assert time_to_collision([5, 0.59], [-1, 0], 0.6) == pytest.approx((10 - math.sqrt(disc)) / 2)
+    assert time_to_collision([5, 0.6], [-1, 0], 0.6) == 5.0
+    # slowly moving apart (b in (0, 1)) or touching and moving apart: no collision course
+    assert math.isnan(time_to_collision([1.0, 0.0], [0.1, 0.0], 0.6))
+    assert math.isnan(time_to_collision([0.6, 0.0], [1.0, 0.0], 0.6))
+    # the "no relative motion" threshold is 1e-9 m/s, not more, not less
+    assert time_to_collision([5, 0.0], [-1e-6, 0.0], 0.6) == pytest.approx(4.4e6)
+    assert math.isnan(time_to_collision([5, 0.0], [-1e-10, 0.0], 0.6))
+    # scalars come back as Python floats, arrays as arrays
+    assert type(time_to_collision([5, 0.3], [-1, 0], 0.6)) in (float, np.float64)
+    assert time_to_collision([[5, 0.3]], [[-1, 0]], [0.6]).shape == (1,)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(time_to_collision([5, 0.0], [0.0, 0.0], 0.6))        # 0 / 0
+        assert math.isnan(time_to_collision([5, 1.0], [1e-170, 0.0], 0.6))     # a underflows to 0
+
+
+def test_heading_carried_after_stopping_makes_intrusions_back():
+    # human walks +x for 4 steps then stands; the robot appears 0.3 m *behind* it afterwards:
+    # the kept heading says "back" (a standing human is not "never walked")
+    x = np.concatenate([np.arange(5) * DT, np.full(6, 1.0)])
+    hum = np.stack([x, 0 * x], -1)
+    rob = np.tile([5.0, 5.0], (len(x), 1))
+    rob[5:] = [0.1, 0.0]
+    m = episode_metrics(rob, hum[:, None])
+    assert (m["SC_0.45_front"], m["SC_0.45_back"]) == (0.0, 100.0)
+    # walking exactly at STANDING_SPEED counts as walking
+    slow = np.stack([np.arange(11) * DT * 0.05, np.zeros(11)], -1)
+    rob = slow - [0.9, 0.0]                     # 0.3 m clearance behind it
+    hv = np.zeros((11, 1, 2))
+    hv[1:, 0, 0] = 0.05
+    m = episode_metrics(rob, slow[:, None], human_vel=hv)
+    assert m["SC_0.45_back"] == 100.0
+
+
+def test_initial_velocity_seeds_the_heading_of_a_standing_human():
+    # a human standing from step 1 on, robot 0.3 m on its -x side: with human_vel[0] = (-1, 0)
+    # (it had been walking towards -x) the robot is in front; (1, 0): behind; a human_vel[0]
+    # slower than STANDING_SPEED gives no heading (counted as front), exactly 0.05 gives one
+    hum = np.zeros((6, 1, 2))
+    rob = np.tile([-0.9, 0.0], (6, 1))
+    for v0, front in (((-1.0, 0.0), 100.0), ((1.0, 0.0), 0.0), ((0.01, 0.0), 100.0), ((0.05, 0.0), 0.0)):
+        hv = np.zeros((6, 1, 2))
+        hv[0, 0] = v0
+        m = episode_metrics(rob, hum, human_vel=hv)
+        assert m["SC_0.45_front"] == front, v0
+        assert m["SC_0.45_front"] + m["SC_0.45_back"] == 100.0
+
+
+def test_abeam_counts_as_back_and_threshold_intrusions_are_split():
+    # robot exactly abeam of a walking human (u . h == 0) is "back" (docs/metrics.md)
+    hum = _walker(steps=8)
+    m = episode_metrics(hum + [0.0, 0.9], hum[:, None])
+    assert (m["SC_0.45_front"], m["SC_0.45_back"]) == (0.0, 100.0)
+    # a pass at exactly 0.45 m clearance is an intrusion for the front/back split too
+    r = straight(-5, 5)
+    m = episode_metrics(r, np.tile([[0.0, 1.05]], (len(r), 1, 1)))
+    assert (m["SC_0.45_front"], m["SC_0.45_back"]) == (100.0, 0.0)
+
+
+def test_front_back_split_ignores_non_intrusions():
+    # 20 steps 1.0 m behind a walking human (no intrusion), then 20 steps 0.3 m ahead of it
+    hum = _walker(steps=40)
+    rob = hum.copy()
+    rob[:21, 0] -= 1.6
+    rob[21:, 0] += 0.9
+    m = episode_metrics(rob, hum[:, None])
+    assert m["SC_0.45"] == 50.0
+    assert (m["SC_0.45_front"], m["SC_0.45_back"]) == (100.0, 0.0)
+
+
+def test_aggregate_counts_and_non_numeric_values():
+    nan = float("nan")
+    base = {k: nan for k in METRIC_KEYS[1:]}
+    eps = [{**base, "outcome": "collision", "TL": 1.0}, {**base, "outcome": "timeout", "TL": 2.0},
+           {**base, "outcome": "timeout", "TL": None}, {**base, "outcome": "success", "TL": ""},
+           {**base, "outcome": "success", "TL": "x", "MD": 0.5}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                   # no mean of an empty list
+        a = aggregate(eps)
+        al = aggregate(eps, success_only=False)
+    assert (a["n_episodes"], a["n_success"], a["n_collision"], a["n_timeout"]) == (5, 2, 1, 2)
+    assert math.isnan(a["TL"]) and a["n_TL"] == 0 and a["MD"] == 0.5
+    assert al["TL"] == 1.5 and al["n_TL"] == 2

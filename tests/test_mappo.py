@@ -1,5 +1,7 @@
 """Unit tests of the PPO pieces that need no environment: GAE, buffer chunks, the update."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -7,7 +9,14 @@ import torch
 from multiprox.config import load_config
 from multiprox.mappo.buffer import RolloutBuffer, compute_gae
 from multiprox.mappo.policy import Policy, build_network
-from multiprox.mappo.ppo import ValueNormalizer, minibatch_loss, ppo_update, prepare_batch
+from multiprox.mappo.ppo import (
+    ValueNormalizer,
+    explained_variance,
+    masked_mean,
+    minibatch_loss,
+    ppo_update,
+    prepare_batch,
+)
 
 
 def _tn(rows):
@@ -175,3 +184,109 @@ def test_buffer_layout_dtypes_and_device():
     assert RolloutBuffer(6, 3, spec, 7, 2).state is None          # no centralised critic
     with pytest.raises(ValueError, match="rollout length 6 must be a multiple of chunk_len 4"):
         RolloutBuffer(6, 3, spec, 7, 4)
+
+
+def test_masked_mean_hand_values():
+    x = torch.tensor([[1.0, 2.0], [4.0, 8.0]])
+    assert float(masked_mean(x, torch.tensor([[False, True], [False, False]]))) == 2.0   # one entry
+    assert float(masked_mean(x, torch.tensor([[True, False], [True, True]]))) == pytest.approx(13 / 3)
+    assert float(masked_mean(x, torch.zeros(2, 2, dtype=torch.bool))) == 0.0              # none
+
+
+def test_value_normalizer_small_scales_dtypes_and_floor():
+    vn = ValueNormalizer()
+    x = torch.linspace(-0.1, 0.1, 101, dtype=torch.float64) + 3.0      # std ~0.058 < 1
+    vn.update(x)
+    assert float(vn.std) == pytest.approx(float(x.std(unbiased=False)), rel=1e-9)
+    y = torch.tensor([3.0, 3.1], dtype=torch.float32)
+    z = vn.normalize(y)
+    assert z.dtype == torch.float32 and vn.denormalize(z).dtype == torch.float32
+    for s in (torch.tensor(3.0), torch.tensor(3.0, dtype=torch.float64)):   # 0-d inputs too
+        assert vn.normalize(s).dtype == s.dtype and vn.denormalize(s).dtype == s.dtype
+    torch.testing.assert_close(z, ((y.double() - x.mean()) / x.std(unbiased=False)).float())
+    # buffers are float64 and saved with the model
+    sd = vn.state_dict()
+    assert set(sd) == {"mean", "var", "count"} and all(v.dtype == torch.float64 for v in sd.values())
+    assert float(sd["count"]) == 101.0
+    const = ValueNormalizer()
+    const.update(torch.full((10,), 2.0))
+    assert float(const.std) == pytest.approx(math.sqrt(1e-5))              # variance floor eps
+
+
+def _ev_buffer(returns, values, acting):
+    buf = RolloutBuffer(len(returns), 1, {}, 1, 1)
+    buf.returns = torch.tensor(returns).reshape(-1, 1)
+    buf.values = torch.tensor(values).reshape(-1, 1)
+    buf.acting = torch.tensor(acting).reshape(-1, 1)
+    return buf
+
+
+def test_explained_variance_hand_values():
+    # R = [1, 2, 3, 4], V = [1, 2, 2, 5] (acting), an idle entry with garbage
+    buf = _ev_buffer([1.0, 2.0, 3.0, 4.0, 100.0], [1.0, 2.0, 2.0, 5.0, -50.0], [True] * 4 + [False])
+    # Var(R) = 1.25, R - V = [0, 0, 1, -1]: Var = 0.5 -> 1 - 0.4
+    assert explained_variance(buf) == pytest.approx(0.6)
+    # small returns (Var(R) = 0.0625 < 1) and exactly two acting entries still give a value
+    assert explained_variance(_ev_buffer([0.5, 1.0], [0.5, 0.5], [True, True])) == pytest.approx(0.0)
+    assert math.isnan(explained_variance(_ev_buffer([1.0, 2.0], [0.0, 0.0], [True, False])))
+    assert math.isnan(explained_variance(_ev_buffer([2.0, 2.0, 2.0], [1.0, 3.0, 2.0], [True] * 3)))
+
+
+def test_ppo_update_steps_cover_every_chunk_and_stats_are_step_means(monkeypatch):
+    import multiprox.mappo.ppo as ppo_mod
+
+    cfg = load_config(None, {"train.epochs": 2, "train.minibatches": 3, "train.chunk_len": 4,
+                             "train.rollout_steps": 8})
+    torch.manual_seed(0)
+    policy = Policy(build_network(cfg, 0))
+    buf = _filled_buffer(policy, T=8, N=6, L=4)                # 2 chunks x 6 rows = 12 columns
+    seen, stats_log, norms = [], [], []
+    real_select, real_loss = ppo_mod.select_chunks, ppo_mod.minibatch_loss
+    real_clip = torch.nn.utils.clip_grad_norm_
+
+    def select(data, idx):
+        seen.append(idx.tolist())
+        return real_select(data, idx)
+
+    def loss_fn(*a, **k):
+        loss, stats = real_loss(*a, **k)
+        stats_log.append({k: float(v) for k, v in stats.items()})
+        return loss, stats
+
+    def clip(*a, **k):
+        norms.append(float(real_clip(*a, **k)))
+        return torch.tensor(norms[-1])
+
+    monkeypatch.setattr(ppo_mod, "select_chunks", select)
+    monkeypatch.setattr(ppo_mod, "minibatch_loss", loss_fn)
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", clip)
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    out = ppo_update(policy, opt, buf, cfg.train)
+    assert [len(s) for s in seen] == [4, 4, 4] * 2                # epochs x minibatches of 4 columns
+    for e in range(2):
+        assert sorted(sum(seen[3 * e:3 * e + 3], [])) == list(range(12))   # each epoch: every chunk once
+    for k in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac"):
+        assert out[k] == pytest.approx(np.mean([s[k] for s in stats_log]), rel=1e-6), k
+    assert out["grad_norm"] == pytest.approx(np.mean(norms), rel=1e-6)
+    assert out["explained_variance"] == pytest.approx(explained_variance(buf))
+    # a single gradient step: the stats are that step's
+    one = load_config(None, {"train.epochs": 1, "train.minibatches": 1, "train.chunk_len": 4,
+                             "train.rollout_steps": 8}).train
+    out = ppo_update(policy, opt, buf, one)
+    assert len(stats_log) == 7 and out["loss"] == pytest.approx(stats_log[-1]["loss"], rel=1e-6)
+
+
+def test_ppo_update_clips_the_value_loss_only_when_asked():
+    cfg = load_config(None, {"train.chunk_len": 8, "train.rollout_steps": 16, "train.clip": 0.01,
+                             "train.epochs": 1, "train.minibatches": 1})
+    params = []
+    for kw in ({}, {"clip_value_loss": False}, {"clip_value_loss": True}):
+        torch.manual_seed(0)
+        policy = Policy(build_network(cfg, 0))
+        buf = _filled_buffer(policy)
+        buf.values_raw += 0.5                                     # old values far from the new ones
+        torch.manual_seed(1)
+        ppo_update(policy, torch.optim.SGD(policy.parameters(), lr=0.1), buf, cfg.train, **kw)
+        params.append(torch.cat([p.detach().flatten() for p in policy.parameters()]))
+    assert torch.equal(params[0], params[1])                      # default: no value clipping
+    assert not torch.equal(params[1], params[2])

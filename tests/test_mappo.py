@@ -290,3 +290,66 @@ def test_ppo_update_clips_the_value_loss_only_when_asked():
         params.append(torch.cat([p.detach().flatten() for p in policy.parameters()]))
     assert torch.equal(params[0], params[1])                      # default: no value clipping
     assert not torch.equal(params[1], params[2])
+
+
+class _FixedPolicy:
+    """evaluate_actions returns given log-probs, entropies and values (a loss by hand)."""
+
+    def __init__(self, logp, ent, v):
+        self.out = (logp, ent, v)
+
+    def evaluate_actions(self, obs, hidden, resets, actions, state=None):
+        return self.out
+
+
+@pytest.mark.parametrize("clip_value_loss", [False, True])
+def test_minibatch_loss_hand_computed(clip_value_loss):
+    from types import SimpleNamespace
+
+    # three acting entries and an inactive one with garbage everywhere
+    ratio = torch.tensor([[1.5, 0.5, 1.1, 7.0]])
+    mb = {"acting": torch.tensor([[True, True, True, False]]), "obs": {}, "hidden": None,
+          "resets": None, "actions": None, "state": None,
+          "log_probs": torch.tensor([[0.3, -0.2, 0.1, -1e9]]),
+          "advantages": torch.tensor([[1.0, -1.0, 2.0, 5.0]]),
+          "targets": torch.tensor([[1.5, 1.0, 0.0, -9.0]]),
+          "values_raw": torch.tensor([[0.5, 2.5, 1.0, 0.0]])}
+    new_logp = mb["log_probs"] + ratio.log()
+    policy = _FixedPolicy(new_logp, torch.tensor([[0.3, 0.6, 0.9, 100.0]]),
+                          torch.tensor([[1.0, 2.0, 0.0, 9.0]]))
+    tc = SimpleNamespace(clip=0.2, entropy_coef=0.1, value_coef=0.5)
+    loss, st = minibatch_loss(policy, mb, tc, clip_value_loss)
+    # ratios 1.5 (A > 0: clipped to 1.2), 0.5 (A < 0: clipped to 0.8), 1.1 (inside)
+    pg = np.mean([-1.2, 0.8, -2.2])
+    if clip_value_loss:   # V_old + clip(V - V_old, +-0.2) = [0.7, 2.3, 0.8]; max of the errors
+        v_loss = 0.5 * np.mean([max(0.25, 0.64), max(1.0, 1.69), max(0.0, 0.64)])
+    else:
+        v_loss = 0.5 * np.mean([0.25, 1.0, 0.0])
+    r = np.array([1.5, 0.5, 1.1])
+    assert set(st) == {"loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac"}
+    assert float(st["policy_loss"]) == pytest.approx(pg, rel=1e-6)
+    assert float(st["value_loss"]) == pytest.approx(v_loss, rel=1e-6)
+    assert float(st["entropy"]) == pytest.approx(0.6, rel=1e-6)
+    assert float(loss) == pytest.approx(pg - 0.1 * 0.6 + 0.5 * v_loss, rel=1e-6)
+    assert float(st["loss"]) == float(loss)
+    assert float(st["approx_kl"]) == pytest.approx(np.mean((r - 1) - np.log(r)), rel=1e-5)
+    assert float(st["clip_frac"]) == pytest.approx(2 / 3)
+
+
+def test_prepare_batch_normalises_advantages_over_acting_entries():
+    buf = RolloutBuffer(2, 2, {}, 1, 1)
+    buf.acting[:] = torch.tensor([[True, True], [True, False]])
+    buf.advantages = torch.tensor([[1.0, 2.0], [6.0, 1e6]])
+    buf.returns = torch.tensor([[1.0, 2.0], [3.0, 1e6]])
+    data = prepare_batch(buf)
+    a = torch.tensor([1.0, 2.0, 6.0])
+    expect = (a - a.mean()) / (a.var(unbiased=False).sqrt() + 1e-8)
+    # chunked layout with L = 1: column c*N + n is step c of row n
+    torch.testing.assert_close(data["advantages"][0], torch.tensor([expect[0], expect[1], expect[2], 0.0]))
+    torch.testing.assert_close(data["targets"], data["returns"])
+    vn = ValueNormalizer()
+    data = prepare_batch(buf, vn)                                   # updates the normaliser by default
+    assert float(vn.count) == 3.0 and float(vn.mean) == pytest.approx(2.0)
+    torch.testing.assert_close(data["targets"], vn.normalize(data["returns"]))
+    prepare_batch(buf, vn, update_normalizer=False)
+    assert float(vn.count) == 3.0

@@ -303,3 +303,35 @@ def test_proxemic_term_uses_its_params():
     c = make_social_term("proxemic", params).init(inp)
     np.testing.assert_allclose(c, proxemic_cost(pos, np.ones((1, 2), bool), params))
     assert c[0] < 0.999 * proxemic_cost(pos, np.ones((1, 2), bool), ProxemicParams(fov_range=3.0))[0]
+
+
+def test_inputs_and_carry_are_cast_and_errors_name_the_field():
+    # plain lists / ints are stored as the documented float64 / bool arrays
+    inp = SocialInputs([[[1, 0], [0, 2]]], [[[0, 1], [1, 0]]], [[1, 0]], [[0, 1]], [[1, 0]], [[1, 1]])
+    for name, dt in (("human_rel_pos", np.float64), ("human_rel_vel", np.float64), ("robot_vel", np.float64),
+                     ("surface_dist", np.float64), ("detected", np.bool_), ("present", np.bool_)):
+        assert isinstance(getattr(inp, name), np.ndarray) and getattr(inp, name).dtype == dt, name
+    assert inp.n_rows == 1 and inp.n_humans == 2
+    z = np.zeros((2, 3, 2))
+    with pytest.raises(ValueError, match=r"human_rel_pos must have shape \(M, H, 2\)"):
+        SocialInputs(np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 2)), np.zeros((2, 3)),
+                     np.ones((2, 3), bool), np.ones((2, 3), bool))  # fmt: skip
+    with pytest.raises(ValueError, match=r"surface_dist must have shape \(2, 3\)"):
+        SocialInputs(z, z, np.zeros((2, 2)), np.zeros((2, 4)), np.ones((2, 3), bool), np.ones((2, 3), bool))
+    # an integer carry comes back as float64; a wrong one is named
+    for name in ("distance", "proxemic"):
+        _r, c = make_social_term(name)(_inputs(np.ones((2, 1, 2))), np.zeros(2, dtype=np.int64))
+        assert c.dtype == np.float64, name
+    with pytest.raises(ValueError, match=r"carry must have shape \(2,\)"):
+        make_social_term("base")(_inputs(np.ones((2, 1, 2))), np.zeros(3))
+
+
+def test_registry_error_messages():
+    with pytest.raises(ValueError, match="known: base, distance, proxemic, proxemic_anisotropic, velocity"):
+        make_social_term("nope")
+    with pytest.raises(TypeError, match="social term 'base' takes no params"):
+        make_social_term("base", DistanceParams())
+    with pytest.raises(TypeError, match="social term 'distance' needs DistanceParams, got VelocityParams"):
+        make_social_term("distance", VelocityParams())
+    with pytest.raises(ValueError, match=r"must all have shape \(M,\)"):
+        base_reward(np.array([False]), np.array([False, True]), np.zeros(1), np.zeros(1))

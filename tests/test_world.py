@@ -324,3 +324,91 @@ def test_all_shipped_configs_load():
                         else ("corridor", f.stem[9:]))
             net, rw = rest.split("_", 1)
             assert (cfg.env.scenario, cfg.policy.network, cfg.reward.social) == (sc, net, rw), f
+
+
+# ----------------------------------------------------------------- pinned by mutation testing
+def test_wall_contact_hand_cases():
+    from multiprox.env.world import _wall_contact, _wall_edges
+
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])   # counter-clockwise
+    pts = np.array([[[0.5, -0.2], [0.5, -0.3], [0.5, 0.5], [2.0, 0.5], [1.25, 1.25], [-0.25, -0.25],
+                     [1.2, 1.1], [0.5, 1.05]]])
+    radius = np.array([[0.3, 0.3, 0.1, 0.3, 0.3, 0.3, 0.3, 0.1]])
+    # 0.2 < 0.3 | exactly 0.3 is no contact | inside | far | 0.354 from the corner (0.25 from the
+    # edges' extensions) x2 | 0.224 from the corner | 0.05 above the top edge
+    expect = [True, False, True, False, False, False, True, True]
+    assert _wall_contact(pts, radius, *_wall_edges([square])).tolist() == [expect]
+    # two polygons: each point tested against each
+    other = square + [3.0, 0.0]
+    two = _wall_contact(np.array([[[3.5, 0.5], [0.5, 0.5], [2.0, 0.5]]]), np.full((1, 3), 0.1),
+                        *_wall_edges([square, other]))
+    assert two.tolist() == [[True, True, False]]
+    # a slanted edge: inside / outside by the sign of the cross product, not by the distance
+    tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+    t = _wall_contact(np.array([[[0.5, 0.5], [1.5, 1.5], [1.2, 0.3]]]), np.full((1, 3), 0.1),
+                      *_wall_edges([tri]))
+    assert t.tolist() == [[True, False, True]]
+
+
+def test_proxemic_params_follow_the_config():
+    from multiprox.env.world import proxemic_params
+    from multiprox.reward.proxemic import DEFAULT_ZONES, ProxemicParams, ProxemicZone
+
+    assert proxemic_params(load_config(None, {})) == ProxemicParams()           # paper defaults
+    cfg = load_config(None, {"reward.proxemic.lam": 3.0, "reward.proxemic.resolution": 0.2,
+                             "reward.proxemic.kernel_sigma": 2.0,
+                             "reward.proxemic.aniso_speed_threshold": 0.1,
+                             "env.sensing.fov_range": 4.0, "env.sensing.fov_angle": 180.0})
+    p = proxemic_params(cfg)
+    assert p.zones == DEFAULT_ZONES
+    one = load_config(None, {"reward.proxemic.zones": {"near": [0.1, 0.5, 2.0]}})
+    assert proxemic_params(one).zones == (ProxemicZone("near", 0.1, 0.5, 2.0),)
+    assert (p.lam, p.resolution, p.kernel_sigma, p.aniso_speed_threshold) == (3.0, 0.2, 2.0, 0.1)
+    assert p.fov_range == 4.0 and p.fov_angle == pytest.approx(np.pi)
+
+
+def test_refresh_recomputes_goal_distances():
+    w = make_world()
+    place(w, [[[1.0, 1.0]]], [[[4.0, 5.0]]], [[[9.0, 9.0], [-9.0, 9.0]]])
+    assert w.state.d_goal.tolist() == [[5.0]]
+
+
+def test_orca_humans_head_for_their_goals_and_ignore_robots_that_left():
+    # two humans far apart walk straight at v_pref (diagonal: the norm is per human), a human
+    # near its goal asks for to_goal; a robot that finished stands in the first one's way
+    w = make_world(**{"env.num_humans": 2, "env.num_robots": 2, "env.robots.visible_to_humans": True,
+                      "env.humans.v_pref_range": [1.0, 1.0]})
+    place(w, [[[0.6, 0.8], [20.0, 20.0]]], [[[9.0, 9.0], [21.0, 21.0]]], [[[0.0, 0.0], [30.0, -30.0]]],
+          human_goal=[[[3.0, 4.0], [30.5, -30.0]]])
+    w.state.human_vpref[:] = 1.0
+    w.state.robot_active[0, 0] = False
+    w.step(np.zeros((1, 2, 2)))
+    np.testing.assert_allclose(w.state.human_vel[0], [[0.6, 0.8], [0.5, 0.0]], atol=1e-9)
+
+
+@pytest.mark.parametrize("visible", [False, True])
+def test_orca_radius_includes_pad_and_safety_space(visible):
+    # humans (and a visible robot) on a collision course: the world's ORCA step is the kernel's
+    # with radius + radius_pad + safety_space (0.16 m by default) for every agent
+    from multiprox.env.orca import compute_velocities
+
+    w = make_world(**{"env.num_humans": 2, "env.num_robots": 1, "env.robots.visible_to_humans": visible})
+    place(w, [[[1.0, -1.5]]], [[[1.0, 5.0]]], [[[0.0, 0.0], [2.0, 0.05]]],
+          human_goal=[[[4.0, 0.0], [-2.0, 0.0]]])
+    w.state.robot_vel[:] = [[[0.0, 1.0]]]
+    s, pad = w.state, 0.16
+    pref = (s.human_goal - s.human_pos) / np.linalg.norm(s.human_goal - s.human_pos, axis=-1)[..., None]
+    pref = pref * s.human_vpref[..., None]
+    if visible:
+        want = compute_velocities(np.concatenate([s.human_pos, s.robot_pos], 1),
+                                  np.concatenate([s.human_vel, s.robot_vel], 1),
+                                  np.concatenate([pref, s.robot_vel], 1),
+                                  np.concatenate([s.human_radius, s.robot_radius], 1) + pad,
+                                  np.concatenate([s.human_vpref, s.robot_vpref], 1), params=w.orca_params,
+                                  dt=w.dt, compute_mask=np.array([[True, True, False]]))[:, :2]
+    else:
+        want = compute_velocities(s.human_pos, s.human_vel, pref, s.human_radius + pad, s.human_vpref,
+                                  params=w.orca_params, dt=w.dt)
+    got = w._orca(s)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert np.abs(got - pref).max() > 0.05          # they do avoid each other

@@ -247,3 +247,34 @@ def test_config_validation():
         SocialForceParams(KI=0.0)
     with pytest.raises(ValueError, match="wall polygon 0"):
         prepare_walls([np.array([[0.0, np.nan], [1.0, 1.0]])])
+
+
+@pytest.mark.parametrize("visible", [False, True])
+def test_world_passes_its_social_force_params_and_dt(visible):
+    # non-default constants and step length reach the kernel (a dropped argument would fall back
+    # on the kernel's defaults, which equal the config's)
+    from multiprox.config import load_config
+    from multiprox.env.social_force import SocialForceParams, social_force_velocities
+    from multiprox.env.world import World
+
+    cfg = load_config(None, {"env.num_humans": 3, "env.num_robots": 1, "env.human_model": "social_force",
+                             "env.robots.visible_to_humans": visible, "env.dt": 0.1,
+                             "env.social_force.A": 5.0, "env.social_force.B": 0.5,
+                             "env.social_force.KI": 2.0})
+    w = World(cfg, 2)
+    w.reset(seed=3)
+    s = w.state
+    s.human_vel[:] = np.random.default_rng(0).normal(0, 0.5, s.human_vel.shape)
+    p = SocialForceParams(A=5.0, B=0.5, KI=2.0)
+    if visible:
+        cat = lambda h, r: np.concatenate([h, r], axis=1)  # noqa: E731
+        want = social_force_velocities(cat(s.human_pos, s.robot_pos), cat(s.human_vel, s.robot_vel),
+                                       cat(s.human_goal, s.robot_goal), cat(s.human_radius, s.robot_radius),
+                                       cat(s.human_vpref, s.robot_vpref), params=p, dt=0.1,
+                                       compute_mask=np.array([[True] * 3 + [False]] * 2))[:, :3]
+    else:
+        want = social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref,
+                                       params=p, dt=0.1)
+    np.testing.assert_allclose(w._social_force(s), want, atol=1e-12)
+    default = social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref)
+    assert np.abs(want - default).max() > 1e-3

@@ -412,3 +412,52 @@ def test_orca_radius_includes_pad_and_safety_space(visible):
     got = w._orca(s)
     np.testing.assert_allclose(got, want, atol=1e-12)
     assert np.abs(got - pref).max() > 0.05          # they do avoid each other
+
+
+def test_global_state_layout_by_hand():
+    w = make_world(**{"env.num_humans": 2, "env.num_robots": 2})
+    place(w, [[[1.0, 2.0], [3.0, 4.0]]], [[[5.0, 6.0], [7.0, 8.0]]], [[[9.0, 10.0], [11.0, 12.0]]],
+          human_vel=[[[0.5, -0.5], [0.25, 0.75]]], theta=[[0.5, -1.0]])
+    w.state.robot_vel[:] = [[[0.1, 0.2], [0.3, 0.4]]]
+    w.state.robot_active[0, 1] = False
+    g = w.global_state()
+    assert g.dtype == np.float32 and g.shape == (1, w.state_dim) == (1, 8 * 2 + 4 * 2)
+    want = [1, 2, 0.1, 0.2, 5, 6, 0.5, 1,  3, 4, 0.3, 0.4, 7, 8, -1, 0,       # robots: pos vel goal th act
+            9, 10, 0.5, -0.5,  11, 12, 0.25, 0.75]                             # humans: pos vel
+    np.testing.assert_array_equal(g[0], np.asarray(want, np.float32))
+
+
+def test_unseen_robots_observe_as_zeros_and_the_time_limit_ends_the_episode():
+    w = make_world(**{"env.num_humans": 0, "env.num_robots": 3, "env.time_limit": 2,
+                      "env.sensing.robot_range": 2.0})
+    place(w, [[[0.0, 0.0], [1.0, 0.0], [9.0, 0.0]]], [[[0.0, 9.0], [1.0, 9.0], [9.0, 9.0]]],
+          np.zeros((1, 0, 2)), theta=[[0.0, 0.0, 0.0]])
+    o = w.observations()
+    assert o["robot_mask"][0, 0].tolist() == [True, False]                   # robot 2 out of range
+    np.testing.assert_array_equal(o["robots"][0, 0, 1], np.zeros(4, np.float32))
+    np.testing.assert_allclose(o["robots"][0, 0, 0], [1.0, 0.0, 0.0, 0.0])
+    w.step(np.zeros((1, 3, 2)))
+    assert not w.episode_done()[0]
+    w.step(np.zeros((1, 3, 2)))
+    assert w.episode_done()[0]                                              # t == time_limit
+
+
+def test_min_dist_along_is_over_the_step_only():
+    from multiprox.env.world import _min_dist_along
+
+    # moving apart from 1 m (the line through the offsets passes 0.1 m away *behind* the start)
+    p0, p1 = np.array([[1.0, 0.1]]), np.array([[2.0, 0.1]])
+    np.testing.assert_allclose(_min_dist_along(p0, p1), [np.hypot(1.0, 0.1)])
+    # crossing: closest inside the step; no relative motion: the offset itself
+    np.testing.assert_allclose(_min_dist_along(np.array([[-1.0, 0.2]]), np.array([[1.0, 0.2]])), [0.2])
+    np.testing.assert_allclose(_min_dist_along(np.array([[0.3, 0.4]]), np.array([[0.3, 0.4]])), [0.5])
+
+
+def test_float32_actions_step_like_float64():
+    runs = []
+    for dt in (np.float32, np.float64):
+        w = make_world(**{"env.num_robots": 2})
+        a = np.array([[[3.0, 4.0], [0.25, -0.5]]], dtype=dt)                # one clipped, one not
+        w.step(a)
+        runs.append(w.state.robot_pos.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -461,3 +461,47 @@ def test_float32_actions_step_like_float64():
         w.step(a)
         runs.append(w.state.robot_pos.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("visible", [False, True])
+def test_world_passes_its_orca_params_dt_and_walls(visible):
+    # corridor walls, a non-default step and ORCA constants reach the kernel; the check below
+    # makes sure each of them changes this scene (a dropped argument would use the defaults)
+    from multiprox.env.orca import OrcaParams, compute_velocities
+
+    cfg = load_config(None, {"env.scenario": "corridor", "env.num_humans": 12, "env.num_robots": 2,
+                             "env.robots.visible_to_humans": visible, "env.dt": 0.1,
+                             "env.orca.time_horizon": 1.0, "env.orca.neighbor_dist": 2.0})
+    w = World(cfg, 2)
+    w.reset(seed=4)
+    s = w.state
+    s.human_vel[:] = np.random.default_rng(1).normal(0, 1.0, s.human_vel.shape)
+    s.robot_vel[:] = np.random.default_rng(2).normal(0, 1.0, s.robot_vel.shape)
+    d = np.linalg.norm(s.human_goal - s.human_pos, axis=-1, keepdims=True)
+    to_goal = s.human_goal - s.human_pos
+    pref = np.where(d > 1.0, to_goal / d * s.human_vpref[..., None], to_goal)
+    args = [s.human_pos, s.human_vel, pref, s.human_radius + 0.16, s.human_vpref]
+    if visible:
+        args = [np.concatenate([a, b], 1) for a, b in zip(args, [s.robot_pos, s.robot_vel, s.robot_vel,
+                                                                 s.robot_radius + 0.16, s.robot_vpref])]
+    kw = {"compute_mask": np.arange(args[0].shape[1])[None].repeat(2, 0) < 12} if visible else {}
+    want = lambda **o: compute_velocities(*args, **{"params": w.orca_params, "dt": 0.1,  # noqa: E731
+                                                    "obstacles": w.obstacles, **kw, **o})[:, :12]
+    got = w._orca(s)
+    np.testing.assert_allclose(got, want(), atol=1e-12)
+    for other in ({"params": OrcaParams(max_neighbors=w.orca_params.max_neighbors)}, {"dt": 0.25},
+                  {"obstacles": None}):
+        assert np.abs(want(**other) - got).max() > 1e-6, other
+
+
+def test_mixed_humans_each_get_their_own_model():
+    w = World(load_config(None, {"env.num_humans": 10, "env.human_model": "mixed",
+                                 "env.humans.social_force_fraction": 0.5}), 3)
+    w.reset(seed=5)
+    s = w.state
+    s.human_vel[:] = np.random.default_rng(3).normal(0, 0.5, s.human_vel.shape)
+    sf = s.human_sf
+    assert sf.any() and (~sf).any()
+    got = w._human_velocities(s)
+    np.testing.assert_array_equal(got[sf], w._social_force(s)[sf])
+    np.testing.assert_array_equal(got[~sf], w._orca(s)[~sf])

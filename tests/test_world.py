@@ -1,5 +1,7 @@
 """World physics, rewards and bad input, with hand-built states."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -461,6 +463,11 @@ def test_float32_actions_step_like_float64():
         w.step(a)
         runs.append(w.state.robot_pos.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
+    # huge finite actions are clipped to v_pref without overflowing
+    w = make_world()
+    place(w, [[0.0, 0.0]], [[9.0, 9.0]], [[[5.0, -5.0], [-5.0, 5.0]]], theta=0.0)
+    w.step(np.array([[[1e308, 1e308]]]))
+    np.testing.assert_allclose(w.state.robot_pos[0, 0], [0.25 / math.sqrt(2)] * 2)
 
 
 @pytest.mark.parametrize("visible", [False, True])
@@ -505,3 +512,25 @@ def test_mixed_humans_each_get_their_own_model():
     got = w._human_velocities(s)
     np.testing.assert_array_equal(got[sf], w._social_force(s)[sf])
     np.testing.assert_array_equal(got[~sf], w._orca(s)[~sf])
+
+
+def test_step_rewards_heading_and_finished_robots_by_hand():
+    # reward weights from the config; robot 0 walks (0.6, 0.8) m/s -> heading atan2(0.8, 0.6);
+    # robot 1 arrives in step 1, then is idle: reward 0, velocity 0, heading kept
+    w = make_world(**{"env.num_humans": 0, "env.num_robots": 2, "reward.collision": -7.0,
+                      "reward.success": 3.0, "reward.potential_weight": 2.0})
+    place(w, [[0.0, 0.0], [5.0, 5.0]], [[6.0, 8.0], [5.25, 5.0]], np.zeros((0, 2)), theta=0.0)
+    res = w.step(np.array([[[0.6, 0.8], [1.0, 0.0]]]))
+    assert w.state.robot_theta[0, 0] == pytest.approx(math.atan2(0.8, 0.6))
+    np.testing.assert_allclose(res.reward[0], [2.0 * 0.25, 3.0])       # potential 2 * 0.25 m; success
+    np.testing.assert_allclose(res.reward_terms["potential"][0], [0.5, 0.0])
+    np.testing.assert_allclose(res.reward_terms["success"][0], [0.0, 3.0])
+    res = w.step(np.array([[[1.0, 0.0], [1.0, 0.0]]]))                # robot frame: straight on
+    np.testing.assert_allclose(res.reward[0], [0.5, 0.0])
+    np.testing.assert_allclose(res.reward_terms["potential"][0], [0.5, 0.0])
+    np.testing.assert_array_equal(w.state.robot_vel[0, 1], [0.0, 0.0])
+    assert w.state.robot_theta[0, 1] == 0.0
+    # a collision costs the configured penalty
+    w2 = make_world(**{"env.num_humans": 1, "reward.collision": -7.0})
+    place(w2, [[0.0, 0.0]], [[9.0, 0.0]], [[0.7, 0.0]], theta=0.0)
+    assert w2.step(np.array([[[1.0, 0.0]]])).reward[0, 0] == -7.0

@@ -159,3 +159,44 @@ def test_true_tunnelling_crossing_is_a_collision():
     w.state.human_vpref[:] = 3.0
     res = w.step(np.array([[[3.0, 0.0]]]))
     assert res.outcome[0, 0] == 0
+
+
+def test_a_standing_robot_keeps_its_heading():
+    w = world(**{"env.num_humans": 0})
+    place(w, robot_pos=[[0.0, 0.0]], robot_goal=[[5.0, 5.0]], human_pos=np.zeros((1, 0, 2)),
+          human_goal=np.zeros((1, 0, 2)), theta=math.pi / 2)
+    w.step(np.zeros((1, 1, 2)))
+    assert w.state.robot_theta[0, 0] == pytest.approx(math.pi / 2)  # not arctan2(0, 0) = 0
+    w.step(np.array([[[0.0, 1.0]]]))  # heading frame: +y of the robot = world -x
+    assert w.state.robot_theta[0, 0] == pytest.approx(math.pi, abs=1e-12)
+
+
+def test_a_robot_finishing_in_a_step_is_still_seen_in_that_step():
+    # robot 0 reaches its goal 1 m in front of robot 1: robot 1's observation of that step still
+    # shows it (it ended there), the next step's does not (it has left the world)
+    w = world(**{"env.num_humans": 0, "env.num_robots": 2})
+    s = w.state
+    s.robot_pos[0] = [[0.0, 0.0], [0.0, -1.0]]
+    s.robot_goal[0] = [[0.25, 0.0], [0.0, -9.0]]
+    s.robot_vel[:] = 0.0
+    s.robot_theta[:] = 0.0
+    w.refresh()
+    res = w.step(np.array([[[1.0, 0.0], [0.0, 0.0]]]))
+    assert res.terminated[0].tolist() == [True, False]
+    assert w.observations()["robot_mask"][0, 1, 0]
+    w.step(np.zeros((1, 2, 2)))
+    assert not w.observations()["robot_mask"][0, 1, 0]
+
+
+def test_the_proxemic_carry_advances_every_step():
+    # r_t = -lam (C_t - C_{t-1}) with C_{t-1} the previous step's cost, step after step
+    w = world(**{"reward.social": "proxemic"})
+    place(w, **AHEAD)
+    p = proxemic_params(w.cfg)
+    prev = w.state.social_carry[0, 0]
+    for _ in range(2):  # (the third step is the collision, which pays no social term)
+        res = w.step(np.zeros((1, 1, 2)))
+        c = proxemic_cost(w.sensed.human_rel[:, 0], w.sensed.human_detected[:, 0], p)[0]
+        assert res.reward_terms["social"][0, 0] == pytest.approx(-15.0 * (c - prev), abs=1e-5)
+        assert c != pytest.approx(prev, abs=1e-4)  # the human walks closer: the cost moves
+        prev = c

@@ -200,3 +200,15 @@ def test_the_proxemic_carry_advances_every_step():
         assert res.reward_terms["social"][0, 0] == pytest.approx(-15.0 * (c - prev), abs=1e-5)
         assert c != pytest.approx(prev, abs=1e-4)  # the human walks closer: the cost moves
         prev = c
+
+
+def test_a_standing_robot_beside_a_moving_one_keeps_its_heading():
+    w = world(**{"env.num_humans": 0, "env.num_robots": 2})
+    s = w.state
+    s.robot_pos[0] = [[0.0, 0.0], [3.0, 3.0]]
+    s.robot_goal[0] = [[9.0, 0.0], [3.0, 9.0]]
+    s.robot_vel[:] = 0.0
+    s.robot_theta[0] = [0.0, math.pi / 2]
+    w.refresh()
+    w.step(np.array([[[1.0, 0.0], [0.0, 0.0]]]))  # robot 0 drives, robot 1 stands
+    np.testing.assert_allclose(w.state.robot_theta[0], [0.0, math.pi / 2], atol=1e-12)

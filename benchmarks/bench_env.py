@@ -36,10 +36,17 @@ def measure(B, K, H, social="base", scenario="circle_crossing", seconds=3.0, see
         robot_steps += int(info["acting"].sum())
         n += 1
     dt = time.perf_counter() - t0
-    return {"B": B, "robots": K, "humans": H, "social": social, "scenario": scenario,
-            "human_model": human_model,
-            "vector_steps_per_s": n / dt, "world_steps_per_s": n * B / dt,
-            "robot_steps_per_s": robot_steps / dt}
+    return {
+        "B": B,
+        "robots": K,
+        "humans": H,
+        "social": social,
+        "scenario": scenario,
+        "human_model": human_model,
+        "vector_steps_per_s": n / dt,
+        "world_steps_per_s": n * B / dt,
+        "robot_steps_per_s": robot_steps / dt,
+    }
 
 
 def main():
@@ -62,8 +69,9 @@ def main():
         for scenario in ("circle_crossing", "corridor"):
             for B in (1, 64):
                 for K in (1, 3):
-                    out["throughput"].append(measure(B, K, 15, scenario=scenario, seconds=args.seconds,
-                                                     human_model=hm))
+                    out["throughput"].append(
+                        measure(B, K, 15, scenario=scenario, seconds=args.seconds, human_model=hm)
+                    )
     if not args.skip_social:
         base = measure(64, 1, 15, "base", seconds=args.seconds, human_model=hm)
         for social in ("base", "distance", "velocity", "proxemic", "proxemic_anisotropic"):

@@ -61,12 +61,20 @@ def bench_pyrvo(pos, vel, pref, radius, max_speed, repeats):
     p = PARAMS
     sims = []
     for b in range(B):
-        sim = pyrvo.RVOSimulator(DT, p.neighbor_dist, p.max_neighbors, p.time_horizon,
-                                 p.time_horizon_obst, 0.3, 1.0)
+        sim = pyrvo.RVOSimulator(
+            DT, p.neighbor_dist, p.max_neighbors, p.time_horizon, p.time_horizon_obst, 0.3, 1.0
+        )
         for i in range(N):
-            sim.add_agent(tuple(pos[b, i]), p.neighbor_dist, p.max_neighbors, p.time_horizon,
-                          p.time_horizon_obst, float(radius[b, i]), float(max_speed[b, i]),
-                          tuple(vel[b, i]))
+            sim.add_agent(
+                tuple(pos[b, i]),
+                p.neighbor_dist,
+                p.max_neighbors,
+                p.time_horizon,
+                p.time_horizon_obst,
+                float(radius[b, i]),
+                float(max_speed[b, i]),
+                tuple(vel[b, i]),
+            )
         sims.append(sim)
     posl, vell, prefl = pos.tolist(), vel.tolist(), pref.tolist()
     out = np.empty((B, N, 2))
@@ -138,12 +146,16 @@ def main(argv=None):
     compile_s = time.perf_counter() - t0
 
     results = []
-    for N in ((15,) if args.quick else (15, 50)):
+    for N in (15,) if args.quick else (15, 50):
         for B in (1, 64):
             scenes = make_scenes(B, N, seed=1000 + N)
             r_full, r_core, ref = bench_pyrvo(*scenes, repeats)
-            row = {"N": N, "B": B, "pyrvo_world_steps_per_s": round(r_full, 1),
-                   "pyrvo_core_estimate_world_steps_per_s": round(r_core, 1)}
+            row = {
+                "N": N,
+                "B": B,
+                "pyrvo_world_steps_per_s": round(r_full, 1),
+                "pyrvo_core_estimate_world_steps_per_s": round(r_core, 1),
+            }
             for th in sorted({1, min(2, max_threads)}):
                 r, out = bench_numba(*scenes, repeats, th)
                 row[f"numba_{th}thread_world_steps_per_s"] = round(r, 1)
@@ -154,21 +166,36 @@ def main(argv=None):
             row["frac_within_1e-4"] = float((err <= 1e-4).mean())
             results.append(row)
     numba.set_num_threads(max_threads)
-    print(json.dumps({
-        "benchmark": "orca_compute_velocities_vs_pyrvo",
-        "command": "python benchmarks/bench_orca.py",
-        "machine": {"cpu_count": os.cpu_count(), "numba_max_threads": max_threads,
-                    "platform": platform.platform(), "python": platform.python_version(),
-                    "numba": numba.__version__, "numpy": np.__version__,
+    print(
+        json.dumps(
+            {
+                "benchmark": "orca_compute_velocities_vs_pyrvo",
+                "command": "python benchmarks/bench_orca.py",
+                "machine": {
+                    "cpu_count": os.cpu_count(),
+                    "numba_max_threads": max_threads,
+                    "platform": platform.platform(),
+                    "python": platform.python_version(),
+                    "numba": numba.__version__,
+                    "numpy": np.__version__,
                     "threading_layer": numba.threading_layer(),
-                    "loadavg_1min_at_start": round(load0, 2), "loadavg_1min_at_end":
-                    round(os.getloadavg()[0], 2)},
-        "params": {"dt": DT, "neighbor_dist": PARAMS.neighbor_dist,
-                   "max_neighbors": PARAMS.max_neighbors, "time_horizon": PARAMS.time_horizon,
-                   "time_horizon_obst": PARAMS.time_horizon_obst, "obstacles": None},
-        "first_call_s_incl_compile_or_cache_load": round(compile_s, 2),
-        "results": results,
-    }, indent=2))
+                    "loadavg_1min_at_start": round(load0, 2),
+                    "loadavg_1min_at_end": round(os.getloadavg()[0], 2),
+                },
+                "params": {
+                    "dt": DT,
+                    "neighbor_dist": PARAMS.neighbor_dist,
+                    "max_neighbors": PARAMS.max_neighbors,
+                    "time_horizon": PARAMS.time_horizon,
+                    "time_horizon_obst": PARAMS.time_horizon_obst,
+                    "obstacles": None,
+                },
+                "first_call_s_incl_compile_or_cache_load": round(compile_s, 2),
+                "results": results,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -43,13 +43,27 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 SETTINGS = {
     # configs/experiments/cpu_repro.yaml
-    "small": {"train.num_worlds": 32, "train.rollout_steps": 64, "train.chunk_len": 16,
-              "train.epochs": 4, "train.minibatches": 4, "train.lr": 3e-4, "train.clip": 0.2,
-              "train.value_norm": True},
+    "small": {
+        "train.num_worlds": 32,
+        "train.rollout_steps": 64,
+        "train.chunk_len": 16,
+        "train.epochs": 4,
+        "train.minibatches": 4,
+        "train.lr": 3e-4,
+        "train.clip": 0.2,
+        "train.value_norm": True,
+    },
     # the paper's (config defaults)
-    "paper": {"train.num_worlds": 16, "train.rollout_steps": 128, "train.chunk_len": 16,
-              "train.epochs": 3, "train.minibatches": 2, "train.lr": 5e-5, "train.clip": 0.07,
-              "train.value_norm": False},
+    "paper": {
+        "train.num_worlds": 16,
+        "train.rollout_steps": 128,
+        "train.chunk_len": 16,
+        "train.epochs": 3,
+        "train.minibatches": 2,
+        "train.lr": 5e-5,
+        "train.clip": 0.07,
+        "train.value_norm": False,
+    },
 }
 
 
@@ -73,11 +87,20 @@ def run_case(case: dict) -> dict:
     from multiprox.mappo.trainer import Trainer
 
     over = dict(SETTINGS[case["settings"]])
-    over.update({"policy.network": case["network"], "policy.preset": case["preset"],
-                 "reward.social": case["reward"], "env.num_humans": case["humans"],
-                 "env.num_robots": case["robots"], "train.total_steps": 10 ** 9,
-                 "train.tensorboard": False, "train.progress_bar": False,
-                 "train.device": case["device"], "seed": case["seed"]})
+    over.update(
+        {
+            "policy.network": case["network"],
+            "policy.preset": case["preset"],
+            "reward.social": case["reward"],
+            "env.num_humans": case["humans"],
+            "env.num_robots": case["robots"],
+            "train.total_steps": 10**9,
+            "train.tensorboard": False,
+            "train.progress_bar": False,
+            "train.device": case["device"],
+            "seed": case["seed"],
+        }
+    )
     if case.get("worlds"):
         over["train.num_worlds"] = case["worlds"]
     if case.get("rollout"):
@@ -85,8 +108,11 @@ def run_case(case: dict) -> dict:
         over["train.chunk_len"] = min(16, case["rollout"])
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     skipped = []
-    for key, value in (("torch_threads", case["threads"]), ("update_threads", case["update_threads"]),
-                       ("numba_threads", case["numba_threads"])):
+    for key, value in (
+        ("torch_threads", case["threads"]),
+        ("update_threads", case["update_threads"]),
+        ("numba_threads", case["numba_threads"]),
+    ):
         if key in known:
             over[f"train.{key}"] = value
         else:
@@ -98,8 +124,10 @@ def run_case(case: dict) -> dict:
         if hasattr(tr, "update_policy"):
             update = tr.update_policy
         else:
+
             def update():
                 return ppo_update(tr.policy, tr.optimizer, tr.buffer, cfg.train, tr.value_norm)
+
         tr.collect_rollout()
         update()
         rolls, upds = [], []
@@ -118,11 +146,16 @@ def run_case(case: dict) -> dict:
         params = tr.net.num_parameters()
     i = min(range(len(rolls)), key=lambda j: rolls[j] + upds[j])
     med = statistics.median(r + u for r, u in zip(rolls, upds))
-    return {"params": params, "env_steps_per_update": steps,
-            "steps_per_s": round(steps / (rolls[i] + upds[i]), 1),
-            "steps_per_s_median": round(steps / med, 1),
-            "rollout_s": round(rolls[i], 3), "update_s": round(upds[i], 3),
-            "torch_threads_rollout": torch.get_num_threads(), "options_unknown": skipped}
+    return {
+        "params": params,
+        "env_steps_per_update": steps,
+        "steps_per_s": round(steps / (rolls[i] + upds[i]), 1),
+        "steps_per_s_median": round(steps / med, 1),
+        "rollout_s": round(rolls[i], 3),
+        "update_s": round(upds[i], 3),
+        "torch_threads_rollout": torch.get_num_threads(),
+        "options_unknown": skipped,
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -134,8 +167,7 @@ def run_in_tree(tree: Path, case: dict, timeout: float) -> dict:
     env["NUMBA_CACHE_DIR"] = str(tree / ".numba_cache")
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(case)]
     try:
-        p = subprocess.run(cmd, env=env, cwd=str(tree), capture_output=True, text=True,
-                           timeout=timeout)
+        p = subprocess.run(cmd, env=env, cwd=str(tree), capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout:.0f} s"}
     if p.returncode != 0:
@@ -155,17 +187,26 @@ def best_of(runs: list[dict]) -> dict:
 
 
 def add_baseline_worktree(ref: str) -> tuple[Path, str]:
-    sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", f"{ref}^{{commit}}"],
-                         check=True, capture_output=True, text=True).stdout.strip()
+    sha = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "--verify", f"{ref}^{{commit}}"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
     tmp = Path(tempfile.mkdtemp(prefix="bench_baseline_"))
-    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tmp / "tree"), sha],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        ["git", "-C", str(REPO), "worktree", "add", "--detach", str(tmp / "tree"), sha],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return tmp / "tree", sha
 
 
 def remove_worktree(tree: Path) -> None:
-    subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)],
-                   capture_output=True, text=True)
+    subprocess.run(
+        ["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], capture_output=True, text=True
+    )
     shutil.rmtree(tree.parent, ignore_errors=True)
 
 
@@ -175,8 +216,12 @@ def main() -> None:
     p.add_argument("--networks", nargs="+", default=["attngraph", "multisoc"])
     p.add_argument("--presets", nargs="+", default=["small", "paper"])
     p.add_argument("--rewards", nargs="+", default=["base", "proxemic"])
-    p.add_argument("--settings", choices=["auto", "small", "paper"], default="auto",
-                   help="training settings (auto: the preset's own)")
+    p.add_argument(
+        "--settings",
+        choices=["auto", "small", "paper"],
+        default="auto",
+        help="training settings (auto: the preset's own)",
+    )
     p.add_argument("--humans", type=int, default=15)
     p.add_argument("--robots", type=int, default=1)
     p.add_argument("--worlds", type=int, default=0, help="override train.num_worlds")
@@ -184,10 +229,15 @@ def main() -> None:
     p.add_argument("--updates", type=int, default=3, help="timed updates per process")
     p.add_argument("--repeats", type=int, default=1, help="processes per case and tree")
     p.add_argument("--threads", type=int, default=1, help="train.torch_threads (rollout)")
-    p.add_argument("--update-threads", type=int, default=None,
-                   help="train.update_threads (default: the config's)")
-    p.add_argument("--numba-threads", type=int, default=None,
-                   help="train.numba_threads (default: the config's; 0 with --device cuda)")
+    p.add_argument(
+        "--update-threads", type=int, default=None, help="train.update_threads (default: the config's)"
+    )
+    p.add_argument(
+        "--numba-threads",
+        type=int,
+        default=None,
+        help="train.numba_threads (default: the config's; 0 with --device cuda)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", metavar="REF", help="also benchmark REF (git worktree), alternating")
@@ -207,25 +257,46 @@ def main() -> None:
     from multiprox.config import TrainConfig
 
     defaults = TrainConfig()
-    update_threads = (args.update_threads if args.update_threads is not None
-                      else getattr(defaults, "update_threads", -1))
-    numba_threads = (args.numba_threads if args.numba_threads is not None
-                     else 0 if gpu else getattr(defaults, "numba_threads", 1))
-    cases = [{"network": n, "preset": pr, "reward": r,
-              "settings": pr if args.settings == "auto" else args.settings,
-              "humans": args.humans, "robots": args.robots, "worlds": args.worlds,
-              "rollout": args.rollout, "updates": args.updates, "threads": args.threads,
-              "update_threads": update_threads, "numba_threads": numba_threads,
-              "device": args.device, "seed": args.seed}
-             for n in args.networks for pr in presets for r in args.rewards]
+    update_threads = (
+        args.update_threads if args.update_threads is not None else getattr(defaults, "update_threads", -1)
+    )
+    numba_threads = (
+        args.numba_threads
+        if args.numba_threads is not None
+        else 0
+        if gpu
+        else getattr(defaults, "numba_threads", 1)
+    )
+    cases = [
+        {
+            "network": n,
+            "preset": pr,
+            "reward": r,
+            "settings": pr if args.settings == "auto" else args.settings,
+            "humans": args.humans,
+            "robots": args.robots,
+            "worlds": args.worlds,
+            "rollout": args.rollout,
+            "updates": args.updates,
+            "threads": args.threads,
+            "update_threads": update_threads,
+            "numba_threads": numba_threads,
+            "device": args.device,
+            "seed": args.seed,
+        }
+        for n in args.networks
+        for pr in presets
+        for r in args.rewards
+    ]
     trees = {"current": REPO}
     info = {"load_before": loadavg()}
     if args.baseline:
         base_tree, sha = add_baseline_worktree(args.baseline)
         trees = {"baseline": base_tree, "current": REPO}
         info["baseline"] = {"ref": args.baseline, "commit": sha}
-    info["current_commit"] = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"],
-                                            capture_output=True, text=True).stdout.strip()
+    info["current_commit"] = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     results = []
     try:
         for case in cases:
@@ -248,23 +319,38 @@ def main() -> None:
     for row in results:
         if row["reward"] != "proxemic":
             continue
-        base = next((r for r in results if r["reward"] == "base" and r["network"] == row["network"]
-                     and r["preset"] == row["preset"]), None)
+        base = next(
+            (
+                r
+                for r in results
+                if r["reward"] == "base" and r["network"] == row["network"] and r["preset"] == row["preset"]
+            ),
+            None,
+        )
         if base is None:
             continue
         for name in trees:
             a, b = base[name].get("steps_per_s"), row[name].get("steps_per_s")
             if a and b:
                 overhead.setdefault(f"{row['network']}/{row['preset']}", {})[name] = round(1 - b / a, 3)
-    out = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-                       "python": platform.python_version()},
-           "settings": {k: v for k, v in vars(args).items() if k != "worker"},
-           **info, "load_after": loadavg(), "results": results,
-           "proxemic_overhead": overhead}
+    out = {
+        "machine": {
+            "cpu": platform.processor() or platform.machine(),
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+        },
+        "settings": {k: v for k, v in vars(args).items() if k != "worker"},
+        **info,
+        "load_after": loadavg(),
+        "results": results,
+        "proxemic_overhead": overhead,
+    }
     if gpu:
         out["projected_1e7_minutes"] = {
             f"{r['network']}/{r['preset']}/{r['reward']}": round(1e7 / r["current"]["steps_per_s"] / 60, 1)
-            for r in results if r["current"].get("steps_per_s")}
+            for r in results
+            if r["current"].get("steps_per_s")
+        }
         try:
             import torch
 

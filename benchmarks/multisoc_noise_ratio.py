@@ -31,11 +31,21 @@ def main(argv=None) -> dict:
     from multiprox.mappo.trainer import Trainer
 
     torch.set_num_threads(1)
-    cfg = load_config(None, {"policy.network": "multisoc", "policy.preset": args.preset,
-                             "env.num_robots": args.robots, "env.num_humans": args.humans,
-                             "train.num_worlds": 16, "train.rollout_steps": 64, "train.chunk_len": 16,
-                             "train.total_steps": 16 * 64 * (args.updates + 1), "seed": args.seed,
-                             "train.progress_bar": False})
+    cfg = load_config(
+        None,
+        {
+            "policy.network": "multisoc",
+            "policy.preset": args.preset,
+            "env.num_robots": args.robots,
+            "env.num_humans": args.humans,
+            "train.num_worlds": 16,
+            "train.rollout_steps": 64,
+            "train.chunk_len": 16,
+            "train.total_steps": 16 * 64 * (args.updates + 1),
+            "seed": args.seed,
+            "train.progress_bar": False,
+        },
+    )
     with tempfile.TemporaryDirectory() as d:
         tr = Trainer(cfg, d)
         tr.run(max_updates=args.updates)
@@ -43,17 +53,26 @@ def main(argv=None) -> dict:
         tr.collect_rollout()
         data = tr.buffer.chunked()
         acting = data["acting"]
-        out = {"updates": args.updates, "robots": args.robots, "humans": args.humans,
-               "preset": args.preset, "acting_steps": int(acting.sum())}
+        out = {
+            "updates": args.updates,
+            "robots": args.robots,
+            "humans": args.humans,
+            "preset": args.preset,
+            "acting_steps": int(acting.sum()),
+        }
         with torch.no_grad():
-            for name, obs in (("stored_noise", data["obs"]),
-                              ("fresh_noise", {k: v for k, v in data["obs"].items() if k != "gumbel"})):
-                logp, _, _ = tr.policy.evaluate_actions(obs, data["hidden"], data["resets"],
-                                                        data["actions"], data["state"])
+            for name, obs in (
+                ("stored_noise", data["obs"]),
+                ("fresh_noise", {k: v for k, v in data["obs"].items() if k != "gumbel"}),
+            ):
+                logp, _, _ = tr.policy.evaluate_actions(
+                    obs, data["hidden"], data["resets"], data["actions"], data["state"]
+                )
                 ratio = (logp - data["log_probs"]).exp()[acting]
-                out[name] = {"max_abs_log_ratio": float((logp - data["log_probs"])[acting].abs().max()),
-                             **{f"clip_frac_{c}": float(((ratio - 1).abs() > c).float().mean())
-                                for c in (0.07, 0.2)}}
+                out[name] = {
+                    "max_abs_log_ratio": float((logp - data["log_probs"])[acting].abs().max()),
+                    **{f"clip_frac_{c}": float(((ratio - 1).abs() > c).float().mean()) for c in (0.07, 0.2)},
+                }
     print(json.dumps(out, indent=2))
     return out
 

@@ -51,11 +51,18 @@ def violations(w: World) -> int:
         bad |= (np.abs(r - c.circle_radius) > c.position_noise * math.sqrt(2) + 1e-9).any(axis=1)
     else:
         c = e.corridor
-        for p, r, top in ((s.robot_pos, s.robot_radius, False), (s.robot_goal, s.robot_radius, True),
-                          (s.human_pos, s.human_radius, True), (s.human_goal, s.human_radius, False)):
+        for p, r, top in (
+            (s.robot_pos, s.robot_radius, False),
+            (s.robot_goal, s.robot_radius, True),
+            (s.human_pos, s.human_radius, True),
+            (s.human_goal, s.human_radius, False),
+        ):
             y = p[..., 1] if top else -p[..., 1]
-            bad |= ((np.abs(p[..., 0]) > c.width / 2 - r) | (y < c.length / 2 - c.band - 1e-9)
-                    | (y > c.length / 2 - r)).any(axis=1)
+            bad |= (
+                (np.abs(p[..., 0]) > c.width / 2 - r)
+                | (y < c.length / 2 - c.band - 1e-9)
+                | (y > c.length / 2 - r)
+            ).any(axis=1)
     return int(bad.sum())
 
 
@@ -68,22 +75,44 @@ def edges() -> list[tuple[str, dict]]:
                 h = max_humans(load_config(None, {**base, "env.num_humans": 0}).env)
                 out.append((f"{sc} K={k} random_attr={rnd} H={h} (max)", {**base, "env.num_humans": h}))
     for rnd in (False, True):
-        base = {"env.circle_crossing.min_start_goal": 12.0, "env.num_robots": 3,
-                "env.humans.randomize_attributes": rnd}
+        base = {
+            "env.circle_crossing.min_start_goal": 12.0,
+            "env.num_robots": 3,
+            "env.humans.randomize_attributes": rnd,
+        }
         h = max_humans(load_config(None, {**base, "env.num_humans": 0}).env)
-        out.append((f"circle_crossing min_start_goal=12 (max) K=3 random_attr={rnd} H={h} (max)",
-                    {**base, "env.num_humans": h}))
+        out.append(
+            (
+                f"circle_crossing min_start_goal=12 (max) K=3 random_attr={rnd} H={h} (max)",
+                {**base, "env.num_humans": h},
+            )
+        )
         r = 0.5 if rnd else 0.3
         m = r + 0.1
-        base = {"env.scenario": "corridor", "env.num_robots": 1, "env.humans.randomize_attributes": rnd,
-                "env.corridor.width": 2 * m, "env.corridor.band": m}
+        base = {
+            "env.scenario": "corridor",
+            "env.num_robots": 1,
+            "env.humans.randomize_attributes": rnd,
+            "env.corridor.width": 2 * m,
+            "env.corridor.band": m,
+        }
         h = max_humans(load_config(None, {**base, "env.num_humans": 0}).env)
-        out.append((f"corridor width={2 * m:g} band={m:g} (min) K=1 random_attr={rnd} H={h} (max)",
-                    {**base, "env.num_humans": h}))
+        out.append(
+            (
+                f"corridor width={2 * m:g} band={m:g} (min) K=1 random_attr={rnd} H={h} (max)",
+                {**base, "env.num_humans": h},
+            )
+        )
     # the crowds of issue 12 that validation still accepts
-    for ov in ({"env.scenario": "corridor", "env.num_humans": 25, "env.num_robots": 3},
-               {"env.scenario": "corridor", "env.num_humans": 15, "env.num_robots": 3,
-                "env.humans.randomize_attributes": True}):
+    for ov in (
+        {"env.scenario": "corridor", "env.num_humans": 25, "env.num_robots": 3},
+        {
+            "env.scenario": "corridor",
+            "env.num_humans": 15,
+            "env.num_robots": 3,
+            "env.humans.randomize_attributes": True,
+        },
+    ):
         out.append(("issue: " + " ".join(f"{k.split('.')[-1]}={v}" for k, v in ov.items()), ov))
     return out
 
@@ -94,8 +123,9 @@ def main() -> None:
     ap.add_argument("--only", default=None, help="run only the edges whose name contains this")
     args = ap.parse_args()
     B = 100
-    print(f"{'config':<72} {'spawns':>7} {'fail':>5} {'bad':>4} {'fallback':>9} {'agents':>7} "
-          f"{'ms/spawn':>9}")
+    print(
+        f"{'config':<72} {'spawns':>7} {'fail':>5} {'bad':>4} {'fallback':>9} {'agents':>7} {'ms/spawn':>9}"
+    )
     for name, ov in edges():
         if args.only and args.only not in name:
             continue
@@ -119,8 +149,10 @@ def main() -> None:
             n += B
             seed += 1
         dt = time.perf_counter() - t0
-        print(f"{name:<72} {n:>7} {fails:>5} {bad:>4} {w.scenario.fallbacks / n:>9.2%} "
-              f"{w.scenario.fallback_agents / (n * (w.K + w.H)):>7.2%} {1e3 * dt / n:>9.3f}")
+        print(
+            f"{name:<72} {n:>7} {fails:>5} {bad:>4} {w.scenario.fallbacks / n:>9.2%} "
+            f"{w.scenario.fallback_agents / (n * (w.K + w.H)):>7.2%} {1e3 * dt / n:>9.3f}"
+        )
 
 
 if __name__ == "__main__":

@@ -24,8 +24,11 @@ def per_step_ttc(tr, dt):
     d = surface_distances(r, h, tr["robot_radius"], tr["human_radius"])[1:]
     near = np.argmin(d, axis=1)
     i = np.arange(len(near))
-    t = time_to_collision(h[1:][i, near] - r[1:], hv[1:][i, near] - np.diff(r, axis=0) / dt,
-                          tr["robot_radius"] + tr["human_radius"][near])
+    t = time_to_collision(
+        h[1:][i, near] - r[1:],
+        hv[1:][i, near] - np.diff(r, axis=0) / dt,
+        tr["robot_radius"] + tr["human_radius"][near],
+    )
     return t[np.isfinite(t)]
 
 
@@ -44,16 +47,29 @@ def main(argv=None) -> int:
             out = run_suite(cfg, cls(), episodes=args.episodes, seed=args.seed, record=True)
             ok = [t for t in out["trajectories"] if t["outcome"] == "success"]
             steps = np.concatenate([per_step_ttc(t, cfg.env.dt) for t in ok] or [np.zeros(0)])
-            print(f"{sc} / {name}: {len(ok)} successes of {args.episodes}, {steps.size} steps on a "
-                  "collision course")
+            print(
+                f"{sc} / {name}: {len(ok)} successes of {args.episodes}, {steps.size} steps on a "
+                "collision course"
+            )
             if steps.size:
                 q = np.quantile(steps, [0.5, 0.9, 0.99, 1.0])
                 print("  per-step TTC median / p90 / p99 / max: " + " / ".join(f"{x:.2f}" for x in q))
             for hz in HORIZONS:
-                v = np.array([episode_metrics(t["robot_xy"], t["human_xy"], dt=cfg.env.dt,
-                                              robot_radius=t["robot_radius"], human_radius=t["human_radius"],
-                                              outcome="success", human_vel=t["human_vel"],
-                                              ttc_horizon=hz)["TTC"] for t in ok])
+                v = np.array(
+                    [
+                        episode_metrics(
+                            t["robot_xy"],
+                            t["human_xy"],
+                            dt=cfg.env.dt,
+                            robot_radius=t["robot_radius"],
+                            human_radius=t["human_radius"],
+                            outcome="success",
+                            human_vel=t["human_vel"],
+                            ttc_horizon=hz,
+                        )["TTC"]
+                        for t in ok
+                    ]
+                )
                 v = v[np.isfinite(v)]
                 val = f"{v.mean():.2f} ± {v.std():.2f} (n {v.size})" if v.size else "- (n 0)"
                 print(f"  horizon {hz}: {val}")

@@ -91,17 +91,21 @@ def robot_episode_stats(batch: TensorDictBase) -> Dict[str, float]:
         outs.append(info.get("episode_outcome")[ended])
     ret, out = torch.cat(rets), torch.cat(outs)
     n = int(ret.numel())
-    stats.update(episodes=n, mean_return=float(ret.mean()) if n else math.nan,
-                 success_rate=float((out == Outcome.SUCCESS).float().mean()) if n else math.nan,
-                 collision_rate=float((out == Outcome.COLLISION).float().mean()) if n else math.nan)
+    stats.update(
+        episodes=n,
+        mean_return=float(ret.mean()) if n else math.nan,
+        success_rate=float((out == Outcome.SUCCESS).float().mean()) if n else math.nan,
+        collision_rate=float((out == Outcome.COLLISION).float().mean()) if n else math.nan,
+    )
     return stats
 
 
 class MultiproxClass(TaskClass):
     """``config``: keyword arguments of ``multiprox.env.parallel_env`` (scenario from the task name)."""
 
-    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: Optional[int],
-                    device) -> Callable[[], EnvBase]:
+    def get_env_fun(
+        self, num_envs: int, continuous_actions: bool, seed: Optional[int], device
+    ) -> Callable[[], EnvBase]:
         config = copy.deepcopy(self.config)
         scenario = self.name.lower()
         # BenchMARL runs num_envs copies of a non-vectorised env in a SerialEnv: give each its own
@@ -110,8 +114,14 @@ class MultiproxClass(TaskClass):
 
         def make() -> EnvBase:
             env = parallel_env(scenario=scenario, keep_finished=True, **config)
-            return PettingZooWrapper(env, use_mask=False, done_on_any=True, return_state=False,
-                                     seed=None if seed is None else seed + next(offsets), device=device)
+            return PettingZooWrapper(
+                env,
+                use_mask=False,
+                done_on_any=True,
+                return_state=False,
+                seed=None if seed is None else seed + next(offsets),
+                device=device,
+            )
 
         return make
 
@@ -182,12 +192,19 @@ class PrintStats(Callback):
 
     def on_batch_collected(self, batch: TensorDictBase):
         self.frames += batch.numel()
-        s = {"iter": len(self.history), "frames": self.frames, **robot_episode_stats(batch),
-             "seconds": time.perf_counter() - self.t0}
+        s = {
+            "iter": len(self.history),
+            "frames": self.frames,
+            **robot_episode_stats(batch),
+            "seconds": time.perf_counter() - self.t0,
+        }
         self.history.append(s)
-        print(f"iter {s['iter']:3d}  frames {s['frames']:7d}  episodes {s['episodes']:4d}  "
-              f"return {s['mean_return']:8.3f}  success {s['success_rate']:.3f}  "
-              f"collision {s['collision_rate']:.3f}  {s['seconds']:.1f}s", flush=True)
+        print(
+            f"iter {s['iter']:3d}  frames {s['frames']:7d}  episodes {s['episodes']:4d}  "
+            f"return {s['mean_return']:8.3f}  success {s['success_rate']:.3f}  "
+            f"collision {s['collision_rate']:.3f}  {s['seconds']:.1f}s",
+            flush=True,
+        )
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -202,8 +219,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--frames-per-batch", type=int, default=6000, help="env steps per iteration")
     ap.add_argument("--envs", type=int, default=10, help="env copies run in turn (SerialEnv)")
     ap.add_argument("--minibatch", type=int, default=400)
-    ap.add_argument("--epochs", type=int, default=45,
-                    help="passes over each batch (on_policy_n_minibatch_iters)")
+    ap.add_argument(
+        "--epochs", type=int, default=45, help="passes over each batch (on_policy_n_minibatch_iters)"
+    )
     ap.add_argument("--lr", type=float, default=5e-5)
     ap.add_argument("--hidden", type=int, default=256)
     ap.add_argument("--save-folder", default=None, help="BenchMARL's experiment folder (default: a temp one)")
@@ -212,8 +230,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def make_experiment(args: argparse.Namespace, save_folder: str, callbacks=()) -> Experiment:
     task = MultiproxTask[args.scenario.upper()].get_task(
-        config={"num_robots": args.robots, "num_humans": args.humans, "time_limit": args.time_limit,
-                "social": args.social})
+        config={
+            "num_robots": args.robots,
+            "num_humans": args.humans,
+            "time_limit": args.time_limit,
+            "social": args.social,
+        }
+    )
     cfg = ExperimentConfig.get_from_yaml()  # BenchMARL's defaults, then a budget and no outputs
     cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
     cfg.max_n_frames, cfg.max_n_iters = args.steps, None
@@ -229,8 +252,15 @@ def make_experiment(args: argparse.Namespace, save_folder: str, callbacks=()) ->
     algo.share_param_critic = False  # one value per robot (module docstring)
     model = MlpConfig.get_from_yaml()
     model.num_cells = [args.hidden, args.hidden]
-    return Experiment(task=task, algorithm_config=algo, model_config=model, critic_model_config=model,
-                      seed=args.seed, config=cfg, callbacks=list(callbacks))
+    return Experiment(
+        task=task,
+        algorithm_config=algo,
+        model_config=model,
+        critic_model_config=model,
+        seed=args.seed,
+        config=cfg,
+        callbacks=list(callbacks),
+    )
 
 
 def main(argv=None) -> dict:
@@ -240,8 +270,11 @@ def main(argv=None) -> dict:
     with tempfile.TemporaryDirectory(prefix="multiprox_benchmarl_") as tmp:
         experiment = make_experiment(args, args.save_folder or tmp, [stats])
         experiment.run()
-    return {"frames": experiment.total_frames, "iterations": experiment.n_iters_performed,
-            "history": stats.history}
+    return {
+        "frames": experiment.total_frames,
+        "iterations": experiment.n_iters_performed,
+        "history": stats.history,
+    }
 
 
 if __name__ == "__main__":

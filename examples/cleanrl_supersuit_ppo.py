@@ -31,7 +31,7 @@ from torch import nn
 from torch.distributions import Normal
 
 
-def layer(i, o, std=2.0 ** 0.5):
+def layer(i, o, std=2.0**0.5):
     lin = nn.Linear(i, o)
     nn.init.orthogonal_(lin.weight, std)
     nn.init.zeros_(lin.bias)
@@ -41,10 +41,12 @@ def layer(i, o, std=2.0 ** 0.5):
 class Agent(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: int = 128):
         super().__init__()
-        self.critic = nn.Sequential(layer(obs_dim, hidden), nn.Tanh(), layer(hidden, hidden), nn.Tanh(),
-                                    layer(hidden, 1, 1.0))
-        self.actor = nn.Sequential(layer(obs_dim, hidden), nn.Tanh(), layer(hidden, hidden), nn.Tanh(),
-                                   layer(hidden, act_dim, 0.01))
+        self.critic = nn.Sequential(
+            layer(obs_dim, hidden), nn.Tanh(), layer(hidden, hidden), nn.Tanh(), layer(hidden, 1, 1.0)
+        )
+        self.actor = nn.Sequential(
+            layer(obs_dim, hidden), nn.Tanh(), layer(hidden, hidden), nn.Tanh(), layer(hidden, act_dim, 0.01)
+        )
         self.log_std = nn.Parameter(torch.full((act_dim,), -0.5))
 
     def value(self, x):
@@ -63,8 +65,13 @@ def make_vec_env(args):
 
     from multiprox.env import parallel_env
 
-    env = parallel_env(scenario=args.scenario, num_robots=args.robots, num_humans=args.humans,
-                       social=args.social, keep_finished=True)
+    env = parallel_env(
+        scenario=args.scenario,
+        num_robots=args.robots,
+        num_humans=args.humans,
+        social=args.social,
+        keep_finished=True,
+    )
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     return ss.concat_vec_envs_v1(venv, args.worlds, num_cpus=0, base_class="gymnasium")
 
@@ -114,8 +121,9 @@ def main(argv=None) -> dict:
             # bootstrap robots cut by the time limit from their final observation
             cut = np.flatnonzero(trunc & ~term)
             if cut.size:
-                final = torch.as_tensor(np.stack([infos[i]["terminal_observation"] for i in cut]),
-                                        dtype=torch.float32)
+                final = torch.as_tensor(
+                    np.stack([infos[i]["terminal_observation"] for i in cut]), dtype=torch.float32
+                )
                 with torch.no_grad():
                     rew[cut] += gamma * agent.value(final)
             rew_b[t] = rew
@@ -151,7 +159,7 @@ def main(argv=None) -> dict:
         for _ in range(epochs):
             np.random.shuffle(idx)
             for s in range(0, len(idx), mb):
-                j = idx[s:s + mb]
+                j = idx[s : s + mb]
                 _, logp, ent, v = agent.act(b_obs[j], b_act[j])
                 ratio = (logp - b_logp[j]).exp()
                 a_n = (b_adv[j] - b_adv[j].mean()) / (b_adv[j].std() + 1e-8) if len(j) > 1 else b_adv[j]
@@ -164,12 +172,19 @@ def main(argv=None) -> dict:
         recent = slice(-200, None)
         sr = float(np.mean(np.equal(outcomes[recent], 1))) if outcomes else float("nan")
         mr = float(np.mean(returns[recent])) if returns else float("nan")
-        print(f"update {update + 1}/{updates}: {len(outcomes)} robot episodes, success rate {sr:.2f}, "
-              f"mean return {mr:.2f} (last 200), {(update + 1) * T * n / (time.time() - t0):.0f} "
-              "robot steps/s")
+        print(
+            f"update {update + 1}/{updates}: {len(outcomes)} robot episodes, success rate {sr:.2f}, "
+            f"mean return {mr:.2f} (last 200), {(update + 1) * T * n / (time.time() - t0):.0f} "
+            "robot steps/s"
+        )
     envs.close()
-    return {"updates": updates, "robot_steps": updates * T * n, "episodes": len(outcomes),
-            "outcomes": outcomes, "returns": returns}
+    return {
+        "updates": updates,
+        "robot_steps": updates * T * n,
+        "episodes": len(outcomes),
+        "outcomes": outcomes,
+        "returns": returns,
+    }
 
 
 if __name__ == "__main__":

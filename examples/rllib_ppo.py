@@ -33,8 +33,13 @@ def main(argv=None) -> dict:
 
     from multiprox.env import parallel_env
 
-    env_kw = dict(scenario=args.scenario, num_robots=args.robots, num_humans=args.humans,
-                  social=args.social, time_limit=args.time_limit)
+    env_kw = dict(
+        scenario=args.scenario,
+        num_robots=args.robots,
+        num_humans=args.humans,
+        social=args.social,
+        time_limit=args.time_limit,
+    )
     register_env("multiprox", lambda _: ParallelPettingZooEnv(parallel_env(**env_kw)))
     ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
     try:
@@ -43,8 +48,13 @@ def main(argv=None) -> dict:
             .environment("multiprox")
             .framework("torch")
             .env_runners(num_env_runners=0, rollout_fragment_length=max(args.batch // 2, 50))
-            .training(train_batch_size_per_learner=args.batch, minibatch_size=max(args.batch // 4, 32),
-                      num_epochs=4, lr=3e-4, gamma=0.99)
+            .training(
+                train_batch_size_per_learner=args.batch,
+                minibatch_size=max(args.batch // 4, 32),
+                num_epochs=4,
+                lr=3e-4,
+                gamma=0.99,
+            )
             .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *a, **k: "shared")
             .debugging(seed=args.seed)
         )
@@ -53,11 +63,16 @@ def main(argv=None) -> dict:
         for it in range(args.iterations):
             res = algo.train()
             runners = res["env_runners"]
-            stats = {"iteration": it + 1, "episodes": int(runners["num_episodes_lifetime"]),
-                     "mean_return": float(runners.get("episode_return_mean", float("nan"))),
-                     "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0))}
-            print(f"iter {it + 1}: {stats['episodes']} episodes, {stats['env_steps']} env steps, "
-                  f"mean episode return (all robots) {stats['mean_return']:.2f}")
+            stats = {
+                "iteration": it + 1,
+                "episodes": int(runners["num_episodes_lifetime"]),
+                "mean_return": float(runners.get("episode_return_mean", float("nan"))),
+                "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0)),
+            }
+            print(
+                f"iter {it + 1}: {stats['episodes']} episodes, {stats['env_steps']} env steps, "
+                f"mean episode return (all robots) {stats['mean_return']:.2f}"
+            )
         algo.stop()
     finally:
         ray.shutdown()

@@ -32,17 +32,29 @@ def main(argv=None) -> dict:
 
     import multiprox.env  # noqa: F401  (registers multiprox/CrowdNav-v0)
 
-    venv = make_vec_env(lambda: gym.make("multiprox/CrowdNav-v0", scenario=args.scenario,
-                                         num_humans=args.humans, social=args.social),
-                        n_envs=args.envs, seed=args.seed)
+    venv = make_vec_env(
+        lambda: gym.make(
+            "multiprox/CrowdNav-v0", scenario=args.scenario, num_humans=args.humans, social=args.social
+        ),
+        n_envs=args.envs,
+        seed=args.seed,
+    )
     n_steps = max(16, min(512, args.steps // args.envs))
-    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(64, n_steps * args.envs),
-                seed=args.seed, verbose=0, device="cpu")
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=min(64, n_steps * args.envs),
+        seed=args.seed,
+        verbose=0,
+        device="cpu",
+    )
     model.learn(total_timesteps=args.steps)
 
     # evaluate the trained policy on seeded episodes
-    env = gym.make("multiprox/CrowdNav-v0", scenario=args.scenario, num_humans=args.humans,
-                   social=args.social)
+    env = gym.make(
+        "multiprox/CrowdNav-v0", scenario=args.scenario, num_humans=args.humans, social=args.social
+    )
     outcomes, returns = [], []
     for ep in range(args.eval_episodes):
         obs, info = env.reset(seed=10_000 + ep)
@@ -54,10 +66,16 @@ def main(argv=None) -> dict:
             done = term or trunc
         outcomes.append(info["episode_outcome"])
         returns.append(ret)
-    stats = {"steps": int(model.num_timesteps), "success_rate": float(np.mean(np.equal(outcomes, 1))),
-             "mean_return": float(np.mean(returns)), "episodes": len(outcomes)}
-    print(f"SB3 PPO, {stats['steps']} steps: success rate {stats['success_rate']:.2f}, "
-          f"mean return {stats['mean_return']:.2f} over {stats['episodes']} evaluation episodes")
+    stats = {
+        "steps": int(model.num_timesteps),
+        "success_rate": float(np.mean(np.equal(outcomes, 1))),
+        "mean_return": float(np.mean(returns)),
+        "episodes": len(outcomes),
+    }
+    print(
+        f"SB3 PPO, {stats['steps']} steps: success rate {stats['success_rate']:.2f}, "
+        f"mean return {stats['mean_return']:.2f} over {stats['episodes']} evaluation episodes"
+    )
     return stats
 
 

@@ -80,8 +80,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def make_env(args: argparse.Namespace) -> PettingZooWrapper:
-    base = parallel_env(scenario=args.scenario, num_robots=args.robots, num_humans=args.humans,
-                        time_limit=args.time_limit, social=args.social)  # default mode: agent removal
+    base = parallel_env(
+        scenario=args.scenario,
+        num_robots=args.robots,
+        num_humans=args.humans,
+        time_limit=args.time_limit,
+        social=args.social,
+    )  # default mode: agent removal
     return PettingZooWrapper(base, use_mask=True, done_on_any=False, seed=args.seed)
 
 
@@ -93,25 +98,43 @@ def make_policy_and_critic(env: PettingZooWrapper, group: str, hidden: int = 256
     obs_dim = env.observation_spec[group, "observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched[group, "action"]
     actor_net = torch.nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * action_spec.shape[-1], n_agents=n_agents,
-                      centralized=False, share_params=True, depth=2, num_cells=hidden,
-                      activation_class=torch.nn.Tanh),
+        MultiAgentMLP(
+            n_agent_inputs=obs_dim,
+            n_agent_outputs=2 * action_spec.shape[-1],
+            n_agents=n_agents,
+            centralized=False,
+            share_params=True,
+            depth=2,
+            num_cells=hidden,
+            activation_class=torch.nn.Tanh,
+        ),
         NormalParamExtractor(),
     )
-    actor = TensorDictModule(actor_net, in_keys=[(group, "observation")],
-                             out_keys=[(group, "loc"), (group, "scale")])
+    actor = TensorDictModule(
+        actor_net, in_keys=[(group, "observation")], out_keys=[(group, "loc"), (group, "scale")]
+    )
     policy = ProbabilisticActor(
         actor,
-        spec=action_spec, in_keys=[(group, "loc"), (group, "scale")], out_keys=[(group, "action")],
+        spec=action_spec,
+        in_keys=[(group, "loc"), (group, "scale")],
+        out_keys=[(group, "action")],
         distribution_class=TanhNormal,
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
-        return_log_prob=True, log_prob_key=(group, "log_prob"),
+        return_log_prob=True,
+        log_prob_key=(group, "log_prob"),
     )
     # a centralised MultiAgentMLP with shared parameters gives every robot the same value; the
     # rewards and episode ends are per robot, so the centralised critic has one head per robot
-    critic_net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=1, n_agents=n_agents,
-                               centralized=centralised_critic, share_params=not centralised_critic, depth=2,
-                               num_cells=hidden, activation_class=torch.nn.Tanh)
+    critic_net = MultiAgentMLP(
+        n_agent_inputs=obs_dim,
+        n_agent_outputs=1,
+        n_agents=n_agents,
+        centralized=centralised_critic,
+        share_params=not centralised_critic,
+        depth=2,
+        num_cells=hidden,
+        activation_class=torch.nn.Tanh,
+    )
     critic = TensorDictModule(critic_net, in_keys=[(group, "observation")], out_keys=[(group, "state_value")])
     return policy, critic
 
@@ -119,12 +142,25 @@ def make_policy_and_critic(env: PettingZooWrapper, group: str, hidden: int = 256
 def make_loss(policy, critic, group: str, clip=0.2, entropy=1e-3, gamma=0.99, lmbda=0.95) -> ClipPPOLoss:
     # reduction="none": per (step, robot) losses, averaged over the mask by ppo_loss;
     # normalize_advantage=False: add_advantage normalises over the mask instead
-    loss = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=clip, entropy_coeff=entropy,
-                       normalize_advantage=False, reduction="none")
+    loss = ClipPPOLoss(
+        actor_network=policy,
+        critic_network=critic,
+        clip_epsilon=clip,
+        entropy_coeff=entropy,
+        normalize_advantage=False,
+        reduction="none",
+    )
     # GAE on each robot's own flags (done_on_any=False keeps them per agent), not the root done
-    loss.set_keys(reward=(group, "reward"), action=(group, "action"), value=(group, "state_value"),
-                  sample_log_prob=(group, "log_prob"), done=(group, "done"), terminated=(group, "terminated"),
-                  advantage=(group, "advantage"), value_target=(group, "value_target"))
+    loss.set_keys(
+        reward=(group, "reward"),
+        action=(group, "action"),
+        value=(group, "state_value"),
+        sample_log_prob=(group, "log_prob"),
+        done=(group, "done"),
+        terminated=(group, "terminated"),
+        advantage=(group, "advantage"),
+        value_target=(group, "value_target"),
+    )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=gamma, lmbda=lmbda)
     return loss
 
@@ -142,8 +178,9 @@ def add_advantage(loss: ClipPPOLoss, data: TensorDictBase, group: str) -> Tensor
     after it never enter the advantage of a real one; they are zeroed, and excluded from the mean/std.
     """
     with torch.no_grad():
-        loss.value_estimator(data, params=loss.critic_network_params,
-                             target_params=loss.target_critic_network_params)
+        loss.value_estimator(
+            data, params=loss.critic_network_params, target_params=loss.target_critic_network_params
+        )
         adv = data.get((group, "advantage"))  # (T, n, 1)
         mask = data.get((group, "mask")).unsqueeze(-1)  # (T, n, 1): the robot acted in this step
         mean = masked_mean(adv, mask)
@@ -168,10 +205,13 @@ def episode_stats(data: TensorDictBase, group: str) -> dict:
     ret = info.get("episode_return")[ended]
     outcome = info.get("episode_outcome")[ended]
     n = int(ended.sum())
-    return {"episodes": n, "env_episodes": int(data.get(("next", "done")).sum()),
-            "mean_return": float(ret.mean()) if n else math.nan,
-            "success_rate": float((outcome == Outcome.SUCCESS).float().mean()) if n else math.nan,
-            "collision_rate": float((outcome == Outcome.COLLISION).float().mean()) if n else math.nan}
+    return {
+        "episodes": n,
+        "env_episodes": int(data.get(("next", "done")).sum()),
+        "mean_return": float(ret.mean()) if n else math.nan,
+        "success_rate": float((outcome == Outcome.SUCCESS).float().mean()) if n else math.nan,
+        "collision_rate": float((outcome == Outcome.COLLISION).float().mean()) if n else math.nan,
+    }
 
 
 def main(argv=None) -> list[dict]:
@@ -186,8 +226,11 @@ def main(argv=None) -> list[dict]:
 
     fpb = min(args.frames_per_batch, args.steps)
     collector = Collector(env, policy, frames_per_batch=fpb, total_frames=args.steps, device="cpu")
-    buffer = ReplayBuffer(storage=LazyTensorStorage(fpb), sampler=SamplerWithoutReplacement(),
-                          batch_size=min(args.minibatch, fpb))
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(fpb),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=min(args.minibatch, fpb),
+    )
     history, frames, t0 = [], 0, time.perf_counter()
     for it, data in enumerate(collector):
         frames += data.numel()
@@ -204,10 +247,13 @@ def main(argv=None) -> list[dict]:
         collector.update_policy_weights_()
         stats.update(parts, seconds=time.perf_counter() - t0)
         history.append(stats)
-        print(f"iter {it:3d}  frames {frames:7d}  episodes {stats['episodes']:4d}  "
-              f"return {stats['mean_return']:8.3f}  success {stats['success_rate']:.3f}  "
-              f"collision {stats['collision_rate']:.3f}  critic {parts['loss_critic']:.3f}  "
-              f"{stats['seconds']:.1f}s", flush=True)
+        print(
+            f"iter {it:3d}  frames {frames:7d}  episodes {stats['episodes']:4d}  "
+            f"return {stats['mean_return']:8.3f}  success {stats['success_rate']:.3f}  "
+            f"collision {stats['collision_rate']:.3f}  critic {parts['loss_critic']:.3f}  "
+            f"{stats['seconds']:.1f}s",
+            flush=True,
+        )
     collector.shutdown()
     env.close()
     return history

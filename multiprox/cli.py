@@ -15,13 +15,15 @@ import sys
 
 
 def _usage() -> str:
-    return ("usage: multiprox [--debug] {train,eval,render,sweep,quickstart} ...\n"
-            "  train CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME\n"
-            "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca] [--out DIR]\n"
-            "  render [CONFIG] [--costmap] [--gif PATH] [--out PATH]\n"
-            "  sweep EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]\n"
-            "  quickstart [--steps N] [--out runs/quickstart]\n"
-            "  --debug: show the traceback of an error\n")
+    return (
+        "usage: multiprox [--debug] {train,eval,render,sweep,quickstart} ...\n"
+        "  train CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME\n"
+        "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca] [--out DIR]\n"
+        "  render [CONFIG] [--costmap] [--gif PATH] [--out PATH]\n"
+        "  sweep EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]\n"
+        "  quickstart [--steps N] [--out runs/quickstart]\n"
+        "  --debug: show the traceback of an error\n"
+    )
 
 
 class ArgParser(argparse.ArgumentParser):
@@ -83,8 +85,15 @@ def main_train(argv: list[str] | None = None) -> int:
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
     p.add_argument("--out", help="run folder to create, e.g. runs/NAME")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
-    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[],
-                   metavar="KEY=VALUE", help="dotted config overrides, e.g. train.lr=3e-4")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="dotted config overrides, e.g. train.lr=3e-4",
+    )
     args = p.parse_args(argv)
     try:
         overrides = parse_overrides(args.overrides)
@@ -112,27 +121,56 @@ def main_train(argv: list[str] | None = None) -> int:
 
 def main_eval(argv=None) -> int:
     from multiprox.config import load_config
-    from multiprox.eval.runner import (REFERENCE_POLICIES, LearnedPolicy, _default_scenario_configs,
-                                       _run_identity, check_run_overrides, evaluate)
+    from multiprox.eval.runner import (
+        REFERENCE_POLICIES,
+        LearnedPolicy,
+        _default_scenario_configs,
+        _run_identity,
+        check_run_overrides,
+        evaluate,
+    )
     import os
 
-    ap = ArgParser(prog="multiprox eval", description="Evaluate trained runs or reference "
-                                 "policies on a fixed, seeded episode set and print the paper's Table I.")
+    ap = ArgParser(
+        prog="multiprox eval",
+        description="Evaluate trained runs or reference "
+        "policies on a fixed, seeded episode set and print the paper's Table I.",
+    )
     ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
-    ap.add_argument("--policy", choices=sorted(REFERENCE_POLICIES), action="append", default=[],
-                    help="evaluate a non-learned reference policy (repeatable)")
-    ap.add_argument("--config", action="append", default=[],
-                    help="env config for reference policies (default: both scenarios' configs)")
-    ap.add_argument("--episodes", type=positive_int, default=None,
-                    help="episodes per model, >= 1 (default: eval.episodes)")
-    ap.add_argument("--seed", type=nonneg_int, default=None,
-                    help="seed of the episode set (default: eval.seed)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[],
-                    help="config override key=value applied to every model, e.g. "
-                         "env.human_model=social_force (trained runs: env.* and eval.* keys, not "
-                         "env.num_humans / env.num_robots)")
-    ap.add_argument("--out", default=None,
-                    help="output folder (default: eval_out/ or the single run's eval/)")
+    ap.add_argument(
+        "--policy",
+        choices=sorted(REFERENCE_POLICIES),
+        action="append",
+        default=[],
+        help="evaluate a non-learned reference policy (repeatable)",
+    )
+    ap.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        help="env config for reference policies (default: both scenarios' configs)",
+    )
+    ap.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="episodes per model, >= 1 (default: eval.episodes)",
+    )
+    ap.add_argument(
+        "--seed", type=nonneg_int, default=None, help="seed of the episode set (default: eval.seed)"
+    )
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        help="config override key=value applied to every model, e.g. "
+        "env.human_model=social_force (trained runs: env.* and eval.* keys, not "
+        "env.num_humans / env.num_robots)",
+    )
+    ap.add_argument(
+        "--out", default=None, help="output folder (default: eval_out/ or the single run's eval/)"
+    )
     ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
     ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
     args = ap.parse_args(argv)
@@ -158,18 +196,27 @@ def main_eval(argv=None) -> int:
     if args.policy:
         cfgs = args.config or [str(p) for p in _default_scenario_configs()]
         for c in cfgs:
-            base = load_config(c, overrides) if os.path.exists(c) else load_config(
-                None, {"env.scenario": c, **overrides})
+            base = (
+                load_config(c, overrides)
+                if os.path.exists(c)
+                else load_config(None, {"env.scenario": c, **overrides})
+            )
             for name in args.policy:
-                ident = {"scenario": base.env.scenario, "method": name, "reward": "-", "run": name,
-                         "seed": base.seed}
+                ident = {
+                    "scenario": base.env.scenario,
+                    "method": name,
+                    "reward": "-",
+                    "run": name,
+                    "seed": base.seed,
+                }
                 models.append((ident, base, REFERENCE_POLICIES[name]()))
     cfg0 = models[0][1]
     episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
     seed = cfg0.eval.seed if args.seed is None else args.seed
     out = args.out or (os.path.join(args.runs[0], "eval") if len(args.runs) == 1 else "eval_out")
-    rows, md = evaluate(models, episodes, seed, out, figures=args.figures,
-                        title=f"{episodes} episodes, seed {seed}")
+    rows, md = evaluate(
+        models, episodes, seed, out, figures=args.figures, title=f"{episodes} episodes, seed {seed}"
+    )
     print(md)
     print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
     return 0
@@ -180,13 +227,17 @@ def main_render(argv=None) -> int:
     from multiprox.env.world import World
     from multiprox.eval.runner import StraightPolicy, run_suite
 
-    ap = ArgParser(prog="multiprox render", description="Pictures of a scene: a frame, "
-                                 "the proxemic cost map of the paper's Figure 2, or an episode GIF.")
+    ap = ArgParser(
+        prog="multiprox render",
+        description="Pictures of a scene: a frame, "
+        "the proxemic cost map of the paper's Figure 2, or an episode GIF.",
+    )
     ap.add_argument("config", nargs="?", default=None)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--seed", type=nonneg_int, default=0)
-    ap.add_argument("--steps", type=nonneg_int, default=20,
-                    help="steps of the straight policy before the picture")
+    ap.add_argument(
+        "--steps", type=nonneg_int, default=20, help="steps of the straight policy before the picture"
+    )
     ap.add_argument("--costmap", action="store_true", help="the cost map M_t, kernel and FOV of robot 0")
     ap.add_argument("--gif", default=None, help="write an animated GIF of one episode (straight policy)")
     ap.add_argument("--out", default="render.png")
@@ -230,8 +281,12 @@ def main_quickstart(argv=None) -> int:
     import os
 
     ap = ArgParser(prog="multiprox quickstart")
-    ap.add_argument("--steps", type=positive_int, default=None,
-                    help="environment steps to train (default: configs/quickstart.yaml, 150k)")
+    ap.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="environment steps to train (default: configs/quickstart.yaml, 150k)",
+    )
     ap.add_argument("--episodes", type=positive_int, default=50)
     ap.add_argument("--out", default="runs/quickstart")
     args = ap.parse_args(argv)
@@ -239,18 +294,29 @@ def main_quickstart(argv=None) -> int:
 
     src = CONFIG_DIR / "quickstart.yaml"
     if not src.exists():
-        raise FileNotFoundError(f"{src} not found: the package's configs are missing (a broken "
-                                "install?); reinstall multiprox")
+        raise FileNotFoundError(
+            f"{src} not found: the package's configs are missing (a broken install?); reinstall multiprox"
+        )
     ov = {} if args.steps is None else {"train.total_steps": args.steps}
     cfg = load_config(src, ov)
     args.steps = cfg.train.total_steps
     train(cfg, args.out, resume=bool(run_outputs(args.out)))  # a rerun continues (or restarts) its run
     models = [(_run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
     for name in ("straight", "orca"):
-        models.append(({"scenario": cfg.env.scenario, "method": name, "reward": "-", "run": name, "seed": 0},
-                       cfg, REFERENCE_POLICIES[name]()))
-    rows, md = evaluate(models, args.episodes, cfg.eval.seed, os.path.join(args.out, "eval"),
-                        title=f"quickstart: {args.steps} training steps, {args.episodes} episodes")
+        models.append(
+            (
+                {"scenario": cfg.env.scenario, "method": name, "reward": "-", "run": name, "seed": 0},
+                cfg,
+                REFERENCE_POLICIES[name](),
+            )
+        )
+    rows, md = evaluate(
+        models,
+        args.episodes,
+        cfg.eval.seed,
+        os.path.join(args.out, "eval"),
+        title=f"quickstart: {args.steps} training steps, {args.episodes} episodes",
+    )
     print(md)
     return 0
 
@@ -260,37 +326,71 @@ def build_parser() -> argparse.ArgumentParser:
     ap = ArgParser(
         prog="multiprox sweep",
         description="Train, evaluate and tabulate every run of an experiment grid "
-                    "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
-                    "runs are skipped, interrupted ones resumed, cached evaluations reused.")
+        "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
+        "runs are skipped, interrupted ones resumed, cached evaluations reused.",
+    )
     ap.add_argument("experiment", help="experiment YAML (or the name of one in configs/experiments/)")
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
-    ap.add_argument("--address", default=None,
-                    help="Ray cluster address (auto | HOST:PORT); default: start a local Ray instance")
-    ap.add_argument("--steps", type=positive_int, default=None,
-                    help="override train.total_steps for every run (the sweep folder gets a "
-                         "-steps<N> suffix unless --out is given)")
+    ap.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (auto | HOST:PORT); default: start a local Ray instance",
+    )
+    ap.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="override train.total_steps for every run (the sweep folder gets a "
+        "-steps<N> suffix unless --out is given)",
+    )
     ap.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per run")
     ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
     ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override for every run (not a grid key), e.g. train.device=cuda")
-    ap.add_argument("--only", action="append", default=[], metavar="SUBSTRING",
-                    help="only the runs whose name contains SUBSTRING (repeatable: any of them)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override for every run (not a grid key), e.g. train.device=cuda",
+    )
+    ap.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="SUBSTRING",
+        help="only the runs whose name contains SUBSTRING (repeatable: any of them)",
+    )
     ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="local: parallel worker processes (1 = in this process); ray: CPUs of the "
-                         "local Ray instance started without --address (default: all)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="local: parallel worker processes (1 = in this process); ray: CPUs of the "
+        "local Ray instance started without --address (default: all)",
+    )
     return ap
 
 
 def main_sweep(argv: list[str] | None = None) -> int:
     from multiprox.config import ConfigError
     from multiprox.experiments.grid import expand, load_experiment
-    from multiprox.experiments.sweep import (Manifest, _f, _parse_set, _resolve_experiment_path,
-                                             cached_result, execute_run, failed_result, make_task,
-                                             run_local, run_state, write_outputs)
+    from multiprox.experiments.sweep import (
+        Manifest,
+        _f,
+        _parse_set,
+        _resolve_experiment_path,
+        cached_result,
+        execute_run,
+        failed_result,
+        make_task,
+        run_local,
+        run_state,
+        write_outputs,
+    )
     from pathlib import Path
     import time
+
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.workers < 1:
@@ -307,8 +407,11 @@ def main_sweep(argv: list[str] | None = None) -> int:
         return 2
     selected = [r for r in runs if not args.only or any(s in r.name for s in args.only)]
     if args.only and not selected:
-        print(f"multiprox sweep: error: no run name contains {' or '.join(map(repr, args.only))} "
-              f"(e.g. {runs[0].name})", file=sys.stderr)
+        print(
+            f"multiprox sweep: error: no run name contains {' or '.join(map(repr, args.only))} "
+            f"(e.g. {runs[0].name})",
+            file=sys.stderr,
+        )
         return 2
     suffix = f"-steps{args.steps}" if args.steps else ""
     out_dir = Path(args.out or (exp.out_dir + suffix))
@@ -316,24 +419,39 @@ def main_sweep(argv: list[str] | None = None) -> int:
     runs_root = out_dir / "runs" if (args.out or not exp.runs_dir) else Path(exp.runs_dir + suffix)
     run_dirs = {r.name: runs_root / r.name for r in runs}
     episodes = args.episodes or exp.eval_episodes or runs[0].config.eval.episodes
-    eseed = (args.eval_seed if args.eval_seed is not None else
-             exp.eval_seed if exp.eval_seed is not None else runs[0].config.eval.seed)
+    eseed = (
+        args.eval_seed
+        if args.eval_seed is not None
+        else exp.eval_seed
+        if exp.eval_seed is not None
+        else runs[0].config.eval.seed
+    )
 
     if args.dry_run:
         for r in selected:
             print(f"{r.name}  [{run_state(run_dirs[r.name])}]  {r.describe()}")
-        print(f"# {len(selected)} of {len(runs)} runs of {exp.name}; sweep folder {out_dir}; "
-              f"eval {episodes} episodes, seed {eseed}; nothing trained (--dry-run)",
-              file=sys.stderr)
+        print(
+            f"# {len(selected)} of {len(runs)} runs of {exp.name}; sweep folder {out_dir}; "
+            f"eval {episodes} episodes, seed {eseed}; nothing trained (--dry-run)",
+            file=sys.stderr,
+        )
         return 0
 
     quiet = args.backend == "ray" or args.workers > 1
     tasks = [make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet) for r in selected]
     out_dir.mkdir(parents=True, exist_ok=True)
-    manifest = Manifest(out_dir / "sweep.json", exp, runs, run_dirs,
-                        {"sweep_dir": str(out_dir), "backend": args.backend,
-                         "argv": list(argv) if argv is not None else sys.argv[1:],
-                         "eval": {"episodes": episodes, "seed": eseed}})
+    manifest = Manifest(
+        out_dir / "sweep.json",
+        exp,
+        runs,
+        run_dirs,
+        {
+            "sweep_dir": str(out_dir),
+            "backend": args.backend,
+            "argv": list(argv) if argv is not None else sys.argv[1:],
+            "eval": {"episodes": episodes, "seed": eseed},
+        },
+    )
     results: dict[str, dict] = {}
     pending = []
     for r, t in zip(selected, tasks):
@@ -353,9 +471,12 @@ def main_sweep(argv: list[str] | None = None) -> int:
             results[r.name] = hit
         manifest.data["runs"][r.name]["status"] = "done" if hit else "not_selected"
     manifest.write()
-    print(f"multiprox sweep {exp.name}: {len(runs)} runs, {len(selected)} selected, "
-          f"{len(selected) - len(pending)} already done, {len(pending)} to run "
-          f"({args.backend}); folder {out_dir}", flush=True)
+    print(
+        f"multiprox sweep {exp.name}: {len(runs)} runs, {len(selected)} selected, "
+        f"{len(selected) - len(pending)} already done, {len(pending)} to run "
+        f"({args.backend}); folder {out_dir}",
+        flush=True,
+    )
 
     done_count = [0]
 
@@ -365,15 +486,21 @@ def main_sweep(argv: list[str] | None = None) -> int:
     def on_result(task, res):
         done_count[0] += 1
         results[task["name"]] = res
-        manifest.update(task["name"], **{k: v for k, v in res.items() if k != "aggregate"},
-                        finished=time.strftime("%Y-%m-%dT%H:%M:%S"))
+        manifest.update(
+            task["name"],
+            **{k: v for k, v in res.items() if k != "aggregate"},
+            finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
+        )
         head = f"[{done_count[0]}/{len(pending)}] {task['name']}"
         if res["status"] == "done":
             a = res["aggregate"] or {}
             secs = res["train_seconds"]
             tr = res["trained"] + (f" {secs:.1f}s" if secs is not None else "")
-            print(f"{head}: trained {tr}, eval {res['evaluated']}: SR={_f(a.get('SR'))} "
-                  f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}", flush=True)
+            print(
+                f"{head}: trained {tr}, eval {res['evaluated']}: SR={_f(a.get('SR'))} "
+                f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}",
+                flush=True,
+            )
         else:
             print(f"{head}: FAILED in {res['stage']}: {res['error']}", file=sys.stderr, flush=True)
 
@@ -382,9 +509,16 @@ def main_sweep(argv: list[str] | None = None) -> int:
             from multiprox.experiments.ray_backend import run_ray
 
             try:
-                run_ray(pending, on_result, execute_run, failed_result, address=args.address,
-                        resources=exp.resources,
-                        num_cpus=args.workers if args.workers > 1 else None, on_start=on_start)
+                run_ray(
+                    pending,
+                    on_result,
+                    execute_run,
+                    failed_result,
+                    address=args.address,
+                    resources=exp.resources,
+                    num_cpus=args.workers if args.workers > 1 else None,
+                    on_start=on_start,
+                )
             except RuntimeError as e:  # ray missing, impossible resource request
                 print(f"multiprox sweep: error: {e}", file=sys.stderr)
                 return 2
@@ -395,8 +529,11 @@ def main_sweep(argv: list[str] | None = None) -> int:
     if out["markdown"]:
         print("\n" + out["markdown"])
     failed = [n for n in (r.name for r in selected) if results.get(n, {}).get("status") != "done"]
-    print(f"wrote {out_dir}/results.json, table.{{csv,md,tex}}"
-          + (f", {', '.join(out['figures'])}" if out["figures"] else "") + ", sweep.json")
+    print(
+        f"wrote {out_dir}/results.json, table.{{csv,md,tex}}"
+        + (f", {', '.join(out['figures'])}" if out["figures"] else "")
+        + ", sweep.json"
+    )
     if failed:
         print(f"multiprox sweep: {len(failed)} of {len(selected)} runs FAILED:", file=sys.stderr)
         for n in failed:
@@ -434,8 +571,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     cmd, rest = argv[0], argv[1:]
     if cmd not in COMMANDS:
-        print(f"multiprox: error: unknown command {cmd!r} (one of {', '.join(COMMANDS)}; see multiprox "
-              "--help)", file=sys.stderr)
+        print(
+            f"multiprox: error: unknown command {cmd!r} (one of {', '.join(COMMANDS)}; see multiprox --help)",
+            file=sys.stderr,
+        )
         return 2
     try:
         return _dispatch(cmd, rest) or 0

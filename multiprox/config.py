@@ -18,8 +18,13 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
-from multiprox.contract import (DEFAULT_ZONES, HEADING_SPEED_THRESHOLD, HUMAN_MODELS, SCENARIOS,
-                                SOCIAL_TERM_NAMES)
+from multiprox.contract import (
+    DEFAULT_ZONES,
+    HEADING_SPEED_THRESHOLD,
+    HUMAN_MODELS,
+    SCENARIOS,
+    SOCIAL_TERM_NAMES,
+)
 
 
 class ConfigError(ValueError):
@@ -103,8 +108,9 @@ class OrcaConfig:
     def validate(self, p: str) -> None:
         _positive(self.neighbor_dist, f"{p}.neighbor_dist")
         if not isinstance(self.max_neighbors, int) or self.max_neighbors < -1:
-            raise ConfigError(f"{p}.max_neighbors must be an int >= -1 (-1 = all), "
-                              f"got {self.max_neighbors!r}")
+            raise ConfigError(
+                f"{p}.max_neighbors must be an int >= -1 (-1 = all), got {self.max_neighbors!r}"
+            )
         _positive(self.time_horizon, f"{p}.time_horizon")
         _positive(self.time_horizon_obst, f"{p}.time_horizon_obst")
         _nonneg(self.safety_space, f"{p}.safety_space")
@@ -176,9 +182,11 @@ class CircleCrossingConfig:
         # probability falls to 0 at the diagonal and the draws would never end.
         side = 2.0 * self.robot_square
         if self.min_start_goal > side:
-            raise ConfigError(f"{p}.min_start_goal = {self.min_start_goal!r} must be at most the side of "
-                              f"the robots' square, 2 * {p}.robot_square = {side:g} (beyond it a uniform "
-                              f"start-goal pair is that far apart too rarely to be drawn)")
+            raise ConfigError(
+                f"{p}.min_start_goal = {self.min_start_goal!r} must be at most the side of "
+                f"the robots' square, 2 * {p}.robot_square = {side:g} (beyond it a uniform "
+                f"start-goal pair is that far apart too rarely to be drawn)"
+            )
 
 
 @dataclass
@@ -201,15 +209,21 @@ class CorridorConfig:
         and from the outer end of its band)."""
         margin = radius + 0.1
         if self.width < 2.0 * margin:
-            raise ConfigError(f"{p}.width = {self.width!r} is too narrow: spawns keep radius + 0.1 = "
-                              f"{margin:g} m from each wall, so it must be at least {2 * margin:g}")
+            raise ConfigError(
+                f"{p}.width = {self.width!r} is too narrow: spawns keep radius + 0.1 = "
+                f"{margin:g} m from each wall, so it must be at least {2 * margin:g}"
+            )
         if self.band < margin:
-            raise ConfigError(f"{p}.band = {self.band!r} is too shallow: spawns keep radius + 0.1 = "
-                              f"{margin:g} m from the band's outer end, so it must be at least {margin:g}")
+            raise ConfigError(
+                f"{p}.band = {self.band!r} is too shallow: spawns keep radius + 0.1 = "
+                f"{margin:g} m from the band's outer end, so it must be at least {margin:g}"
+            )
         if self.length < 2.0 * margin + 2.0 * radius + gap:
-            raise ConfigError(f"{p}.length = {self.length!r} is too short for a start band and a goal "
-                              f"band {2 * radius + gap:g} m apart: at least "
-                              f"{2 * margin + 2 * radius + gap:g}")
+            raise ConfigError(
+                f"{p}.length = {self.length!r} is too short for a start band and a goal "
+                f"band {2 * radius + gap:g} m apart: at least "
+                f"{2 * margin + 2 * radius + gap:g}"
+            )
 
 
 @dataclass
@@ -267,7 +281,8 @@ class EnvConfig:
                 f"{p}.dt = {self.dt!r} is too large for {p}.time_limit = {self.time_limit}: at "
                 f"{v:g} m/s an agent could end {far:.4g} m from the origin, and observations "
                 f"(differences of two such positions) must stay within OBS_BOUND = {OBS_BOUND:g}; "
-                f"the limit is {p}.dt <= {limit:.6g}")
+                f"the limit is {p}.dt <= {limit:.6g}"
+            )
         from multiprox.env.scenarios import check_capacity
 
         check_capacity(self, p)
@@ -301,11 +316,9 @@ def max_dt(e: EnvConfig) -> float:
     return (OBS_BOUND / 2.0 - _scene_extent(e)) / (_max_speed(e) * e.time_limit)
 
 
-
 # --------------------------------------------------------------------------------------------
 # Rewards
 # --------------------------------------------------------------------------------------------
-
 
 
 # The proxemic cost map has (2 n + 1)^2 cells per robot with n = fov_range / resolution: 1001^2
@@ -319,7 +332,8 @@ class ProxemicConfig:
     resolution: float = 0.1
     kernel_sigma: float | None = None  # None: fov_range / 1.5
     zones: dict[str, list[float]] = field(
-        default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()})
+        default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()}
+    )
     aniso_speed_threshold: float = 0.05
 
     def validate(self, p: str) -> None:
@@ -359,8 +373,6 @@ class VelocityRewardConfig:
     def validate(self, p: str) -> None:
         _positive(self.d_p, f"{p}.d_p")
         _nonneg(self.k_v, f"{p}.k_v")
-
-
 
 
 @dataclass
@@ -446,14 +458,24 @@ class TrainConfig:
     progress_bar: bool = True
 
     def validate(self, p: str) -> None:
-        for k in ("total_steps", "num_worlds", "rollout_steps", "epochs", "minibatches", "chunk_len",
-                  "checkpoint_every", "log_every"):
+        for k in (
+            "total_steps",
+            "num_worlds",
+            "rollout_steps",
+            "epochs",
+            "minibatches",
+            "chunk_len",
+            "checkpoint_every",
+            "log_every",
+        ):
             v = getattr(self, k)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{p}.{k} must be an int >= 1, got {v!r}")
         if self.rollout_steps % self.chunk_len != 0:
-            raise ConfigError(f"{p}.rollout_steps ({self.rollout_steps}) must be a multiple of "
-                              f"{p}.chunk_len ({self.chunk_len})")
+            raise ConfigError(
+                f"{p}.rollout_steps ({self.rollout_steps}) must be a multiple of "
+                f"{p}.chunk_len ({self.chunk_len})"
+            )
         _positive(self.lr, f"{p}.lr")
         for k in ("gamma", "gae_lambda"):
             v = getattr(self, k)
@@ -470,11 +492,14 @@ class TrainConfig:
         if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
             raise ConfigError(f"{p}.torch_threads must be an int >= 0")
         if not isinstance(self.update_threads, int) or self.update_threads < -1:
-            raise ConfigError(f"{p}.update_threads must be an int >= -1 (0: all cores, -1: as "
-                              f"{p}.torch_threads), got {self.update_threads!r}")
+            raise ConfigError(
+                f"{p}.update_threads must be an int >= -1 (0: all cores, -1: as "
+                f"{p}.torch_threads), got {self.update_threads!r}"
+            )
         if not isinstance(self.numba_threads, int) or self.numba_threads < 0:
-            raise ConfigError(f"{p}.numba_threads must be an int >= 0 (0: all cores), "
-                              f"got {self.numba_threads!r}")
+            raise ConfigError(
+                f"{p}.numba_threads must be an int >= 0 (0: all cores), got {self.numba_threads!r}"
+            )
 
 
 @dataclass
@@ -512,9 +537,11 @@ class Config:
         if res > fov:
             raise ConfigError(f"{key} = {res!r} must be at most env.sensing.fov_range = {fov!r}")
         if fov / res > MAX_COSTMAP_HALF_CELLS:
-            raise ConfigError(f"{key} = {res!r} is too fine for env.sensing.fov_range = {fov!r}: the cost "
-                              f"map would have {2 * round(fov / res) + 1} cells a side (at most "
-                              f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}")
+            raise ConfigError(
+                f"{key} = {res!r} is too fine for env.sensing.fov_range = {fov!r}: the cost "
+                f"map would have {2 * round(fov / res) + 1} cells a side (at most "
+                f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}"
+            )
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -570,8 +597,9 @@ def _construct_unique_mapping(loader, node, deep=False):
         try:
             hash(key)
         except TypeError:
-            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {key!r}",
-                                                    key_node.start_mark) from None
+            raise yaml.constructor.ConstructorError(
+                None, None, f"unhashable key {key!r}", key_node.start_mark
+            ) from None
         if key in seen:
             path = ".".join(str(k) for k in _key_path(loader, node) + [key])
             raise _DuplicateKey(path, seen[key] + 1, key_node.start_mark.line + 1)
@@ -581,6 +609,7 @@ def _construct_unique_mapping(loader, node, deep=False):
 
 def _key_path(loader, node) -> list:
     """The keys leading from the document root to mapping ``node``."""
+
     def walk(cur, path):
         if cur is node:
             return path
@@ -620,8 +649,10 @@ def yaml_load(text: str, source: str = "<string>"):
         loader._root_node = node
         return loader.construct_document(node)
     except _DuplicateKey as e:
-        raise ConfigError(f"duplicate key {e.path!r} in {source} (line {e.first} and line {e.second}); "
-                          "a mapping may hold each key once") from None
+        raise ConfigError(
+            f"duplicate key {e.path!r} in {source} (line {e.first} and line {e.second}); "
+            "a mapping may hold each key once"
+        ) from None
     except yaml.YAMLError as e:
         raise ConfigError(f"{source}: invalid YAML: {_yaml_error_line(e)}") from None
     finally:

@@ -20,18 +20,30 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-EGO_FIELDS = ("px", "py", "gx", "gy", "gx_r", "gy_r", "vx_r", "vy_r", "cos_theta", "sin_theta",
-              "radius", "v_pref")
+EGO_FIELDS = (
+    "px",
+    "py",
+    "gx",
+    "gy",
+    "gx_r",
+    "gy_r",
+    "vx_r",
+    "vy_r",
+    "cos_theta",
+    "sin_theta",
+    "radius",
+    "v_pref",
+)
 EGO_DIM = len(EGO_FIELDS)
 EGO_INDEX = {name: i for i, name in enumerate(EGO_FIELDS)}
-EGO_PX, EGO_PY = EGO_INDEX["px"], EGO_INDEX["py"]              # world position
-EGO_GX, EGO_GY = EGO_INDEX["gx"], EGO_INDEX["gy"]              # world goal
-EGO_GXR, EGO_GYR = EGO_INDEX["gx_r"], EGO_INDEX["gy_r"]        # goal offset, observation frame
-EGO_VXR, EGO_VYR = EGO_INDEX["vx_r"], EGO_INDEX["vy_r"]        # velocity, observation frame
+EGO_PX, EGO_PY = EGO_INDEX["px"], EGO_INDEX["py"]  # world position
+EGO_GX, EGO_GY = EGO_INDEX["gx"], EGO_INDEX["gy"]  # world goal
+EGO_GXR, EGO_GYR = EGO_INDEX["gx_r"], EGO_INDEX["gy_r"]  # goal offset, observation frame
+EGO_VXR, EGO_VYR = EGO_INDEX["vx_r"], EGO_INDEX["vy_r"]  # velocity, observation frame
 EGO_COS, EGO_SIN = EGO_INDEX["cos_theta"], EGO_INDEX["sin_theta"]  # frame angle
 EGO_RADIUS, EGO_VPREF = EGO_INDEX["radius"], EGO_INDEX["v_pref"]
-HUMAN_DIM = 2   # observation-frame position
-ROBOT_DIM = 4   # observation-frame position and velocity
+HUMAN_DIM = 2  # observation-frame position
+ROBOT_DIM = 4  # observation-frame position and velocity
 OBS_KEYS = ("ego", "humans", "human_mask", "robots", "robot_mask")
 # Bound of the flat observation spaces (m, m/s): far beyond anything an episode can reach.
 OBS_BOUND = 1.0e3

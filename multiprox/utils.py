@@ -80,11 +80,14 @@ def resolve_torch_device(name: str, what: str = "device"):
         raise ValueError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"{what} is {name!r} but CUDA is not available on this machine "
-                             "(torch.cuda.is_available() is False); use cpu")
+            raise ValueError(
+                f"{what} is {name!r} but CUDA is not available on this machine "
+                "(torch.cuda.is_available() is False); use cpu"
+            )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"{what} is {name!r} but this machine has {torch.cuda.device_count()} "
-                             "CUDA device(s)")
+            raise ValueError(
+                f"{what} is {name!r} but this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
     return dev
 
 

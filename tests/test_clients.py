@@ -58,8 +58,9 @@ def test_supersuit_vector_env_matches_the_raw_env_through_episode_ends():
     for _ in range(600):
         np.testing.assert_array_equal(obs_v, np.stack([obs_r[a] for a in raw.possible_agents]))
         left = limit - int(raw.world.state.t[0])
-        act = np.stack([scripted_action(raw, obs_r[a], m, left, rng)
-                        for a, m in zip(raw.possible_agents, mode)])
+        act = np.stack(
+            [scripted_action(raw, obs_r[a], m, left, rng) for a, m in zip(raw.possible_agents, mode)]
+        )
         act = act.astype(np.float32)
         obs_v, rew_v, term_v, trunc_v, info_v = venv.step(act)
         obs_r, rew_r, term_r, trunc_r, info_r = raw.step(dict(zip(raw.possible_agents, act)))
@@ -155,11 +156,15 @@ def test_rllib_ppo_through_mixed_episode_ends():
     register_env("multiprox_mixed", lambda _: ParallelPettingZooEnv(CountingEnv.fresh(**MIXED_ENDS)))
     ray.init(num_cpus=1, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
     try:
-        config = (PPOConfig().environment("multiprox_mixed").framework("torch")
-                  .env_runners(num_env_runners=0, rollout_fragment_length=525)
-                  .training(train_batch_size_per_learner=1050, minibatch_size=350, num_epochs=1)
-                  .multi_agent(policies={"shared"}, policy_mapping_fn=lambda aid, *a, **k: "shared")
-                  .debugging(seed=0))
+        config = (
+            PPOConfig()
+            .environment("multiprox_mixed")
+            .framework("torch")
+            .env_runners(num_env_runners=0, rollout_fragment_length=525)
+            .training(train_batch_size_per_learner=1050, minibatch_size=350, num_epochs=1)
+            .multi_agent(policies={"shared"}, policy_mapping_fn=lambda aid, *a, **k: "shared")
+            .debugging(seed=0)
+        )
         algo = config.build_algo()
         CountingEnv.counts.update(episodes=0, mixed=0)
         result = algo.train()

@@ -25,16 +25,20 @@ def test_env_observation_fields_are_the_contracts():
     np.testing.assert_allclose(ego[..., [C.EGO_PX, C.EGO_PY]], s.robot_pos, atol=1e-5)
     np.testing.assert_allclose(ego[..., [C.EGO_GX, C.EGO_GY]], s.robot_goal, atol=1e-5)
     goal_dist = np.linalg.norm(s.robot_goal - s.robot_pos, axis=-1)
-    np.testing.assert_allclose(np.linalg.norm(ego[..., [C.EGO_GXR, C.EGO_GYR]], axis=-1), goal_dist,
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        np.linalg.norm(ego[..., [C.EGO_GXR, C.EGO_GYR]], axis=-1), goal_dist, rtol=1e-5
+    )
     np.testing.assert_allclose(ego[..., C.EGO_COS] ** 2 + ego[..., C.EGO_SIN] ** 2, 1.0, atol=1e-6)
     np.testing.assert_allclose(ego[..., C.EGO_RADIUS], s.robot_radius, atol=1e-7)
     np.testing.assert_allclose(ego[..., C.EGO_VPREF], s.robot_vpref, atol=1e-7)
     # after a step the velocity fields hold the (observation-frame) velocity
     env.step(np.tile([0.6, 0.0], (3, 2, 1)))
     ego = env.world.observations()["ego"].astype(np.float64)
-    np.testing.assert_allclose(np.linalg.norm(ego[..., [C.EGO_VXR, C.EGO_VYR]], axis=-1),
-                               np.linalg.norm(env.world.state.robot_vel, axis=-1), atol=1e-5)
+    np.testing.assert_allclose(
+        np.linalg.norm(ego[..., [C.EGO_VXR, C.EGO_VYR]], axis=-1),
+        np.linalg.norm(env.world.state.robot_vel, axis=-1),
+        atol=1e-5,
+    )
 
 
 def test_networks_consume_what_the_env_produces():

@@ -15,8 +15,14 @@ from multiprox.env.world import Outcome
 # 4 robots among 15 humans, starts and goals within 2 m of the centre, a 24-step limit: with
 # scripted_action, about a third of the episodes end in a step that mixes terminations and
 # truncations, and some end before the limit (all robots done)
-MIXED_ENDS = {"scenario": "circle_crossing", "num_robots": 4, "num_humans": 15, "time_limit": 24,
-              "env.circle_crossing.robot_square": 2.0, "env.circle_crossing.min_start_goal": 1.0}
+MIXED_ENDS = {
+    "scenario": "circle_crossing",
+    "num_robots": 4,
+    "num_humans": 15,
+    "time_limit": 24,
+    "env.circle_crossing.robot_square": 2.0,
+    "env.circle_crossing.min_start_goal": 1.0,
+}
 
 CASES = [(sc, k, h) for sc in ("circle_crossing", "corridor") for (k, h) in ((1, 0), (1, 15), (3, 15))]
 
@@ -31,27 +37,44 @@ def test_parallel_api(scenario, k, h, keep):
 @pytest.mark.parametrize("keep", [False, True])
 @pytest.mark.parametrize("scenario,k,h", CASES)
 def test_parallel_seed(scenario, k, h, keep):
-    parallel_seed_test(lambda: parallel_env(scenario=scenario, num_robots=k, num_humans=h,
-                                            keep_finished=keep))
+    parallel_seed_test(
+        lambda: parallel_env(scenario=scenario, num_robots=k, num_humans=h, keep_finished=keep)
+    )
 
 
 # every human model through the PettingZoo contract (ORCA: the cases above), with and without
 # robots visible to the humans
-MODEL_CASES = [(sc, model, vis) for sc in ("circle_crossing", "corridor")
-               for model in ("social_force", "mixed") for vis in (False, True)]
+MODEL_CASES = [
+    (sc, model, vis)
+    for sc in ("circle_crossing", "corridor")
+    for model in ("social_force", "mixed")
+    for vis in (False, True)
+]
 
 
 @pytest.mark.parametrize("scenario,model,visible", MODEL_CASES)
 def test_parallel_api_every_human_model(scenario, model, visible):
-    env = parallel_env(scenario=scenario, num_robots=3, num_humans=15, human_model=model,
-                       **{"env.robots.visible_to_humans": visible})
+    env = parallel_env(
+        scenario=scenario,
+        num_robots=3,
+        num_humans=15,
+        human_model=model,
+        **{"env.robots.visible_to_humans": visible},
+    )
     parallel_api_test(env, num_cycles=120)
 
 
 @pytest.mark.parametrize("scenario,model,visible", MODEL_CASES)
 def test_parallel_seed_every_human_model(scenario, model, visible):
-    parallel_seed_test(lambda: parallel_env(scenario=scenario, num_robots=3, num_humans=15, human_model=model,
-                                            **{"env.robots.visible_to_humans": visible}))
+    parallel_seed_test(
+        lambda: parallel_env(
+            scenario=scenario,
+            num_robots=3,
+            num_humans=15,
+            human_model=model,
+            **{"env.robots.visible_to_humans": visible},
+        )
+    )
 
 
 def _is_scalar(v):
@@ -113,8 +136,9 @@ def run_life_cycle(keep: bool, episodes: int, seed: int = 0, junk_for_finished=T
             for a in before:
                 i = info[a]
                 assert tuple(i) == keys and all(_is_scalar(v) for v in i.values())
-                parts = sum(v for n, v in i.items()
-                            if n.startswith("reward_") and n != "reward_proxemic_cost")
+                parts = sum(
+                    v for n, v in i.items() if n.startswith("reward_") and n != "reward_proxemic_cost"
+                )
                 assert rew[a] == pytest.approx(parts, abs=1e-9)
                 assert env.observation_space(a).contains(obs[a])
             ended = not env.agents
@@ -177,8 +201,17 @@ def test_life_cycle_contract_through_many_episode_ends(keep):
 
 
 def test_life_cycle_proxemic_circle_crossing():
-    seen = run_life_cycle(True, 12, seed=5, scenario="circle_crossing", num_robots=3, num_humans=15,
-                          time_limit=15, social="proxemic", junk_for_finished=False)
+    seen = run_life_cycle(
+        True,
+        12,
+        seed=5,
+        scenario="circle_crossing",
+        num_robots=3,
+        num_humans=15,
+        time_limit=15,
+        social="proxemic",
+        junk_for_finished=False,
+    )
     assert seen["episodes"] == 12
 
 
@@ -221,8 +254,13 @@ def test_gymnasium_check_env(scenario):
 def test_gymnasium_check_env_every_human_model(model):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("multiprox/CrowdNav-v0", scenario="corridor", num_humans=5, human_model=model,
-                   **{"env.robots.visible_to_humans": True})
+    env = gym.make(
+        "multiprox/CrowdNav-v0",
+        scenario="corridor",
+        num_humans=5,
+        human_model=model,
+        **{"env.robots.visible_to_humans": True},
+    )
     check_env(env.unwrapped, skip_render_check=True)
     assert env.unwrapped.world.cfg.env.human_model == model
 

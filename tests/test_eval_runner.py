@@ -54,14 +54,27 @@ def test_multi_robot_suite_counts_robot_episodes():
 
 def test_eval_command_writes_tables(tmp_path, capsys):
     out = tmp_path / "ev"
-    rc = main_eval(["--policy", "straight", "--policy", "orca", "--episodes", "4", "--out", str(out),
-                    "--set", "env.num_humans=4"])
+    rc = main_eval(
+        [
+            "--policy",
+            "straight",
+            "--policy",
+            "orca",
+            "--episodes",
+            "4",
+            "--out",
+            str(out),
+            "--set",
+            "env.num_humans=4",
+        ]
+    )
     assert rc == 0
     for f in ("results.json", "table.csv", "table.md", "table.tex"):
         assert (out / f).exists(), f
     res = json.loads((out / "results.json").read_text())
     assert {(r["scenario"], r["method"]) for r in res["runs"]} == {
-        (sc, m) for sc in ("circle_crossing", "corridor") for m in ("straight", "orca")}
+        (sc, m) for sc in ("circle_crossing", "corridor") for m in ("straight", "orca")
+    }
     printed = capsys.readouterr().out
     assert "Corridor" in printed and "orca" in printed
 
@@ -69,9 +82,19 @@ def test_eval_command_writes_tables(tmp_path, capsys):
 def test_eval_of_a_trained_checkpoint(tmp_path):
     from multiprox.mappo.trainer import train
 
-    cfg = load_config(None, {"env.num_humans": 2, "train.total_steps": 64, "train.num_worlds": 2,
-                             "train.rollout_steps": 16, "train.chunk_len": 8, "train.progress_bar": False,
-                             "train.tensorboard": False, "reward.social": "proxemic"})
+    cfg = load_config(
+        None,
+        {
+            "env.num_humans": 2,
+            "train.total_steps": 64,
+            "train.num_worlds": 2,
+            "train.rollout_steps": 16,
+            "train.chunk_len": 8,
+            "train.progress_bar": False,
+            "train.tensorboard": False,
+            "reward.social": "proxemic",
+        },
+    )
     run = tmp_path / "run"
     train(cfg, str(run))
     out = tmp_path / "ev"
@@ -91,14 +114,37 @@ def test_eval_of_a_trained_run_against_another_crowd(tmp_path, capsys):
     from multiprox.cli import main
     from multiprox.mappo.trainer import train
 
-    cfg = load_config(None, {"env.num_humans": 2, "train.total_steps": 32, "train.num_worlds": 2,
-                             "train.rollout_steps": 16, "train.chunk_len": 8, "train.progress_bar": False,
-                             "train.tensorboard": False})
+    cfg = load_config(
+        None,
+        {
+            "env.num_humans": 2,
+            "train.total_steps": 32,
+            "train.num_worlds": 2,
+            "train.rollout_steps": 16,
+            "train.chunk_len": 8,
+            "train.progress_bar": False,
+            "train.tensorboard": False,
+        },
+    )
     run = tmp_path / "run"
     train(cfg, str(run))
     out = tmp_path / "ev_sf"
-    assert main_eval([str(run), "--episodes", "2", "--out", str(out), "--set", "env.human_model=social_force",
-                      "--set", "env.robots.visible_to_humans=true"]) == 0
+    assert (
+        main_eval(
+            [
+                str(run),
+                "--episodes",
+                "2",
+                "--out",
+                str(out),
+                "--set",
+                "env.human_model=social_force",
+                "--set",
+                "env.robots.visible_to_humans=true",
+            ]
+        )
+        == 0
+    )
     res = json.loads((out / "results.json").read_text())
     r = res["runs"][0]
     assert r["trained_crowd"] == "orca, blind to robots"
@@ -115,9 +161,11 @@ def test_eval_of_a_trained_run_against_another_crowd(tmp_path, capsys):
     assert res2["runs"][0]["crowd"] == "mixed 0.5 social_force, blind to robots"
     capsys.readouterr()
     # shape-changing and non-env keys: one-line errors
-    for key, msg in (("env.num_humans=4", "observation and action shapes"),
-                     ("env.num_robots=2", "observation and action shapes"),
-                     ("reward.social=proxemic", "takes env.* overrides")):
+    for key, msg in (
+        ("env.num_humans=4", "observation and action shapes"),
+        ("env.num_robots=2", "observation and action shapes"),
+        ("reward.social=proxemic", "takes env.* overrides"),
+    ):
         assert main(["eval", str(run), "--episodes", "2", "--out", str(tmp_path / "x"), "--set", key]) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and msg in err and key.split("=")[0] in err, err

@@ -18,8 +18,9 @@ def load(name):
 
 
 def test_cleanrl_supersuit_ppo_runs_through_episode_ends():
-    out = load("cleanrl_supersuit_ppo").main(["--steps", "3000", "--worlds", "2", "--robots", "3",
-                                              "--humans", "10", "--rollout", "128"])
+    out = load("cleanrl_supersuit_ppo").main(
+        ["--steps", "3000", "--worlds", "2", "--robots", "3", "--humans", "10", "--rollout", "128"]
+    )
     # 2 worlds x 3 robots x 128 steps per update, 100-step episodes: several episode ends
     assert out["updates"] == 3 and out["robot_steps"] == 3 * 128 * 6
     assert out["episodes"] >= 3 * 3 and len(out["returns"]) == out["episodes"]
@@ -53,7 +54,8 @@ def test_sb3_ppo_runs():
 
 
 def test_rllib_ppo_runs_through_episode_ends():
-    out = load("rllib_ppo").main(["--iterations", "1", "--batch", "300", "--robots", "3", "--humans", "10",
-                                  "--time-limit", "20"])
+    out = load("rllib_ppo").main(
+        ["--iterations", "1", "--batch", "300", "--robots", "3", "--humans", "10", "--time-limit", "20"]
+    )
     assert out["iteration"] == 1 and out["episodes"] >= 10 and out["env_steps"] >= 300
     assert math.isfinite(out["mean_return"])

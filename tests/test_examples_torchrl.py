@@ -34,9 +34,28 @@ mappo = load_example("torchrl_mappo")
 
 
 def test_torchrl_mappo_runs_through_episode_ends(capsys):
-    history = mappo.main(["--steps", "600", "--frames-per-batch", "200", "--minibatch", "100",
-                          "--epochs", "2", "--robots", "4", "--humans", "10", "--time-limit", "24",
-                          "--hidden", "64", "--seed", "1"])
+    history = mappo.main(
+        [
+            "--steps",
+            "600",
+            "--frames-per-batch",
+            "200",
+            "--minibatch",
+            "100",
+            "--epochs",
+            "2",
+            "--robots",
+            "4",
+            "--humans",
+            "10",
+            "--time-limit",
+            "24",
+            "--hidden",
+            "64",
+            "--seed",
+            "1",
+        ]
+    )
     out = capsys.readouterr().out
     assert [h["frames"] for h in history] == [200, 400, 600]  # exactly the requested budget
     env_eps, robot_eps = sum(h["env_episodes"] for h in history), sum(h["episodes"] for h in history)
@@ -56,8 +75,9 @@ def rollout_with_finished_robots(centralised_critic, frames=300):
     env = PettingZooWrapper(parallel_env(**MIXED_ENDS), use_mask=True, done_on_any=False, seed=0)
     (group,) = env.group_map
     torch.manual_seed(0)
-    policy, critic = mappo.make_policy_and_critic(env, group, hidden=32,
-                                                  centralised_critic=centralised_critic)
+    policy, critic = mappo.make_policy_and_critic(
+        env, group, hidden=32, centralised_critic=centralised_critic
+    )
     loss = mappo.make_loss(policy, critic, group)
     with torch.no_grad():
         data = env.rollout(frames, policy, break_when_any_done=False)
@@ -124,16 +144,20 @@ def test_torchrl_mappo_gae_stops_at_each_robots_own_end():
     data, loss, group = rollout_with_finished_robots(True)
     d = data.clone()
     with torch.no_grad():
-        loss.value_estimator(d, params=loss.critic_network_params,
-                             target_params=loss.target_critic_network_params)
+        loss.value_estimator(
+            d, params=loss.critic_network_params, target_params=loss.target_critic_network_params
+        )
     mask = d.get((group, "mask"))
     finish = mask & d.get(("next", group, "done")).squeeze(-1)
     early = finish & ~d.get(("next", "done")).squeeze(-1).unsqueeze(-1)  # finished before the episode ended
     assert int(early.sum()) >= 3
     gamma = float(loss.value_estimator.gamma)
     term = d.get(("next", group, "terminated")).float()
-    td_error = (d.get(("next", group, "reward")) + gamma * (1 - term) * d.get(("next", group, "state_value"))
-                - d.get((group, "state_value")))
+    td_error = (
+        d.get(("next", group, "reward"))
+        + gamma * (1 - term) * d.get(("next", group, "state_value"))
+        - d.get((group, "state_value"))
+    )
     torch.testing.assert_close(d.get((group, "advantage"))[finish], td_error[finish], rtol=1e-4, atol=1e-5)
 
 
@@ -148,7 +172,8 @@ def test_benchmarl_task_env_is_a_fixed_agent_set_done_together():
     from torchrl.envs.utils import check_env_specs
 
     task = benchmarl_task.MultiproxTask.CIRCLE_CROSSING.get_task(
-        config={k: v for k, v in MIXED_ENDS.items() if k != "scenario"})
+        config={k: v for k, v in MIXED_ENDS.items() if k != "scenario"}
+    )
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
     check_env_specs(env)
     (group,) = task.group_map(env)
@@ -171,10 +196,32 @@ def test_benchmarl_mappo_runs_through_episode_ends(tmp_path, monkeypatch, capsys
     monkeypatch.chdir(tmp_path)  # nothing may land in the working directory
     out_dir = tmp_path / "given"
     out_dir.mkdir()
-    result = benchmarl_task.main(["--steps", "600", "--frames-per-batch", "200", "--envs", "2",
-                                  "--minibatch", "100", "--epochs", "2", "--robots", "4", "--humans", "10",
-                                  "--time-limit", "24", "--hidden", "64", "--seed", "1",
-                                  "--save-folder", str(out_dir)])
+    result = benchmarl_task.main(
+        [
+            "--steps",
+            "600",
+            "--frames-per-batch",
+            "200",
+            "--envs",
+            "2",
+            "--minibatch",
+            "100",
+            "--epochs",
+            "2",
+            "--robots",
+            "4",
+            "--humans",
+            "10",
+            "--time-limit",
+            "24",
+            "--hidden",
+            "64",
+            "--seed",
+            "1",
+            "--save-folder",
+            str(out_dir),
+        ]
+    )
     assert result["frames"] == 600 and result["iterations"] == 3
     history = result["history"]
     assert [h["frames"] for h in history] == [200, 400, 600]

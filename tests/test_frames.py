@@ -100,8 +100,9 @@ def test_constant_action_straight_line(frame, straight):
 def _drive_same_world_motion(frame, social, fov_angle):
     """Three worlds from the same seed, driven by the same world-frame velocities converted into
     each frame: physics, detection and rewards must not depend on the frame."""
-    w = make_world(frame, B=3, **{"env.num_humans": 6, "reward.social": social,
-                                  "env.sensing.fov_angle": fov_angle})
+    w = make_world(
+        frame, B=3, **{"env.num_humans": 6, "reward.social": social, "env.sensing.fov_angle": fov_angle}
+    )
     rng = np.random.default_rng(5)
     out = []
     for _ in range(30):

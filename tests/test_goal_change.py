@@ -50,16 +50,29 @@ def test_on_goals_change_mid_episode_every_period():
 
 @pytest.mark.parametrize("p,expected", [(0.0, 0), (1.0, 24)])
 def test_probability_bounds(p, expected):
-    _, changed, arrived = goal_changes(steps=40, **{ON: True, "env.humans.random_goal_change.probability": p,
-                                                    "env.humans.random_goal_change.period": 2.5})
+    _, changed, arrived = goal_changes(
+        steps=40,
+        **{
+            ON: True,
+            "env.humans.random_goal_change.probability": p,
+            "env.humans.random_goal_change.period": 2.5,
+        },
+    )
     for t in (10, 20, 30, 40):  # period 2.5 s = 10 steps; a human arriving then is resampled anyway
         assert (changed[t] | (arrived[t] & (p == 1.0))).sum() == expected
     assert all(not changed[t].any() for t in changed if t % 10)
 
 
 def test_corridor_changes_keep_the_direction_of_walk():
-    cfg = load_config(None, {"env.scenario": "corridor", "env.num_humans": 6, ON: True,
-                             "env.humans.random_goal_change.probability": 1.0})
+    cfg = load_config(
+        None,
+        {
+            "env.scenario": "corridor",
+            "env.num_humans": 6,
+            ON: True,
+            "env.humans.random_goal_change.probability": 1.0,
+        },
+    )
     w = World(cfg, 2)
     w.reset(seed=0)
     for _ in range(19):

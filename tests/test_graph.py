@@ -1,4 +1,5 @@
 """Tests of multiprox.graph: masked attention, AttnGraph, MultiSoc."""
+
 from __future__ import annotations
 
 import math
@@ -30,8 +31,7 @@ def make_obs(n=6, h=5, r=2, p_detect=0.7, seed=0, lead=()):
     humans = (torch.rand(*shape, h, 2, generator=g) * 10 - 5) * hmask.unsqueeze(-1)
     robots = (torch.rand(*shape, r, 4, generator=g) * 6 - 3) * rmask.unsqueeze(-1)
     ego = torch.randn(*shape, 12, generator=g)
-    return {"ego": ego, "humans": humans, "human_mask": hmask, "robots": robots,
-            "robot_mask": rmask}
+    return {"ego": ego, "humans": humans, "human_mask": hmask, "robots": robots, "robot_mask": rmask}
 
 
 def step(net, obs, h=None, reset=None, state=None):
@@ -58,9 +58,9 @@ def test_mha_matches_torch(kdim, vdim):
     v = torch.randn(b, lk, vdim or e)
     mask = torch.rand(b, lk) < 0.6
     mask[0] = True
-    mask[1] = False          # fully masked row: torch gives NaN, we give zeros
+    mask[1] = False  # fully masked row: torch gives NaN, we give zeros
     mask[2, :] = False
-    mask[2, 3] = True        # single valid key
+    mask[2, 3] = True  # single valid key
     out, w = ours(q, k, v, key_mask=mask, need_weights=True)
     ref_out, ref_w = ref(q, k, v, key_padding_mask=~mask, need_weights=True)
     valid = mask.any(-1)
@@ -275,7 +275,7 @@ def test_masked_entities_have_no_influence(cls):
     noisy["humans"][~hm] = torch.randn(int((~hm).sum()), 2) * 5
     noisy["robots"][~rm] = torch.randn(int((~rm).sum()), 4) * 5
     i, j = (~hm).nonzero()[0]
-    noisy["humans"][i, j] = float("nan")   # even garbage in a padded slot must not leak
+    noisy["humans"][i, j] = float("nan")  # even garbage in a padded slot must not leak
     assert torch.isnan(noisy["humans"]).any()
     m1, v1, h1 = step(net, noisy)
     assert torch.equal(m0, m1) and torch.equal(v0, v1) and torch.equal(h0, h1)
@@ -305,14 +305,14 @@ def test_critic_state(cls):
     s = torch.randn(4, 7)
     m1, v1, _ = step(net, obs, state=s)
     m2, v2, _ = step(net, obs, state=s + 1.0)
-    assert torch.equal(m1, m2)             # the actor never sees the global state
+    assert torch.equal(m1, m2)  # the actor never sees the global state
     assert not torch.allclose(v1, v2)
     assert net.config()["critic_state_dim"] == 7
     with pytest.raises(ValueError, match="critic_state_dim"):
         step(net, obs)
     with pytest.raises(ValueError, match="critic_state_dim"):
         step(net, obs, state=s[:, :3])
-    local = cls("small").eval()                # a local critic ignores a global state
+    local = cls("small").eval()  # a local critic ignores a global state
     assert torch.equal(step(local, obs, state=s)[1], step(local, obs)[1])
 
 
@@ -341,13 +341,13 @@ def test_multisoc_nodes_layout():
     assert torch.equal(nodes[:, 0, 4:7], torch.tensor([[1.0, 0, 0]] * 2))
     assert torch.equal(nodes[:, 1:3, 4:7], torch.tensor([0, 1.0, 0]).expand(2, 2, 3))
     assert torch.equal(nodes[1, 3:, 4:7], torch.tensor([0, 0, 1.0]).expand(3, 3))
-    assert torch.equal(nodes[0, 4], torch.zeros(16))                # undetected human
+    assert torch.equal(nodes[0, 4], torch.zeros(16))  # undetected human
     assert torch.equal(nodes[:, 1:3, :4], obs["robots"])
     assert torch.equal(nodes[1, 3:, :2], obs["humans"][1])
-    assert torch.equal(nodes[:, 3:, 2:4], torch.zeros(2, 3, 2))     # humans: no velocity
+    assert torch.equal(nodes[:, 3:, 2:4], torch.zeros(2, 3, 2))  # humans: no velocity
     assert torch.equal(nodes[:, 0, 2:4], obs["ego"][:, 6:8])
     assert torch.allclose(nodes[:, 0, 9], obs["ego"][:, 4:6].norm(dim=-1))
-    assert torch.equal(nodes[:, 1:, 7:], torch.zeros(2, 5, 9))      # goal block: ego only
+    assert torch.equal(nodes[:, 1:, 7:], torch.zeros(2, 5, 9))  # goal block: ego only
 
 
 def test_multisoc_eval_determinism_and_temperature():
@@ -381,7 +381,7 @@ def test_multisoc_edge_samples_are_masked_and_sum_to_the_heads():
     _nodes, mask, s = net.graph(obs)
     k = net.edge_selector.num_heads
     assert s.shape == (5, 16)
-    assert torch.equal(s[~mask], torch.zeros(int((~mask).sum())))    # no edge to absent nodes
+    assert torch.equal(s[~mask], torch.zeros(int((~mask).sum())))  # no edge to absent nodes
     # each head's sample sums to 1 over the ego's allowed edges (its own self-edge included)
     assert torch.allclose(s.sum(-1), torch.full((5,), float(k)), atol=1e-5)
     # with Gumbel noise each head samples (nearly) one edge at tau = 0.05: k edges carry it all
@@ -396,14 +396,14 @@ def test_multisoc_two_hops_reach_human_human_relations():
     # ego's own) sees, must still change the robot's output; a one-hop network would not see it
     torch.manual_seed(0)
     net = MultiSoc("small").eval()
-    net.pack_entities = False     # the hooks below act on the padded path (the packed one equals it)
+    net.pack_entities = False  # the hooks below act on the padded path (the packed one equals it)
     obs = make_obs(n=1, h=2, r=0, p_detect=1.0, seed=3)
-    keep = torch.tensor([[False, True, False]])                       # ego, A, B: A only
+    keep = torch.tensor([[False, True, False]])  # ego, A, B: A only
     hook = net.gat.register_forward_pre_hook(lambda mod, args: (args[0], keep))
     try:
         x0 = net.encode(obs)
         moved = {k: v.clone() for k, v in obs.items()}
-        moved["humans"][0, 1] += torch.tensor([3.0, -2.0])           # B moves
+        moved["humans"][0, 1] += torch.tensor([3.0, -2.0])  # B moves
         x1 = net.encode(moved)
         # (a one-hop network gives exactly 0 here: hop 2 reads A's node only)
         assert (x0 - x1).abs().max() > 1e-5
@@ -431,8 +431,7 @@ def test_multisoc_hard_mask_drops_weak_edges(pack):
     seen = []
     if pack:  # keep is on the packed layout there: map it back to the node slots
         packed = net.gat.forward_packed
-        net.gat.forward_packed = lambda x, keep, pk: (seen.append(pk.scatter(keep)),
-                                                      packed(x, keep, pk))[1]
+        net.gat.forward_packed = lambda x, keep, pk: (seen.append(pk.scatter(keep)), packed(x, keep, pk))[1]
         step(net, {**obs, **noise})
         del net.gat.forward_packed
     else:
@@ -442,7 +441,7 @@ def test_multisoc_hard_mask_drops_weak_edges(pack):
     _, mask, s = net.graph({**obs, **noise})
     (keep,) = seen
     assert torch.equal(keep, (s >= 0.1) & mask)
-    assert (keep.sum(-1) <= net.edge_selector.num_heads + 2).all()    # a few edges, not all
+    assert (keep.sum(-1) <= net.edge_selector.num_heads + 2).all()  # a few edges, not all
 
 
 def test_multisoc_noise_is_an_input_so_the_update_can_reuse_it():
@@ -454,7 +453,7 @@ def test_multisoc_noise_is_an_input_so_the_update_can_reuse_it():
     assert net.extra_obs_spec(8, 2) == {"gumbel": ((4, 11), torch.float32)}
     a, _, _ = step(net, {**obs, **extras})
     b, _, _ = step(net, {**obs, **extras})
-    c, _, _ = step(net, obs)                                          # fresh noise
+    c, _, _ = step(net, obs)  # fresh noise
     assert torch.equal(a, b) and not torch.allclose(a, c)
     assert MultiSoc("small", gumbel_noise=False).extra_obs_spec(8, 2) == {}
     assert MultiSoc("small").eval().draw_extras(obs) == {}
@@ -472,11 +471,11 @@ def test_policy_stores_the_noise_and_the_ratio_is_one_at_theta_old():
     reset = torch.ones(6, dtype=torch.bool)
     obs_t = dict(obs)
     action, logp, _, _ = policy.act(obs_t, h0, reset)
-    assert "gumbel" in obs_t                                          # stored with the observation
+    assert "gumbel" in obs_t  # stored with the observation
     seq = {k: v.unsqueeze(0) for k, v in obs_t.items()}
     new_logp, _, _ = policy.evaluate_actions(seq, h0, reset.unsqueeze(0), action.unsqueeze(0))
     assert torch.allclose(new_logp[0], logp, atol=1e-6)
-    fresh = {k: v.unsqueeze(0) for k, v in obs.items()}              # without it: noisy ratio
+    fresh = {k: v.unsqueeze(0) for k, v in obs.items()}  # without it: noisy ratio
     other, _, _ = policy.evaluate_actions(fresh, h0, reset.unsqueeze(0), action.unsqueeze(0))
     assert (other[0] - logp).abs().max() > 1e-5
 
@@ -494,7 +493,7 @@ def test_parameter_counts(capsys):
             assert h.shape == (2, net.hidden_size) and torch.isfinite(mean).all()
     with capsys.disabled():
         print("\nparameter counts:", counts)
-    assert 2.2e6 < counts[("attngraph", "paper")] < 2.7e6   # (A): about 2.5 M
+    assert 2.2e6 < counts[("attngraph", "paper")] < 2.7e6  # (A): about 2.5 M
     assert counts[("attngraph", "small")] < 150_000
     assert counts[("multisoc", "small")] < 150_000
     # the authors' GHR network uses 1,747,591 parameters (its unused heads left out): within 15%
@@ -507,8 +506,7 @@ def test_parameter_counts(capsys):
 def test_packing_layout_and_round_trip():
     from multiprox.graph.common import Packing
 
-    mask = torch.tensor([[True, False, True, False], [False, False, False, False],
-                         [True, True, True, True]])
+    mask = torch.tensor([[True, False, True, False], [False, False, False, False], [True, True, True, True]])
     x = torch.arange(12.0).reshape(3, 4, 1) + 1
     pk = Packing(mask)
     assert pk.width == 4 and pk.counts.tolist() == [2, 0, 4] and pk.starts.tolist() == [0, 2, 2]
@@ -517,7 +515,7 @@ def test_packing_layout_and_round_trip():
     assert pk.mask.tolist() == [[True, True, False, False], [False] * 4, [True] * 4]
     assert torch.equal(pk.scatter(pk.gather(x)), x * mask.unsqueeze(-1))
     assert torch.equal(pk.unpad(pk.pad(pk.pack(x))), pk.pack(x))
-    narrow = Packing(mask[:2])                        # the width is the batch's largest count
+    narrow = Packing(mask[:2])  # the width is the batch's largest count
     assert narrow.width == 2 and narrow.gather(x[:2]).shape == (2, 2, 1)
     empty = Packing(torch.zeros(3, 5, dtype=torch.bool))
     assert empty.width == 0 and empty.gather(torch.ones(3, 5, 2)).shape == (3, 0, 2)
@@ -551,9 +549,9 @@ def test_packed_encoder_equals_padded(cls, preset, r):
         del obs["robots"], obs["robot_mask"]
     else:
         obs["robot_mask"][3] = True
-    obs["human_mask"][0] = False                      # nobody detected
-    obs["human_mask"][1] = True                       # everybody detected
-    obs["humans"][2][~obs["human_mask"][2]] = float("nan")   # padding may hold anything
+    obs["human_mask"][0] = False  # nobody detected
+    obs["human_mask"][1] = True  # everybody detected
+    obs["humans"][2][~obs["human_mask"][2]] = float("nan")  # padding may hold anything
     obs.update(net.draw_extras(obs))
     state = torch.randn(24, 4)
     (m0, v0, h0, g0), (m1, v1, h1, g1) = _packed_vs_padded(net, obs, state)
@@ -612,5 +610,6 @@ def test_masked_softmax_short_axis_padding(n):
     ref = torch.softmax(scores.masked_fill(~mask, float("-inf")), -1).nan_to_num(0.0)
     assert w.shape == scores.shape and torch.allclose(w, ref, atol=1e-12, rtol=0)
     assert torch.equal(w[~mask], torch.zeros_like(w[~mask])) and torch.equal(w[0], torch.zeros(3, n))
-    assert torch.allclose(masked_softmax(scores, mask, dim=1).sum(1)[mask.any(1)],
-                          torch.ones(()).double(), atol=1e-12)
+    assert torch.allclose(
+        masked_softmax(scores, mask, dim=1).sum(1)[mask.any(1)], torch.ones(()).double(), atol=1e-12
+    )

@@ -16,12 +16,25 @@ from multiprox.mappo.policy import obs_to_torch
 from multiprox.mappo.trainer import Trainer, train
 
 # starts and goals within 2 m of the centre, no humans: a policy that heads for its goal succeeds
-EASY = {"seed": 0, "env.num_humans": 0, "env.time_limit": 24,
-        "env.circle_crossing.robot_square": 2.0, "env.circle_crossing.min_start_goal": 1.0,
-        "train.num_worlds": 16, "train.rollout_steps": 32, "train.chunk_len": 8,
-        "train.total_steps": 15_000, "train.lr": 1e-3, "train.epochs": 4, "train.minibatches": 2,
-        "train.tensorboard": False, "train.progress_bar": False, "train.torch_threads": 1,
-        "train.log_every": 1, "policy.sizes": {"hidden_size": 32, "head_hidden": 32}}
+EASY = {
+    "seed": 0,
+    "env.num_humans": 0,
+    "env.time_limit": 24,
+    "env.circle_crossing.robot_square": 2.0,
+    "env.circle_crossing.min_start_goal": 1.0,
+    "train.num_worlds": 16,
+    "train.rollout_steps": 32,
+    "train.chunk_len": 8,
+    "train.total_steps": 15_000,
+    "train.lr": 1e-3,
+    "train.epochs": 4,
+    "train.minibatches": 2,
+    "train.tensorboard": False,
+    "train.progress_bar": False,
+    "train.torch_threads": 1,
+    "train.log_every": 1,
+    "policy.sizes": {"hidden_size": 32, "head_hidden": 32},
+}
 
 
 def test_ppo_learns_to_reach_the_goal():
@@ -68,15 +81,23 @@ def _replay(tr: Trainer):
 def test_rollout_matches_an_independent_replay():
     # 10-step episodes in 32-step rollouts with 8-step chunks: episodes start inside chunks, and
     # every episode ends truncated (2 robots, no humans, standing around)
-    cfg = load_config(None, {**EASY, "env.time_limit": 10, "env.num_robots": 2,
-                             "train.num_worlds": 3, "train.total_steps": 3 * 32})
+    cfg = load_config(
+        None,
+        {
+            **EASY,
+            "env.time_limit": 10,
+            "env.num_robots": 2,
+            "train.num_worlds": 3,
+            "train.total_steps": 3 * 32,
+        },
+    )
     with tempfile.TemporaryDirectory() as d:
         tr = Trainer(cfg, d)
         tr.collect_rollout()
         rep = _replay(tr)
         buf = tr.buffer
-        assert torch.equal(buf.obs["ego"], rep["obs_ego"])       # same episodes
-        assert torch.equal(buf.resets, rep["resets"])            # GRU resets at episode starts
+        assert torch.equal(buf.obs["ego"], rep["obs_ego"])  # same episodes
+        assert torch.equal(buf.resets, rep["resets"])  # GRU resets at episode starts
         starts = rep["resets"][1:].any(-1).nonzero().flatten() + 1
         assert any(int(t) % cfg.train.chunk_len != 0 for t in starts)  # inside a chunk
         torch.testing.assert_close(buf.values, rep["values"], atol=1e-6, rtol=1e-6)
@@ -86,8 +107,9 @@ def test_rollout_matches_an_independent_replay():
         # the chunked re-evaluation of the update reproduces the rollout's log-probs
         data = buf.chunked()
         with torch.no_grad():
-            lp, _, v = tr.policy.evaluate_actions(data["obs"], data["hidden"], data["resets"],
-                                                  data["actions"], data["state"])
+            lp, _, v = tr.policy.evaluate_actions(
+                data["obs"], data["hidden"], data["resets"], data["actions"], data["state"]
+            )
         torch.testing.assert_close(lp, data["log_probs"], atol=1e-5, rtol=1e-5)
 
 

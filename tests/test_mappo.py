@@ -36,12 +36,15 @@ def test_gae_hand_computed_termination_truncation_and_masked_robots():
     terminated = _tn([[0, 1, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0]]).bool()
     truncated = _tn([[0, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 0]]).bool()
     next_value = torch.tensor([2.0, 2.0, 100.0])
-    adv, ret = compute_gae(rewards, values, final_values, next_value, acting, terminated,
-                           truncated, g, lam)
+    adv, ret = compute_gae(rewards, values, final_values, next_value, acting, terminated, truncated, g, lam)
     # by hand: delta_t = r + g*V_next - V, A_t = delta_t + g*lam*A_{t+1} within an episode
-    expected = _tn([[3.0, 8.0, -1.5, -2.0],        # 1+1-1 + .25*8 | 10-2 | 0+2-3 + .25*(-2) | 1+1-4
-                    [-0.4375, 0.25, 3.0, 2.0],     # -.5+.25*.25 | -.5+.25*3 | 1+3-1 | 2+1-1
-                    [-15.0, 0.0, 0.0, 0.0]])       # -10-5, then nothing for the finished robot
+    expected = _tn(
+        [
+            [3.0, 8.0, -1.5, -2.0],  # 1+1-1 + .25*8 | 10-2 | 0+2-3 + .25*(-2) | 1+1-4
+            [-0.4375, 0.25, 3.0, 2.0],  # -.5+.25*.25 | -.5+.25*3 | 1+3-1 | 2+1-1
+            [-15.0, 0.0, 0.0, 0.0],
+        ]
+    )  # -10-5, then nothing for the finished robot
     torch.testing.assert_close(adv, expected)
     torch.testing.assert_close(ret, (expected + values) * acting.float())
 
@@ -59,11 +62,13 @@ def test_value_normalizer_running_moments():
 
 def _random_obs(T, N, H=3, R=0, gen=None):
     gen = gen or torch.Generator().manual_seed(0)
-    return {"ego": torch.randn(T, N, 12, generator=gen),
-            "humans": torch.randn(T, N, H, 2, generator=gen) * 3,
-            "human_mask": torch.rand(T, N, H, generator=gen) > 0.3,
-            "robots": torch.randn(T, N, R, 4, generator=gen),
-            "robot_mask": torch.rand(T, N, R, generator=gen) > 0.5}
+    return {
+        "ego": torch.randn(T, N, 12, generator=gen),
+        "humans": torch.randn(T, N, H, 2, generator=gen) * 3,
+        "human_mask": torch.rand(T, N, H, generator=gen) > 0.3,
+        "robots": torch.randn(T, N, R, 4, generator=gen),
+        "robot_mask": torch.rand(T, N, R, generator=gen) > 0.5,
+    }
 
 
 def _filled_buffer(policy, T=16, N=6, L=8):
@@ -78,9 +83,9 @@ def _filled_buffer(policy, T=16, N=6, L=8):
         o = {k: v[t] for k, v in obs.items()}
         a, lp, v, h_new = policy.act(o, h, reset, None)
         buf.insert_policy_step(t, o, None, h, reset, a, lp, v, v)
-        rew = (-(a ** 2).sum(-1) + torch.randn(N, generator=gen) * 0.1)
+        rew = -(a**2).sum(-1) + torch.randn(N, generator=gen) * 0.1
         acting = torch.ones(N, dtype=torch.bool)
-        acting[0] = t < 10                      # robot 0 finished at t=9 and idles
+        acting[0] = t < 10  # robot 0 finished at t=9 and idles
         term = torch.zeros(N, dtype=torch.bool)
         term[0] = t == 9
         trunc = torch.zeros(N, dtype=torch.bool)
@@ -99,9 +104,18 @@ def _full_loss(policy, buf, tc, vn=None):
 
 @pytest.mark.parametrize("value_norm", [False, True])
 def test_ppo_updates_reduce_loss_on_fixed_batch(value_norm):
-    cfg = load_config(None, {"train.lr": 1e-3, "train.epochs": 4, "train.minibatches": 2,
-                             "train.clip": 0.2, "train.entropy_coef": 0.0,
-                             "train.chunk_len": 8, "train.rollout_steps": 16})
+    cfg = load_config(
+        None,
+        {
+            "train.lr": 1e-3,
+            "train.epochs": 4,
+            "train.minibatches": 2,
+            "train.clip": 0.2,
+            "train.entropy_coef": 0.0,
+            "train.chunk_len": 8,
+            "train.rollout_steps": 16,
+        },
+    )
     torch.manual_seed(0)
     policy = Policy(build_network(cfg, 0))
     buf = _filled_buffer(policy)
@@ -142,8 +156,7 @@ def test_chunks_restart_from_stored_hidden_and_match_rollout_values():
     buf = _filled_buffer(policy, T=16, N=5, L=4)
     data = buf.chunked()
     with torch.no_grad():
-        lp, _, v = policy.evaluate_actions(data["obs"], data["hidden"], data["resets"],
-                                           data["actions"])
+        lp, _, v = policy.evaluate_actions(data["obs"], data["hidden"], data["resets"], data["actions"])
     torch.testing.assert_close(lp, data["log_probs"], rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(v, data["values"], rtol=1e-4, atol=1e-4)
 
@@ -154,12 +167,10 @@ def test_centralised_critic_needs_state():
     assert net.critic_state_dim == 20
     pol = Policy(net)
     obs = {k: v[0] for k, v in _random_obs(1, 4, R=2).items()}
-    a, lp, v, h = pol.act(obs, pol.initial_hidden(4), torch.ones(4, dtype=torch.bool),
-                          torch.zeros(4, 20))
+    a, lp, v, h = pol.act(obs, pol.initial_hidden(4), torch.ones(4, dtype=torch.bool), torch.zeros(4, 20))
     assert a.shape == (4, 2) and v.shape == (4,) and lp.shape == (4,)
     # acting without a state works for evaluation (the actor never reads it)
-    a2, *_ = pol.act(obs, pol.initial_hidden(4), torch.ones(4, dtype=torch.bool),
-                     deterministic=True)
+    a2, *_ = pol.act(obs, pol.initial_hidden(4), torch.ones(4, dtype=torch.bool), deterministic=True)
     assert torch.isfinite(a2).all()
 
 
@@ -169,39 +180,64 @@ def test_buffer_layout_dtypes_and_device():
     spec = {"ego": ((5,), torch.float32), "human_mask": ((2,), torch.bool)}
     buf = RolloutBuffer(6, 3, spec, hidden_size=7, chunk_len=2, state_dim=1, device="meta")
     assert (buf.T, buf.N, buf.L, buf.num_chunks) == (6, 3, 2, 3)
-    fields = {"obs.ego": buf.obs["ego"], "obs.human_mask": buf.obs["human_mask"], "state": buf.state,
-              "actions": buf.actions, "hidden": buf.hidden, "next_value": buf.next_value,
-              **{k: getattr(buf, k) for k in ("log_probs", "values", "values_raw", "rewards",
-                                              "final_values", "acting", "resets", "terminated",
-                                              "truncated", "advantages", "returns")}}
-    shapes = {"obs.ego": (6, 3, 5), "obs.human_mask": (6, 3, 2), "state": (6, 3, 1),
-              "actions": (6, 3, 2), "hidden": (3, 3, 7), "next_value": (3,)}
+    fields = {
+        "obs.ego": buf.obs["ego"],
+        "obs.human_mask": buf.obs["human_mask"],
+        "state": buf.state,
+        "actions": buf.actions,
+        "hidden": buf.hidden,
+        "next_value": buf.next_value,
+        **{
+            k: getattr(buf, k)
+            for k in (
+                "log_probs",
+                "values",
+                "values_raw",
+                "rewards",
+                "final_values",
+                "acting",
+                "resets",
+                "terminated",
+                "truncated",
+                "advantages",
+                "returns",
+            )
+        },
+    }
+    shapes = {
+        "obs.ego": (6, 3, 5),
+        "obs.human_mask": (6, 3, 2),
+        "state": (6, 3, 1),
+        "actions": (6, 3, 2),
+        "hidden": (3, 3, 7),
+        "next_value": (3,),
+    }
     bools = {"obs.human_mask", "acting", "resets", "terminated", "truncated"}
     for name, x in fields.items():
         assert x.device.type == "meta", name
         assert tuple(x.shape) == shapes.get(name, (6, 3)), name
         assert x.dtype == (torch.bool if name in bools else torch.float32), name
-    assert RolloutBuffer(6, 3, spec, 7, 2).state is None          # no centralised critic
+    assert RolloutBuffer(6, 3, spec, 7, 2).state is None  # no centralised critic
     with pytest.raises(ValueError, match="rollout length 6 must be a multiple of chunk_len 4"):
         RolloutBuffer(6, 3, spec, 7, 4)
 
 
 def test_masked_mean_hand_values():
     x = torch.tensor([[1.0, 2.0], [4.0, 8.0]])
-    assert float(masked_mean(x, torch.tensor([[False, True], [False, False]]))) == 2.0   # one entry
+    assert float(masked_mean(x, torch.tensor([[False, True], [False, False]]))) == 2.0  # one entry
     assert float(masked_mean(x, torch.tensor([[True, False], [True, True]]))) == pytest.approx(13 / 3)
-    assert float(masked_mean(x, torch.zeros(2, 2, dtype=torch.bool))) == 0.0              # none
+    assert float(masked_mean(x, torch.zeros(2, 2, dtype=torch.bool))) == 0.0  # none
 
 
 def test_value_normalizer_small_scales_dtypes_and_floor():
     vn = ValueNormalizer()
-    x = torch.linspace(-0.1, 0.1, 101, dtype=torch.float64) + 3.0      # std ~0.058 < 1
+    x = torch.linspace(-0.1, 0.1, 101, dtype=torch.float64) + 3.0  # std ~0.058 < 1
     vn.update(x)
     assert float(vn.std) == pytest.approx(float(x.std(unbiased=False)), rel=1e-9)
     y = torch.tensor([3.0, 3.1], dtype=torch.float32)
     z = vn.normalize(y)
     assert z.dtype == torch.float32 and vn.denormalize(z).dtype == torch.float32
-    for s in (torch.tensor(3.0), torch.tensor(3.0, dtype=torch.float64)):   # 0-d inputs too
+    for s in (torch.tensor(3.0), torch.tensor(3.0, dtype=torch.float64)):  # 0-d inputs too
         assert vn.normalize(s).dtype == s.dtype and vn.denormalize(s).dtype == s.dtype
     torch.testing.assert_close(z, ((y.double() - x.mean()) / x.std(unbiased=False)).float())
     # buffers are float64 and saved with the model
@@ -210,7 +246,7 @@ def test_value_normalizer_small_scales_dtypes_and_floor():
     assert float(sd["count"]) == 101.0
     const = ValueNormalizer()
     const.update(torch.full((10,), 2.0))
-    assert float(const.std) == pytest.approx(math.sqrt(1e-5))              # variance floor eps
+    assert float(const.std) == pytest.approx(math.sqrt(1e-5))  # variance floor eps
 
 
 def _ev_buffer(returns, values, acting):
@@ -235,11 +271,12 @@ def test_explained_variance_hand_values():
 def test_ppo_update_steps_cover_every_chunk_and_stats_are_step_means(monkeypatch):
     import multiprox.mappo.ppo as ppo_mod
 
-    cfg = load_config(None, {"train.epochs": 2, "train.minibatches": 3, "train.chunk_len": 4,
-                             "train.rollout_steps": 8})
+    cfg = load_config(
+        None, {"train.epochs": 2, "train.minibatches": 3, "train.chunk_len": 4, "train.rollout_steps": 8}
+    )
     torch.manual_seed(0)
     policy = Policy(build_network(cfg, 0))
-    buf = _filled_buffer(policy, T=8, N=6, L=4)                # 2 chunks x 6 rows = 12 columns
+    buf = _filled_buffer(policy, T=8, N=6, L=4)  # 2 chunks x 6 rows = 12 columns
     seen, stats_log, norms = [], [], []
     real_select, real_loss = ppo_mod.select_chunks, ppo_mod.minibatch_loss
     real_clip = torch.nn.utils.clip_grad_norm_
@@ -262,33 +299,42 @@ def test_ppo_update_steps_cover_every_chunk_and_stats_are_step_means(monkeypatch
     monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", clip)
     opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
     out = ppo_update(policy, opt, buf, cfg.train)
-    assert [len(s) for s in seen] == [4, 4, 4] * 2                # epochs x minibatches of 4 columns
+    assert [len(s) for s in seen] == [4, 4, 4] * 2  # epochs x minibatches of 4 columns
     for e in range(2):
-        assert sorted(sum(seen[3 * e:3 * e + 3], [])) == list(range(12))   # each epoch: every chunk once
+        assert sorted(sum(seen[3 * e : 3 * e + 3], [])) == list(range(12))  # each epoch: every chunk once
     for k in ("loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac"):
         assert out[k] == pytest.approx(np.mean([s[k] for s in stats_log]), rel=1e-6), k
     assert out["grad_norm"] == pytest.approx(np.mean(norms), rel=1e-6)
     assert out["explained_variance"] == pytest.approx(explained_variance(buf))
     # a single gradient step: the stats are that step's
-    one = load_config(None, {"train.epochs": 1, "train.minibatches": 1, "train.chunk_len": 4,
-                             "train.rollout_steps": 8}).train
+    one = load_config(
+        None, {"train.epochs": 1, "train.minibatches": 1, "train.chunk_len": 4, "train.rollout_steps": 8}
+    ).train
     out = ppo_update(policy, opt, buf, one)
     assert len(stats_log) == 7 and out["loss"] == pytest.approx(stats_log[-1]["loss"], rel=1e-6)
 
 
 def test_ppo_update_clips_the_value_loss_only_when_asked():
-    cfg = load_config(None, {"train.chunk_len": 8, "train.rollout_steps": 16, "train.clip": 0.01,
-                             "train.epochs": 1, "train.minibatches": 1})
+    cfg = load_config(
+        None,
+        {
+            "train.chunk_len": 8,
+            "train.rollout_steps": 16,
+            "train.clip": 0.01,
+            "train.epochs": 1,
+            "train.minibatches": 1,
+        },
+    )
     params = []
     for kw in ({}, {"clip_value_loss": False}, {"clip_value_loss": True}):
         torch.manual_seed(0)
         policy = Policy(build_network(cfg, 0))
         buf = _filled_buffer(policy)
-        buf.values_raw += 0.5                                     # old values far from the new ones
+        buf.values_raw += 0.5  # old values far from the new ones
         torch.manual_seed(1)
         ppo_update(policy, torch.optim.SGD(policy.parameters(), lr=0.1), buf, cfg.train, **kw)
         params.append(torch.cat([p.detach().flatten() for p in policy.parameters()]))
-    assert torch.equal(params[0], params[1])                      # default: no value clipping
+    assert torch.equal(params[0], params[1])  # default: no value clipping
     assert not torch.equal(params[1], params[2])
 
 
@@ -308,20 +354,27 @@ def test_minibatch_loss_hand_computed(clip_value_loss):
 
     # three acting entries and an inactive one with garbage everywhere
     ratio = torch.tensor([[1.5, 0.5, 1.1, 7.0]])
-    mb = {"acting": torch.tensor([[True, True, True, False]]), "obs": {}, "hidden": None,
-          "resets": None, "actions": None, "state": None,
-          "log_probs": torch.tensor([[0.3, -0.2, 0.1, -1e9]]),
-          "advantages": torch.tensor([[1.0, -1.0, 2.0, 5.0]]),
-          "targets": torch.tensor([[1.5, 1.0, 0.0, -9.0]]),
-          "values_raw": torch.tensor([[0.5, 2.5, 1.0, 0.0]])}
+    mb = {
+        "acting": torch.tensor([[True, True, True, False]]),
+        "obs": {},
+        "hidden": None,
+        "resets": None,
+        "actions": None,
+        "state": None,
+        "log_probs": torch.tensor([[0.3, -0.2, 0.1, -1e9]]),
+        "advantages": torch.tensor([[1.0, -1.0, 2.0, 5.0]]),
+        "targets": torch.tensor([[1.5, 1.0, 0.0, -9.0]]),
+        "values_raw": torch.tensor([[0.5, 2.5, 1.0, 0.0]]),
+    }
     new_logp = mb["log_probs"] + ratio.log()
-    policy = _FixedPolicy(new_logp, torch.tensor([[0.3, 0.6, 0.9, 100.0]]),
-                          torch.tensor([[1.0, 2.0, 0.0, 9.0]]))
+    policy = _FixedPolicy(
+        new_logp, torch.tensor([[0.3, 0.6, 0.9, 100.0]]), torch.tensor([[1.0, 2.0, 0.0, 9.0]])
+    )
     tc = SimpleNamespace(clip=0.2, entropy_coef=0.1, value_coef=0.5)
     loss, st = minibatch_loss(policy, mb, tc, clip_value_loss)
     # ratios 1.5 (A > 0: clipped to 1.2), 0.5 (A < 0: clipped to 0.8), 1.1 (inside)
     pg = np.mean([-1.2, 0.8, -2.2])
-    if clip_value_loss:   # V_old + clip(V - V_old, +-0.2) = [0.7, 2.3, 0.8]; max of the errors
+    if clip_value_loss:  # V_old + clip(V - V_old, +-0.2) = [0.7, 2.3, 0.8]; max of the errors
         v_loss = 0.5 * np.mean([max(0.25, 0.64), max(1.0, 1.69), max(0.0, 0.64)])
     else:
         v_loss = 0.5 * np.mean([0.25, 1.0, 0.0])
@@ -348,7 +401,7 @@ def test_prepare_batch_normalises_advantages_over_acting_entries():
     torch.testing.assert_close(data["advantages"][0], torch.tensor([expect[0], expect[1], expect[2], 0.0]))
     torch.testing.assert_close(data["targets"], data["returns"])
     vn = ValueNormalizer()
-    data = prepare_batch(buf, vn)                                   # updates the normaliser by default
+    data = prepare_batch(buf, vn)  # updates the normaliser by default
     assert float(vn.count) == 3.0 and float(vn.mean) == pytest.approx(2.0)
     torch.testing.assert_close(data["targets"], vn.normalize(data["returns"]))
     prepare_batch(buf, vn, update_normalizer=False)

@@ -240,7 +240,7 @@ def test_aggregate_end_to_end():
 # ----------------------------------------------------------------- pinned by mutation testing
 def test_validation_errors_name_the_argument():
     r = straight(0, 1)
-    for bad in (np.zeros(3), np.zeros((3, 3)), np.zeros((0, 2))):           # 1-D, (T+1, 3), no step
+    for bad in (np.zeros(3), np.zeros((3, 3)), np.zeros((0, 2))):  # 1-D, (T+1, 3), no step
         with pytest.raises(ValueError, match="robot_xy must have shape"):
             episode_metrics(bad, None)
     with pytest.raises(ValueError, match="robot_xy contains non-finite values"):
@@ -271,7 +271,7 @@ def test_empty_human_arrays_mean_no_humans():
 def test_surface_distance_default_radii_and_episode_radius():
     r = np.zeros((2, 2))
     h = np.array([[[2.0, 0.0]]] * 2)
-    np.testing.assert_allclose(surface_distances(r, h), [[1.4], [1.4]])     # 2 - 0.3 - 0.3
+    np.testing.assert_allclose(surface_distances(r, h), [[1.4], [1.4]])  # 2 - 0.3 - 0.3
     m = episode_metrics(np.array([[0.0, 0.0], [0.0, 0.25]]), h, human_radius=0.5)
     assert m["MD"] == pytest.approx(math.hypot(2.0, 0.25) - 0.8)
 
@@ -280,7 +280,7 @@ def test_one_step_episode_has_distance_metrics():
     m = episode_metrics(np.array([[0.0, 0.0], [0.25, 0.0]]), np.array([[[1.0, 0.0]], [[1.0, 0.0]]]))
     assert m["MD"] == pytest.approx(0.15)
     assert m["SC_0.25"] == 100.0 and m["SC_0.45_front"] == 100.0
-    assert m["TTC"] == pytest.approx(0.15)          # robot at 1 m/s, human standing
+    assert m["TTC"] == pytest.approx(0.15)  # robot at 1 m/s, human standing
 
 
 def test_time_to_collision_edge_cases():
@@ -299,8 +299,8 @@ def test_time_to_collision_edge_cases():
     assert time_to_collision([[5, 0.3]], [[-1, 0]], [0.6]).shape == (1,)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert math.isnan(time_to_collision([5, 0.0], [0.0, 0.0], 0.6))        # 0 / 0
-        assert math.isnan(time_to_collision([5, 1.0], [1e-170, 0.0], 0.6))     # a underflows to 0
+        assert math.isnan(time_to_collision([5, 0.0], [0.0, 0.0], 0.6))  # 0 / 0
+        assert math.isnan(time_to_collision([5, 1.0], [1e-170, 0.0], 0.6))  # a underflows to 0
 
 
 def test_heading_carried_after_stopping_makes_intrusions_back():
@@ -314,7 +314,7 @@ def test_heading_carried_after_stopping_makes_intrusions_back():
     assert (m["SC_0.45_front"], m["SC_0.45_back"]) == (0.0, 100.0)
     # walking exactly at STANDING_SPEED counts as walking
     slow = np.stack([np.arange(11) * DT * 0.05, np.zeros(11)], -1)
-    rob = slow - [0.9, 0.0]                     # 0.3 m clearance behind it
+    rob = slow - [0.9, 0.0]  # 0.3 m clearance behind it
     hv = np.zeros((11, 1, 2))
     hv[1:, 0, 0] = 0.05
     m = episode_metrics(rob, slow[:, None], human_vel=hv)
@@ -360,11 +360,15 @@ def test_front_back_split_ignores_non_intrusions():
 def test_aggregate_counts_and_non_numeric_values():
     nan = float("nan")
     base = {k: nan for k in METRIC_KEYS[1:]}
-    eps = [{**base, "outcome": "collision", "TL": 1.0}, {**base, "outcome": "timeout", "TL": 2.0},
-           {**base, "outcome": "timeout", "TL": None}, {**base, "outcome": "success", "TL": ""},
-           {**base, "outcome": "success", "TL": "x", "MD": 0.5}]
+    eps = [
+        {**base, "outcome": "collision", "TL": 1.0},
+        {**base, "outcome": "timeout", "TL": 2.0},
+        {**base, "outcome": "timeout", "TL": None},
+        {**base, "outcome": "success", "TL": ""},
+        {**base, "outcome": "success", "TL": "x", "MD": 0.5},
+    ]
     with warnings.catch_warnings():
-        warnings.simplefilter("error")                   # no mean of an empty list
+        warnings.simplefilter("error")  # no mean of an empty list
         a = aggregate(eps)
         al = aggregate(eps, success_only=False)
     assert (a["n_episodes"], a["n_success"], a["n_collision"], a["n_timeout"]) == (5, 2, 1, 2)

@@ -54,11 +54,20 @@ def pyrvo_step(pos, vel, pref, radius, max_speed, params, polygons=(), dt=DT):
     import pyrvo
 
     p = params
-    sim = pyrvo.RVOSimulator(dt, p.neighbor_dist, p.max_neighbors, p.time_horizon,
-                             p.time_horizon_obst, 0.3, 1.0)
+    sim = pyrvo.RVOSimulator(
+        dt, p.neighbor_dist, p.max_neighbors, p.time_horizon, p.time_horizon_obst, 0.3, 1.0
+    )
     for i in range(len(pos)):
-        sim.add_agent(tuple(pos[i]), p.neighbor_dist, p.max_neighbors, p.time_horizon,
-                      p.time_horizon_obst, float(radius[i]), float(max_speed[i]), tuple(vel[i]))
+        sim.add_agent(
+            tuple(pos[i]),
+            p.neighbor_dist,
+            p.max_neighbors,
+            p.time_horizon,
+            p.time_horizon_obst,
+            float(radius[i]),
+            float(max_speed[i]),
+            tuple(vel[i]),
+        )
         sim.set_agent_pref_velocity(i, tuple(pref[i]))
     for poly in polygons:
         sim.add_obstacle([tuple(map(float, v)) for v in poly])
@@ -82,6 +91,7 @@ def scene_params(rng, n, seed):
 @pytest.fixture(scope="module")
 def oracle_runs():
     import pyrvo  # noqa: F401  (a dev dependency: an ImportError is a failure)
+
     prepared = prepare_obstacles(POLYGONS)
     runs = {}
     for with_obst in (False, True):
@@ -93,10 +103,20 @@ def oracle_runs():
                 params = scene_params(rng, n, seed)
                 polys = POLYGONS if with_obst else []
                 ref = pyrvo_step(*scene, params, polys)
-                ours = compute_velocities(*(a[None] for a in scene), params=params, dt=DT,
-                                          obstacles=prepared if with_obst else None)[0]
-                rows.append({"n": n, "spread": spread, "seed": seed, "scene": scene, "params": params,
-                                 "ref": ref, "ours": ours})
+                ours = compute_velocities(
+                    *(a[None] for a in scene), params=params, dt=DT, obstacles=prepared if with_obst else None
+                )[0]
+                rows.append(
+                    {
+                        "n": n,
+                        "spread": spread,
+                        "seed": seed,
+                        "scene": scene,
+                        "params": params,
+                        "ref": ref,
+                        "ours": ours,
+                    }
+                )
         runs[with_obst] = rows
     return runs
 
@@ -108,12 +128,23 @@ def test_matches_pyrvo(oracle_runs, with_obst):
     frac = float(np.mean(err <= TOL))
     worst = max(rows, key=lambda r: np.abs(r["ours"] - r["ref"]).max())
     i = int(np.argmax(np.linalg.norm(worst["ours"] - worst["ref"], axis=1)))
-    summary = {"case": "obstacles" if with_obst else "free", "agents": int(err.size),
-                   "frac_within_tol": frac, "n_outside": int((err > TOL).sum()),
-                   "max_err": float(err.max()), "p99_err": float(np.quantile(err, 0.99)),
-                   "median_err": float(np.median(err)),
-                   "worst": {"n": worst["n"], "spread": worst["spread"], "seed": worst["seed"], "agent": i,
-                              "ours": worst["ours"][i].tolist(), "pyrvo": worst["ref"][i].tolist()}}
+    summary = {
+        "case": "obstacles" if with_obst else "free",
+        "agents": int(err.size),
+        "frac_within_tol": frac,
+        "n_outside": int((err > TOL).sum()),
+        "max_err": float(err.max()),
+        "p99_err": float(np.quantile(err, 0.99)),
+        "median_err": float(np.median(err)),
+        "worst": {
+            "n": worst["n"],
+            "spread": worst["spread"],
+            "seed": worst["seed"],
+            "agent": i,
+            "ours": worst["ours"][i].tolist(),
+            "pyrvo": worst["ref"][i].tolist(),
+        },
+    }
     print("\nORCA oracle:", json.dumps(summary))
     assert err.size >= 700
     assert frac >= 0.99, summary
@@ -148,10 +179,10 @@ def test_every_outlier_is_ill_conditioned(oracle_runs, with_obst):
             for _ in range(12):
                 s2 = (_ulp_jitter(pos, rng), _ulp_jitter(vel, rng), pref, radius, max_speed)
                 ref2 = pyrvo_step(*s2, r["params"], polys)[i]
-                ours2 = compute_velocities(*(a[None] for a in s2), params=r["params"], dt=DT,
-                                           obstacles=polys or None)[0, i]
-                moved = max(moved, np.linalg.norm(ref2 - r["ref"][i]),
-                            np.linalg.norm(ours2 - r["ours"][i]))
+                ours2 = compute_velocities(
+                    *(a[None] for a in s2), params=r["params"], dt=DT, obstacles=polys or None
+                )[0, i]
+                moved = max(moved, np.linalg.norm(ref2 - r["ref"][i]), np.linalg.norm(ours2 - r["ours"][i]))
                 if moved > 0.1 * err[i]:
                     break
             assert moved > 0.1 * err[i], (r["n"], r["spread"], r["seed"], i, err[i])
@@ -168,6 +199,7 @@ def test_agents_in_collision_are_exercised(oracle_runs):
 
 def test_obstacle_ring_and_kd_splits_match_pyrvo():
     import pyrvo
+
     prep = prepare_obstacles(POLYGONS)
     sim = pyrvo.RVOSimulator()
     for poly in POLYGONS:
@@ -214,34 +246,68 @@ def test_float32_emulation_explains_degenerate_outlier():
     float64 round it differently.  The same code run un-jitted in float32 (NumPy 2 keeps
     float32 arithmetic) reproduces pyrvo."""
     import pyrvo  # noqa: F401  (a dev dependency: an ImportError is a failure)
-    pos = f32([[1.5505871772766113, -1.182091236114502], [0.7887635827064514, 1.5238404273986816],
-               [0.4195623993873596, -0.05278560891747475], [-1.272367238998413, 0.2092563807964325],
-               [-1.6129952669143677, -1.9476755857467651]])
-    vel = f32([[0.14587195217609406, 0.769100546836853], [0.6589099168777466, -0.2691250741481781],
-               [-0.5193052291870117, 0.9561474919319153], [-0.3900062143802643, -0.931573748588562],
-               [-0.8522494435310364, 0.2030210644006729]])
-    pref = f32([[-1.1966123580932617, -0.44565802812576294], [0.512042760848999, 0.9435151815414429],
-                [0.6600903272628784, -0.45716673135757446], [1.1282691955566406, 0.9389885067939758],
-                [-0.4013558030128479, 0.11031211912631989]])
-    radius = f32([0.4366720914840698, 0.3510507047176361, 0.2196153849363327, 0.3532554805278778,
-                  0.3981441557407379])
-    max_speed = f32([1.3522387742996216, 1.494618535041809, 0.9349681735038757, 0.9631494879722595,
-                     0.9676143527030945])
+
+    pos = f32(
+        [
+            [1.5505871772766113, -1.182091236114502],
+            [0.7887635827064514, 1.5238404273986816],
+            [0.4195623993873596, -0.05278560891747475],
+            [-1.272367238998413, 0.2092563807964325],
+            [-1.6129952669143677, -1.9476755857467651],
+        ]
+    )
+    vel = f32(
+        [
+            [0.14587195217609406, 0.769100546836853],
+            [0.6589099168777466, -0.2691250741481781],
+            [-0.5193052291870117, 0.9561474919319153],
+            [-0.3900062143802643, -0.931573748588562],
+            [-0.8522494435310364, 0.2030210644006729],
+        ]
+    )
+    pref = f32(
+        [
+            [-1.1966123580932617, -0.44565802812576294],
+            [0.512042760848999, 0.9435151815414429],
+            [0.6600903272628784, -0.45716673135757446],
+            [1.1282691955566406, 0.9389885067939758],
+            [-0.4013558030128479, 0.11031211912631989],
+        ]
+    )
+    radius = f32(
+        [0.4366720914840698, 0.3510507047176361, 0.2196153849363327, 0.3532554805278778, 0.3981441557407379]
+    )
+    max_speed = f32(
+        [1.3522387742996216, 1.494618535041809, 0.9349681735038757, 0.9631494879722595, 0.9676143527030945]
+    )
     params = OrcaParams(10.0, 10, 5.0, 5.0)
     ref = pyrvo_step(pos, vel, pref, radius, max_speed, params, POLYGONS)
-    ours = compute_velocities(pos[None], vel[None], pref[None], radius[None], max_speed[None],
-                              params, DT, obstacles=POLYGONS)[0]
+    ours = compute_velocities(
+        pos[None], vel[None], pref[None], radius[None], max_speed[None], params, DT, obstacles=POLYGONS
+    )[0]
     err = np.linalg.norm(ours - ref, axis=1)
     assert err[0] > 0.1 and np.all(err[1:] < TOL)
     import multiprox.env.orca as orca_mod
 
-    payload = {"pos": pos.tolist(), "vel": vel.tolist(), "pref": pref.tolist(),
-                   "radius": radius.tolist(), "max_speed": max_speed.tolist(), "dt": DT,
-                   "polygons": [p.tolist() for p in POLYGONS]}
+    payload = {
+        "pos": pos.tolist(),
+        "vel": vel.tolist(),
+        "pref": pref.tolist(),
+        "radius": radius.tolist(),
+        "max_speed": max_speed.tolist(),
+        "dt": DT,
+        "polygons": [p.tolist() for p in POLYGONS],
+    }
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    proc = subprocess.run([sys.executable, "-c", _EMULATE, orca_mod.__file__],
-                          input=json.dumps(payload), capture_output=True, text=True, env=env,
-                          timeout=120, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", _EMULATE, orca_mod.__file__],
+        input=json.dumps(payload),
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     emu = np.array(json.loads(proc.stdout))
     np.testing.assert_allclose(emu, ref, atol=1e-6)
@@ -255,8 +321,22 @@ def test_py_func_matches_compiled():
     args = [a[None] for a in (pos, vel, pref, radius, max_speed)]
     prep = prepare_obstacles(POLYGONS)
     m = np.ones((1, 4), dtype=bool)
-    tail = (10.0, 3, 5.0, 5.0, DT, prep.point, prep.direction, prep.is_convex, prep.next,
-            prep.prev, prep.tree_obstacle, prep.tree_left, prep.tree_right, prep.tree_root)
+    tail = (
+        10.0,
+        3,
+        5.0,
+        5.0,
+        DT,
+        prep.point,
+        prep.direction,
+        prep.is_convex,
+        prep.next,
+        prep.prev,
+        prep.tree_obstacle,
+        prep.tree_left,
+        prep.tree_right,
+        prep.tree_root,
+    )
     out_py = np.empty((1, 4, 2))
     _orca_kernel.py_func(*args, m, m, *tail, out_py)
     out_jit = compute_velocities(*args, OrcaParams(10.0, 3, 5.0, 5.0), DT, obstacles=prep)
@@ -268,8 +348,9 @@ def test_hand_computed_no_neighbours():
     pos = np.array([[[0.0, 0.0], [0.5, 0.0]]])
     vel = np.zeros((1, 2, 2))
     pref = np.array([[[3.0, 4.0], [0.3, -0.4]]])
-    out = compute_velocities(pos, vel, pref, np.full((1, 2), 0.3), np.ones((1, 2)),
-                             OrcaParams(10.0, 0, 5.0, 5.0), DT)
+    out = compute_velocities(
+        pos, vel, pref, np.full((1, 2), 0.3), np.ones((1, 2)), OrcaParams(10.0, 0, 5.0, 5.0), DT
+    )
     np.testing.assert_allclose(out[0], [[0.6, 0.8], [0.3, -0.4]], atol=1e-15)
 
 
@@ -279,8 +360,9 @@ def test_hand_computed_head_on_pair():
     # symmetric: equal and opposite velocities, not faster than max speed, slower along x.
     pos = np.array([[[-2.0, 0.0], [2.0, 0.0]]])
     vel = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
-    out = compute_velocities(pos, vel, vel.copy(), np.full((1, 2), 0.5), np.ones((1, 2)),
-                             OrcaParams(10.0, 10, 5.0, 5.0), DT)[0]
+    out = compute_velocities(
+        pos, vel, vel.copy(), np.full((1, 2), 0.5), np.ones((1, 2)), OrcaParams(10.0, 10, 5.0, 5.0), DT
+    )[0]
     np.testing.assert_allclose(out[0], -out[1], atol=1e-12)
     assert np.linalg.norm(out[0]) <= 1.0 + 1e-12 and out[0, 0] < 1.0
     # Relative velocity 2 m/s vs cone: |w| is on the right leg (det(p, w) = 0 -> right leg).
@@ -314,16 +396,33 @@ def test_neighbor_mask_equals_removing_agents():
     keep = np.ones(15, dtype=bool)
     keep[[0, 5, 6, 13]] = False
     nm = keep[None].copy()
-    out = compute_velocities(pos[None], vel[None], pref[None], radius[None], max_speed[None],
-                             params, DT, obstacles=POLYGONS, neighbor_mask=nm)[0]
-    alone = compute_velocities(pos[keep][None], vel[keep][None], pref[keep][None],
-                               radius[keep][None], max_speed[keep][None], params, DT,
-                               obstacles=POLYGONS)[0]
+    out = compute_velocities(
+        pos[None],
+        vel[None],
+        pref[None],
+        radius[None],
+        max_speed[None],
+        params,
+        DT,
+        obstacles=POLYGONS,
+        neighbor_mask=nm,
+    )[0]
+    alone = compute_velocities(
+        pos[keep][None],
+        vel[keep][None],
+        pref[keep][None],
+        radius[keep][None],
+        max_speed[keep][None],
+        params,
+        DT,
+        obstacles=POLYGONS,
+    )[0]
     np.testing.assert_array_equal(out[keep], alone)
     # An invisible agent still gets its own velocity computed (it sees the others).
     assert not np.allclose(out[~keep], vel[~keep])
-    ref = pyrvo_step(pos[keep], vel[keep], pref[keep], radius[keep], max_speed[keep],
-                     params, POLYGONS)  # pyrvo is a dev dependency: no skip
+    ref = pyrvo_step(
+        pos[keep], vel[keep], pref[keep], radius[keep], max_speed[keep], params, POLYGONS
+    )  # pyrvo is a dev dependency: no skip
     assert np.mean(np.linalg.norm(out[keep] - ref, axis=1) <= TOL) >= 0.9
 
 
@@ -335,15 +434,19 @@ def test_worlds_are_independent():
     prep = prepare_obstacles(POLYGONS)
     cm = rng.random((4, 10)) < 0.8
     nm = rng.random((4, 10)) < 0.8
-    out = compute_velocities(*batch, params, DT, obstacles=prep, compute_mask=cm,
-                             neighbor_mask=nm)
+    out = compute_velocities(*batch, params, DT, obstacles=prep, compute_mask=cm, neighbor_mask=nm)
     for b, w in enumerate(worlds):
-        single = compute_velocities(*(a[None] for a in w), params, DT, obstacles=prep,
-                                    compute_mask=cm[b:b + 1], neighbor_mask=nm[b:b + 1])
+        single = compute_velocities(
+            *(a[None] for a in w),
+            params,
+            DT,
+            obstacles=prep,
+            compute_mask=cm[b : b + 1],
+            neighbor_mask=nm[b : b + 1],
+        )
         np.testing.assert_array_equal(out[b], single[0])
     # Same answer from a polygon list and from the prepared object; deterministic.
-    again = compute_velocities(*batch, params, DT, obstacles=POLYGONS, compute_mask=cm,
-                               neighbor_mask=nm)
+    again = compute_velocities(*batch, params, DT, obstacles=POLYGONS, compute_mask=cm, neighbor_mask=nm)
     np.testing.assert_array_equal(out, again)
 
 
@@ -353,11 +456,17 @@ def test_max_neighbors_larger_than_n_and_small_shapes():
     a = compute_velocities(*scene, OrcaParams(10.0, 5, 5.0, 5.0), DT)
     b = compute_velocities(*scene, OrcaParams(10.0, 1000, 5.0, 5.0), DT)
     np.testing.assert_array_equal(a, b)
-    one = compute_velocities(np.zeros((2, 1, 2)), np.zeros((2, 1, 2)), np.ones((2, 1, 2)),
-                             np.full((2, 1), 0.3), np.full((2, 1), 2.0))
+    one = compute_velocities(
+        np.zeros((2, 1, 2)),
+        np.zeros((2, 1, 2)),
+        np.ones((2, 1, 2)),
+        np.full((2, 1), 0.3),
+        np.full((2, 1), 2.0),
+    )
     np.testing.assert_array_equal(one, np.ones((2, 1, 2)))
-    empty = compute_velocities(np.zeros((3, 0, 2)), np.zeros((3, 0, 2)), np.zeros((3, 0, 2)),
-                               np.zeros((3, 0)), np.zeros((3, 0)))
+    empty = compute_velocities(
+        np.zeros((3, 0, 2)), np.zeros((3, 0, 2)), np.zeros((3, 0, 2)), np.zeros((3, 0)), np.zeros((3, 0))
+    )
     assert empty.shape == (3, 0, 2) and empty.dtype == np.float64
 
 
@@ -365,39 +474,46 @@ def test_inputs_of_other_dtypes_and_layouts():
     rng = np.random.default_rng(11)
     pos, vel, pref, radius, max_speed = (a[None] for a in make_scene(rng, 8, 2.0))
     ref = compute_velocities(pos, vel, pref, radius, max_speed)
-    out = compute_velocities(pos.astype(np.float32), np.asfortranarray(vel), pref.tolist(),
-                             radius, max_speed)
+    out = compute_velocities(pos.astype(np.float32), np.asfortranarray(vel), pref.tolist(), radius, max_speed)
     np.testing.assert_array_equal(ref, out)
 
 
 def _good():
-    return {"pos": np.zeros((2, 3, 2)), "vel": np.zeros((2, 3, 2)), "pref_vel": np.zeros((2, 3, 2)),
-                "radius": np.full((2, 3), 0.3), "max_speed": np.ones((2, 3))}
+    return {
+        "pos": np.zeros((2, 3, 2)),
+        "vel": np.zeros((2, 3, 2)),
+        "pref_vel": np.zeros((2, 3, 2)),
+        "radius": np.full((2, 3), 0.3),
+        "max_speed": np.ones((2, 3)),
+    }
 
 
-@pytest.mark.parametrize("name,value,match", [
-    ("pos", np.zeros((3, 2)), "pos"),
-    ("pos", np.zeros((2, 3, 3)), "pos"),
-    ("vel", np.zeros((2, 4, 2)), "vel"),
-    ("pref_vel", np.zeros((1, 3, 2)), "pref_vel"),
-    ("radius", np.zeros((2, 4)), "radius"),
-    ("max_speed", np.zeros(3), "max_speed"),
-    ("pos", np.full((2, 3, 2), np.nan), "pos.*non-finite"),
-    ("vel", np.full((2, 3, 2), np.inf), "vel.*non-finite"),
-    ("pref_vel", np.full((2, 3, 2), np.nan), "pref_vel.*non-finite"),
-    ("radius", np.full((2, 3), -0.1), "radius"),
-    ("max_speed", np.full((2, 3), np.nan), "max_speed"),
-    ("compute_mask", np.ones((2, 3)), "compute_mask.*bool"),
-    ("compute_mask", np.ones((2, 2), dtype=bool), "compute_mask"),
-    ("neighbor_mask", np.ones((3, 3), dtype=bool), "neighbor_mask"),
-    ("dt", 0.0, "dt"),
-    ("dt", float("nan"), "dt"),
-    ("params", {"a": 1}, "params"),
-    ("obstacles", [np.zeros((1, 2))], r"obstacles\[0\]"),
-    ("obstacles", [BOX, np.array([[0, 0], [1, 0], [1, 0]])], r"obstacles\[1\].*zero-length"),
-    ("obstacles", [np.array([[0, 0], [np.nan, 1]])], r"obstacles\[0\].*non-finite"),
-    ("obstacles", BOX, "list"),
-])
+@pytest.mark.parametrize(
+    "name,value,match",
+    [
+        ("pos", np.zeros((3, 2)), "pos"),
+        ("pos", np.zeros((2, 3, 3)), "pos"),
+        ("vel", np.zeros((2, 4, 2)), "vel"),
+        ("pref_vel", np.zeros((1, 3, 2)), "pref_vel"),
+        ("radius", np.zeros((2, 4)), "radius"),
+        ("max_speed", np.zeros(3), "max_speed"),
+        ("pos", np.full((2, 3, 2), np.nan), "pos.*non-finite"),
+        ("vel", np.full((2, 3, 2), np.inf), "vel.*non-finite"),
+        ("pref_vel", np.full((2, 3, 2), np.nan), "pref_vel.*non-finite"),
+        ("radius", np.full((2, 3), -0.1), "radius"),
+        ("max_speed", np.full((2, 3), np.nan), "max_speed"),
+        ("compute_mask", np.ones((2, 3)), "compute_mask.*bool"),
+        ("compute_mask", np.ones((2, 2), dtype=bool), "compute_mask"),
+        ("neighbor_mask", np.ones((3, 3), dtype=bool), "neighbor_mask"),
+        ("dt", 0.0, "dt"),
+        ("dt", float("nan"), "dt"),
+        ("params", {"a": 1}, "params"),
+        ("obstacles", [np.zeros((1, 2))], r"obstacles\[0\]"),
+        ("obstacles", [BOX, np.array([[0, 0], [1, 0], [1, 0]])], r"obstacles\[1\].*zero-length"),
+        ("obstacles", [np.array([[0, 0], [np.nan, 1]])], r"obstacles\[0\].*non-finite"),
+        ("obstacles", BOX, "list"),
+    ],
+)
 def test_validation_errors(name, value, match):
     kw = _good()
     kw[name] = value
@@ -405,13 +521,16 @@ def test_validation_errors(name, value, match):
         compute_velocities(**kw)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"max_neighbors": -1}, "max_neighbors"),
-    ({"max_neighbors": 2.5}, "max_neighbors"),
-    ({"neighbor_dist": float("inf")}, "neighbor_dist"),
-    ({"time_horizon": 0.0}, "time_horizon"),
-    ({"time_horizon_obst": -1.0}, "time_horizon_obst"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"max_neighbors": -1}, "max_neighbors"),
+        ({"max_neighbors": 2.5}, "max_neighbors"),
+        ({"neighbor_dist": float("inf")}, "neighbor_dist"),
+        ({"time_horizon": 0.0}, "time_horizon"),
+        ({"time_horizon_obst": -1.0}, "time_horizon_obst"),
+    ],
+)
 def test_params_validation(kw, match):
     with pytest.raises(ValueError, match=match):
         OrcaParams(**kw)
@@ -425,5 +544,5 @@ def test_prepare_obstacles_object():
     # The L shape's inner corner (3, -1) is RVO2-non-convex; a two-vertex segment is convex.
     k = sum(len(p) for p in POLYGONS[:3]) + 3
     assert prep.point[k].tolist() == [3.0, -1.0] and not prep.is_convex[k]
-    assert prep.is_convex[prep.n_input_vertices - 2:prep.n_input_vertices].all()
+    assert prep.is_convex[prep.n_input_vertices - 2 : prep.n_input_vertices].all()
     assert prepare_obstacles([]).tree_root == -1

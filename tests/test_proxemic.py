@@ -235,9 +235,7 @@ def test_one_human_at_the_origin_by_hand():
     # independent evaluation on a smaller grid (R = 2 m, 0.2 m cells) and on the default one
     p = ProxemicParams(fov_range=2.0, resolution=0.2)
     ind = _independent_cost(0.0, 0.0, 2.0, 0.2, zones, 2.0 / 1.5)
-    assert proxemic_cost(np.zeros((1, 1, 2)), np.ones((1, 1), bool), p)[0] == pytest.approx(
-        ind, abs=1e-7
-    )
+    assert proxemic_cost(np.zeros((1, 1, 2)), np.ones((1, 1), bool), p)[0] == pytest.approx(ind, abs=1e-7)
     ind = _independent_cost(0.0, 0.0, 5.0, 0.1, zones, 5.0 / 1.5)
     assert c == pytest.approx(ind, abs=1e-7)
     ind = _independent_cost(1.3, -0.7, 5.0, 0.1, zones, 5.0 / 1.5)

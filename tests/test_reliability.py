@@ -92,7 +92,7 @@ def spawn_violations(world):
         gap = e.spawn_gap - 1e-9
         d = lambda p, q: np.linalg.norm(p[:, None] - q[None], axis=-1)  # noqa: E731
         off = ~np.eye(K, dtype=bool)
-        need_rr = (rr[:, None] + rr[None] + gap)
+        need_rr = rr[:, None] + rr[None] + gap
         if (d(rs, rs) < need_rr)[off].any() or (d(rg, rg) < need_rr)[off].any():
             bad.append(f"world {b}: robots too close")
         need_rh = rr[:, None] + hr[None] + gap
@@ -121,8 +121,11 @@ def spawn_violations(world):
             c = e.corridor
             for p, r, top in ((rs, rr, False), (rg, rr, True), (hs, hr, True), (hg, hr, False)):
                 y = p[:, 1] if top else -p[:, 1]
-                if (np.abs(p[:, 0]) > c.width / 2 - r).any() or (y < c.length / 2 - c.band - 1e-9).any() \
-                        or (y > c.length / 2 - r).any():
+                if (
+                    (np.abs(p[:, 0]) > c.width / 2 - r).any()
+                    or (y < c.length / 2 - c.band - 1e-9).any()
+                    or (y > c.length / 2 - r).any()
+                ):
                     bad.append(f"world {b}: agent outside its band")
     return bad
 
@@ -138,8 +141,9 @@ def test_capacity_bounds_come_from_the_geometry():
     with pytest.raises(ConfigError, match=r"env.num_humans = 35.*at most 31"):
         load_config(None, {"env.num_humans": 35})
     with pytest.raises(ConfigError, match=r"env.num_humans = 25.*at most 2\d"):
-        load_config(None, {"env.num_humans": 25, "env.num_robots": 3,
-                           "env.humans.randomize_attributes": True})
+        load_config(
+            None, {"env.num_humans": 25, "env.num_robots": 3, "env.humans.randomize_attributes": True}
+        )
     with pytest.raises(ConfigError, match=r"env.num_robots"):
         load_config(None, {"env.num_robots": 400, "env.num_humans": 0})
 
@@ -167,11 +171,17 @@ def test_issue_crowds_either_spawn_or_are_refused():
     """The crowds of the issue report: each is refused by validation or spawns 300 times."""
     from multiprox.env.world import World
 
-    cases = [{"env.num_humans": 35},
-             {"env.scenario": "corridor", "env.num_humans": 25, "env.num_robots": 3},
-             {"env.scenario": "corridor", "env.num_humans": 15, "env.num_robots": 3,
-              "env.humans.randomize_attributes": True},
-             {"env.num_humans": 25, "env.num_robots": 3, "env.humans.randomize_attributes": True}]
+    cases = [
+        {"env.num_humans": 35},
+        {"env.scenario": "corridor", "env.num_humans": 25, "env.num_robots": 3},
+        {
+            "env.scenario": "corridor",
+            "env.num_humans": 15,
+            "env.num_robots": 3,
+            "env.humans.randomize_attributes": True,
+        },
+        {"env.num_humans": 25, "env.num_robots": 3, "env.humans.randomize_attributes": True},
+    ]
     spawned = 0
     for ov in cases:
         try:
@@ -274,7 +284,7 @@ def test_flipped_bytes_in_a_weight_tensor_fail_the_checksum(tmp_path):
     data = bytearray(p.read_bytes())
     at = data.find(w.numpy().tobytes()[8000:8064])
     assert at > 0
-    data[at:at + 16] = bytes(x ^ 0xFF for x in data[at:at + 16])
+    data[at : at + 16] = bytes(x ^ 0xFF for x in data[at : at + 16])
     p.write_bytes(bytes(data))
     with pytest.raises(CheckpointError, match=r"checksum.*checkpoint\.pt"):
         load_checkpoint(p)
@@ -286,7 +296,7 @@ def _flip_weights(path):
     data = bytearray(path.read_bytes())
     at = data.find(t.numpy().tobytes()[:32])
     assert at > 0
-    data[at:at + 16] = bytes(x ^ 0x5A for x in data[at:at + 16])
+    data[at : at + 16] = bytes(x ^ 0x5A for x in data[at : at + 16])
     path.write_bytes(bytes(data))
 
 
@@ -309,8 +319,15 @@ def test_corrupt_latest_checkpoint_falls_back_to_the_previous_one(tmp_path):
 # ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("action,direction", [([1e155, 0.0], [1.0, 0.0]), ([1e308, 1e308], [1.0, 1.0]),
-                                              ([-3e200, 4e200], [-3.0, 4.0]), ([3.0, 4.0], [3.0, 4.0])])
+@pytest.mark.parametrize(
+    "action,direction",
+    [
+        ([1e155, 0.0], [1.0, 0.0]),
+        ([1e308, 1e308], [1.0, 1.0]),
+        ([-3e200, 4e200], [-3.0, 4.0]),
+        ([3.0, 4.0], [3.0, 4.0]),
+    ],
+)
 def test_huge_finite_actions_are_clipped_to_v_pref(action, direction):
     from multiprox.env.world import World
 
@@ -374,13 +391,24 @@ def test_cli_missing_cuda_is_said_as_such(trained_run, capsys):
 def test_cli_train_errors(tmp_path, capsys):
     cfgfile = tmp_path / "c.yaml"
     cfgfile.write_text(yaml.safe_dump(tiny(**{"train.total_steps": 32}).to_dict()))
-    assert "seed" in _cli_error(["train", str(cfgfile), "--out", str(tmp_path / "a"), "--set", "seed=-1"],
-                                capsys)
-    err = _cli_error(["train", str(cfgfile), "--out", str(tmp_path / "b"), "--set",
-                      "env.dt=!!python/object/apply:os.system [echo hi]"], capsys)
+    assert "seed" in _cli_error(
+        ["train", str(cfgfile), "--out", str(tmp_path / "a"), "--set", "seed=-1"], capsys
+    )
+    err = _cli_error(
+        [
+            "train",
+            str(cfgfile),
+            "--out",
+            str(tmp_path / "b"),
+            "--set",
+            "env.dt=!!python/object/apply:os.system [echo hi]",
+        ],
+        capsys,
+    )
     assert "env.dt" in err
-    err = _cli_error(["train", str(cfgfile), "--out", str(tmp_path / "c"), "--set", "policy.sizes={foo: 1}"],
-                     capsys)
+    err = _cli_error(
+        ["train", str(cfgfile), "--out", str(tmp_path / "c"), "--set", "policy.sizes={foo: 1}"], capsys
+    )
     assert "policy.sizes" in err and "foo" in err
     run = tmp_path / "garbage"
     run.mkdir()
@@ -392,12 +420,22 @@ def test_cli_train_errors(tmp_path, capsys):
 
 def test_cli_errors_in_a_real_process(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    p = subprocess.run([sys.executable, "-m", "multiprox", "eval", str(tmp_path / "nope")],
-                       capture_output=True, text=True, env=env, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "multiprox", "eval", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "nope" in p.stderr
-    p = subprocess.run([sys.executable, "-m", "multiprox", "--debug", "eval", str(tmp_path / "nope")],
-                       capture_output=True, text=True, env=env, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "multiprox", "--debug", "eval", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert p.returncode != 0 and "Traceback" in p.stderr
 
 
@@ -438,8 +476,10 @@ def test_every_output_writer_makes_ordinary_files(tmp_path):
 
     old = os.umask(0o022)
     try:
-        write_tables([{"scenario": "circle_crossing", "method": "attngraph", "reward": "base",
-                       "SR": 0.5}], str(tmp_path / "t"))
+        write_tables(
+            [{"scenario": "circle_crossing", "method": "attngraph", "reward": "base", "SR": 0.5}],
+            str(tmp_path / "t"),
+        )
         plots.plot_metric_vs_param([1, 2], {"a": [0.1, 0.2]}, str(tmp_path / "f.png"), "SR", "x")
     finally:
         os.umask(old)
@@ -455,18 +495,21 @@ def test_every_output_writer_makes_ordinary_files(tmp_path):
 # ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("override,key", [
-    ({"env.scenario": "corridor", "env.corridor.width": 0.5}, "env.corridor.width"),
-    ({"env.scenario": "corridor", "env.corridor.band": 0.2}, "env.corridor.band"),
-    ({"reward.proxemic.zones": {"personal": ["a", 0.3, 0.3]}}, "reward.proxemic.zones.personal"),
-    ({"reward.proxemic.zones": {"personal": [0.45, True, 0.3]}}, "reward.proxemic.zones.personal"),
-    ({"env.dt": 5000.0}, "env.dt"),
-    ({"env.time_limit": 100000}, "env.dt"),
-    ({"seed": -1}, "seed"),
-    ({"eval.seed": -5}, "eval.seed"),
-    ({"reward.proxemic.resolution": 6.0}, "reward.proxemic.resolution"),
-    ({"reward.proxemic.resolution": 1e-5}, "reward.proxemic.resolution"),
-])
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ({"env.scenario": "corridor", "env.corridor.width": 0.5}, "env.corridor.width"),
+        ({"env.scenario": "corridor", "env.corridor.band": 0.2}, "env.corridor.band"),
+        ({"reward.proxemic.zones": {"personal": ["a", 0.3, 0.3]}}, "reward.proxemic.zones.personal"),
+        ({"reward.proxemic.zones": {"personal": [0.45, True, 0.3]}}, "reward.proxemic.zones.personal"),
+        ({"env.dt": 5000.0}, "env.dt"),
+        ({"env.time_limit": 100000}, "env.dt"),
+        ({"seed": -1}, "seed"),
+        ({"eval.seed": -5}, "eval.seed"),
+        ({"reward.proxemic.resolution": 6.0}, "reward.proxemic.resolution"),
+        ({"reward.proxemic.resolution": 1e-5}, "reward.proxemic.resolution"),
+    ],
+)
 def test_values_outside_their_range_name_the_key(override, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config(None, override)

@@ -206,12 +206,20 @@ def test_params_validation_bounds():
     assert DistanceParams(d_disc=0.0, k_d=0.0) == DistanceParams(0.0, 0.0)
     assert DistanceParams(k_d=0.5).k_d == 0.5
     assert VelocityParams(d_p=0.5, k_v=0.0) == VelocityParams(0.5, 0.0)
-    for kw, msg in [({"d_disc": -0.1}, "d_disc must be >= 0"), ({"d_disc": math.inf}, "d_disc must be >= 0"),
-                    ({"k_d": -1.0}, "k_d must be >= 0"), ({"k_d": math.inf}, "k_d must be >= 0")]:
+    for kw, msg in [
+        ({"d_disc": -0.1}, "d_disc must be >= 0"),
+        ({"d_disc": math.inf}, "d_disc must be >= 0"),
+        ({"k_d": -1.0}, "k_d must be >= 0"),
+        ({"k_d": math.inf}, "k_d must be >= 0"),
+    ]:
         with pytest.raises(ValueError, match=msg):
             DistanceParams(**kw)
-    for kw, msg in [({"d_p": 0.0}, "d_p must be > 0"), ({"d_p": math.inf}, "d_p must be > 0"),
-                    ({"k_v": -1.0}, "k_v must be >= 0"), ({"k_v": math.inf}, "k_v must be >= 0")]:
+    for kw, msg in [
+        ({"d_p": 0.0}, "d_p must be > 0"),
+        ({"d_p": math.inf}, "d_p must be > 0"),
+        ({"k_v": -1.0}, "k_v must be >= 0"),
+        ({"k_v": math.inf}, "k_v must be >= 0"),
+    ]:
         with pytest.raises(ValueError, match=msg):
             VelocityParams(**kw)
 
@@ -221,16 +229,16 @@ def test_baseline_shape_validation_names_the_argument():
     with pytest.raises(ValueError, match="surface_dist must have shape"):
         distance_reward(np.zeros(3))
     with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
-        velocity_reward(z3, np.zeros((2, 4, 2)), np.zeros((2, 2)), z2)      # vel differs from pos
+        velocity_reward(z3, np.zeros((2, 4, 2)), np.zeros((2, 2)), z2)  # vel differs from pos
     with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
-        velocity_reward(z2, z2, np.zeros((2, 2)), z2)                        # pos is (M, 2)
-    for bad in (np.zeros((2, 2)), np.zeros((2, 3, 3))):                       # (M, 2), (M, H, 3)
+        velocity_reward(z2, z2, np.zeros((2, 2)), z2)  # pos is (M, 2)
+    for bad in (np.zeros((2, 2)), np.zeros((2, 3, 3))):  # (M, 2), (M, H, 3)
         with pytest.raises(ValueError, match="human_rel_pos and human_rel_vel must have shape"):
             velocity_reward(bad, bad, np.zeros((2, 2)), bad[..., 0])
     with pytest.raises(ValueError, match="robot_vel must be"):
-        velocity_reward(z3, z3, np.zeros((2, 3)), z2)                        # robot_vel wrong only
+        velocity_reward(z3, z3, np.zeros((2, 3)), z2)  # robot_vel wrong only
     with pytest.raises(ValueError, match="robot_vel must be"):
-        velocity_reward(z3, z3, np.zeros((2, 2)), np.zeros((2, 4)))          # surface_dist wrong only
+        velocity_reward(z3, z3, np.zeros((2, 2)), np.zeros((2, 4)))  # surface_dist wrong only
 
 
 def test_baselines_compute_in_float64():
@@ -259,7 +267,7 @@ def test_velocity_reward_human_at_centre_in_a_batch():
     sd = np.tile([[-0.6, 0.3]], (8, 1))
     present = np.tile([[True, False]], (8, 1))
     with warnings.catch_warnings():
-        warnings.simplefilter("error")    # numpy warns when a masked ufunc leaves cells unset
+        warnings.simplefilter("error")  # numpy warns when a masked ufunc leaves cells unset
         r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd, present)
     np.testing.assert_array_equal(r, np.zeros(8))
     r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd)
@@ -268,7 +276,7 @@ def test_velocity_reward_human_at_centre_in_a_batch():
 
 def test_terms_pass_presence_and_params_through():
     # an absent human inside the discomfort distance is ignored; the params' slopes are used
-    pos = np.array([[[0.7, 0.0], [0.0, 1.0]]])           # surface distances 0.1 and 0.4
+    pos = np.array([[[0.7, 0.0], [0.0, 1.0]]])  # surface distances 0.1 and 0.4
     present = np.array([[False, True]])
     inp = _inputs(pos, rvel=np.array([[0.0, 1.0]]), present=present)
     d = make_social_term("distance", DistanceParams(d_disc=0.5, k_d=4.0))
@@ -287,8 +295,9 @@ def test_present_may_be_given_as_numbers():
     sd = np.linalg.norm(pos, axis=-1) - 0.6
     present = rng.uniform(size=(4, 6)) < 0.6
     for as_num in (present.astype(np.float64), present.astype(np.int64)):
-        np.testing.assert_array_equal(velocity_reward(pos, vel, rv, sd, as_num),
-                                      velocity_reward(pos, vel, rv, sd, present))
+        np.testing.assert_array_equal(
+            velocity_reward(pos, vel, rv, sd, as_num), velocity_reward(pos, vel, rv, sd, present)
+        )
         np.testing.assert_array_equal(distance_reward(sd, as_num), distance_reward(sd, present))
     with pytest.raises(ValueError, match="present must have shape"):
         distance_reward(sd, present[:, :3])
@@ -308,8 +317,14 @@ def test_proxemic_term_uses_its_params():
 def test_inputs_and_carry_are_cast_and_errors_name_the_field():
     # plain lists / ints are stored as the documented float64 / bool arrays
     inp = SocialInputs([[[1, 0], [0, 2]]], [[[0, 1], [1, 0]]], [[1, 0]], [[0, 1]], [[1, 0]], [[1, 1]])
-    for name, dt in (("human_rel_pos", np.float64), ("human_rel_vel", np.float64), ("robot_vel", np.float64),
-                     ("surface_dist", np.float64), ("detected", np.bool_), ("present", np.bool_)):
+    for name, dt in (
+        ("human_rel_pos", np.float64),
+        ("human_rel_vel", np.float64),
+        ("robot_vel", np.float64),
+        ("surface_dist", np.float64),
+        ("detected", np.bool_),
+        ("present", np.bool_),
+    ):
         assert isinstance(getattr(inp, name), np.ndarray) and getattr(inp, name).dtype == dt, name
     assert inp.n_rows == 1 and inp.n_humans == 2
     z = np.zeros((2, 3, 2))

@@ -13,8 +13,10 @@ from multiprox.env.social_force import (
 )
 from multiprox.env.world import World, WorldState, _wall_edges
 
-CORRIDOR_WALLS = [np.array([[-4.75, 8.5], [-4.75, -8.5], [-4.25, -8.5], [-4.25, 8.5]]),
-                  np.array([[4.25, 8.5], [4.25, -8.5], [4.75, -8.5], [4.75, 8.5]])]
+CORRIDOR_WALLS = [
+    np.array([[-4.75, 8.5], [-4.75, -8.5], [-4.25, -8.5], [-4.25, 8.5]]),
+    np.array([[4.25, 8.5], [4.25, -8.5], [4.75, -8.5], [4.75, 8.5]]),
+]
 
 
 def _random_scene(rng, B, N, extent=5.0):
@@ -31,8 +33,13 @@ def test_kernel_matches_numpy_reference_on_random_scenes(seed):
     rng = np.random.default_rng(seed)
     B, N = 5, int(rng.integers(1, 20))
     pos, vel, goal, radius, vpref = _random_scene(rng, B, N, extent=5.5)
-    params = SocialForceParams(A=rng.uniform(0, 4), B=rng.uniform(0.3, 2), KI=rng.uniform(0.5, 3),
-                               wall_A=rng.uniform(0, 4), wall_B=rng.uniform(0.1, 0.5))
+    params = SocialForceParams(
+        A=rng.uniform(0, 4),
+        B=rng.uniform(0.3, 2),
+        KI=rng.uniform(0.5, 3),
+        wall_A=rng.uniform(0, 4),
+        wall_B=rng.uniform(0.1, 0.5),
+    )
     walls = CORRIDOR_WALLS + [np.array([[-1.0, -1.0], [1.0, -1.0], [0.0, 1.0]])]  # a triangle too
     cm = rng.random((B, N)) < 0.8
     nm = rng.random((B, N)) < 0.8
@@ -52,9 +59,16 @@ def test_kernel_matches_numpy_reference_on_random_scenes(seed):
 def test_world_steps_agree_with_the_reference_every_step(model, visible):
     """Roll out corridor worlds; each step's social-force velocities equal the numpy reference
     computed from the state before the step (within 1e-9)."""
-    cfg = load_config(None, {"env.scenario": "corridor", "env.human_model": model, "env.num_robots": 2,
-                             "env.robots.visible_to_humans": visible,
-                             "env.humans.randomize_attributes": True})
+    cfg = load_config(
+        None,
+        {
+            "env.scenario": "corridor",
+            "env.human_model": model,
+            "env.num_robots": 2,
+            "env.robots.visible_to_humans": visible,
+            "env.humans.randomize_attributes": True,
+        },
+    )
     w = World(cfg, 4)
     w.reset(seed=3)
     rng = np.random.default_rng(0)
@@ -73,8 +87,9 @@ def test_world_steps_agree_with_the_reference_every_step(model, visible):
         else:
             pos, vel, goal, rad, vp = s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref
             nm = None
-        ref = social_force_velocities_reference(pos, vel, goal, rad, vp, params=w.sf_params, dt=w.dt,
-                                                walls=w.walls, neighbor_mask=nm)[:, :H]
+        ref = social_force_velocities_reference(
+            pos, vel, goal, rad, vp, params=w.sf_params, dt=w.dt, walls=w.walls, neighbor_mask=nm
+        )[:, :H]
         sf = s.human_sf
         worst = max(worst, float(np.abs(w.state.human_vel[sf] - ref[sf]).max(initial=0.0)))
     assert worst < 1e-9
@@ -135,12 +150,21 @@ def test_two_humans_head_on_deflect_symmetrically():
     assert pos[0, 0, 0] > 3.0 and pos[0, 1, 0] < -3.0  # and pass each other
 
 
-@pytest.mark.parametrize("model,visible,humans", [("social_force", False, 15), ("social_force", True, 22),
-                                                  ("mixed", True, 22)])
+@pytest.mark.parametrize(
+    "model,visible,humans", [("social_force", False, 15), ("social_force", True, 22), ("mixed", True, 22)]
+)
 def test_no_human_enters_a_wall_over_300_steps(model, visible, humans):
-    cfg = load_config(None, {"env.scenario": "corridor", "env.human_model": model, "env.num_humans": humans,
-                             "env.num_robots": 2, "env.robots.visible_to_humans": visible,
-                             "env.humans.randomize_attributes": True})
+    cfg = load_config(
+        None,
+        {
+            "env.scenario": "corridor",
+            "env.human_model": model,
+            "env.num_humans": humans,
+            "env.num_robots": 2,
+            "env.robots.visible_to_humans": visible,
+            "env.humans.randomize_attributes": True,
+        },
+    )
     w = World(cfg, 6)
     w.reset(seed=1)
     edges = _wall_edges(w.walls)
@@ -180,10 +204,18 @@ def test_social_force_humans_are_repelled_by_visible_robots_only():
 
 def test_orca_humans_are_unchanged_by_the_human_model_switch():
     """mixed with fraction 0 is ORCA bit for bit, fraction 1 is social force bit for bit."""
+
     def run(model, fraction=0.5):
-        cfg = load_config(None, {"env.num_humans": 8, "env.num_robots": 2, "env.human_model": model,
-                                 "env.humans.social_force_fraction": fraction,
-                                 "env.robots.visible_to_humans": True})
+        cfg = load_config(
+            None,
+            {
+                "env.num_humans": 8,
+                "env.num_robots": 2,
+                "env.human_model": model,
+                "env.humans.social_force_fraction": fraction,
+                "env.robots.visible_to_humans": True,
+            },
+        )
         w = World(cfg, 3)
         w.reset(seed=5)
         rng = np.random.default_rng(2)
@@ -202,8 +234,9 @@ def test_orca_humans_are_unchanged_by_the_human_model_switch():
 
 
 def test_mixed_models_are_drawn_per_human_per_episode_from_the_world_generator():
-    cfg = load_config(None, {"env.human_model": "mixed", "env.num_humans": 20,
-                             "env.humans.social_force_fraction": 0.3})
+    cfg = load_config(
+        None, {"env.human_model": "mixed", "env.num_humans": 20, "env.humans.social_force_fraction": 0.3}
+    )
     w = World(cfg, 50)
     w.reset(seed=0)
     first = w.state.human_sf.copy()
@@ -257,10 +290,19 @@ def test_world_passes_its_social_force_params_and_dt(visible):
     from multiprox.env.social_force import SocialForceParams, social_force_velocities
     from multiprox.env.world import World
 
-    cfg = load_config(None, {"env.num_humans": 3, "env.num_robots": 1, "env.human_model": "social_force",
-                             "env.robots.visible_to_humans": visible, "env.dt": 0.1,
-                             "env.social_force.A": 5.0, "env.social_force.B": 0.5,
-                             "env.social_force.KI": 2.0})
+    cfg = load_config(
+        None,
+        {
+            "env.num_humans": 3,
+            "env.num_robots": 1,
+            "env.human_model": "social_force",
+            "env.robots.visible_to_humans": visible,
+            "env.dt": 0.1,
+            "env.social_force.A": 5.0,
+            "env.social_force.B": 0.5,
+            "env.social_force.KI": 2.0,
+        },
+    )
     w = World(cfg, 2)
     w.reset(seed=3)
     s = w.state
@@ -268,13 +310,20 @@ def test_world_passes_its_social_force_params_and_dt(visible):
     p = SocialForceParams(A=5.0, B=0.5, KI=2.0)
     if visible:
         cat = lambda h, r: np.concatenate([h, r], axis=1)  # noqa: E731
-        want = social_force_velocities(cat(s.human_pos, s.robot_pos), cat(s.human_vel, s.robot_vel),
-                                       cat(s.human_goal, s.robot_goal), cat(s.human_radius, s.robot_radius),
-                                       cat(s.human_vpref, s.robot_vpref), params=p, dt=0.1,
-                                       compute_mask=np.array([[True] * 3 + [False]] * 2))[:, :3]
+        want = social_force_velocities(
+            cat(s.human_pos, s.robot_pos),
+            cat(s.human_vel, s.robot_vel),
+            cat(s.human_goal, s.robot_goal),
+            cat(s.human_radius, s.robot_radius),
+            cat(s.human_vpref, s.robot_vpref),
+            params=p,
+            dt=0.1,
+            compute_mask=np.array([[True] * 3 + [False]] * 2),
+        )[:, :3]
     else:
-        want = social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref,
-                                       params=p, dt=0.1)
+        want = social_force_velocities(
+            s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref, params=p, dt=0.1
+        )
     np.testing.assert_allclose(w._social_force(s), want, atol=1e-12)
     default = social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref)
     assert np.abs(want - default).max() > 1e-3

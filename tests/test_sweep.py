@@ -23,15 +23,27 @@ EXP = ROOT / "configs" / "experiments"
 TINY_BASE = {
     "env": {"scenario": "circle_crossing", "num_humans": 2, "num_robots": 1, "time_limit": 20},
     "policy": {"network": "attngraph", "preset": "small"},
-    "train": {"total_steps": 64, "num_worlds": 2, "rollout_steps": 16, "chunk_len": 8,
-              "checkpoint_every": 1, "tensorboard": False, "progress_bar": False},
+    "train": {
+        "total_steps": 64,
+        "num_worlds": 2,
+        "rollout_steps": 16,
+        "chunk_len": 8,
+        "checkpoint_every": 1,
+        "tensorboard": False,
+        "progress_bar": False,
+    },
 }
 
 
 def write_exp(tmp_path, **kw) -> Path:
-    data = {"name": "tiny", "base": TINY_BASE, "grid": {"reward.social": ["base", "proxemic"]},
-            "seeds": [0], "eval": {"episodes": 4, "seed": 7},
-            "output": {"dir": str(tmp_path / "sweep")}}
+    data = {
+        "name": "tiny",
+        "base": TINY_BASE,
+        "grid": {"reward.social": ["base", "proxemic"]},
+        "seeds": [0],
+        "eval": {"episodes": 4, "seed": 7},
+        "output": {"dir": str(tmp_path / "sweep")},
+    }
     data.update(kw)
     p = tmp_path / "tiny.yaml"
     p.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -59,16 +71,19 @@ def test_table1_dry_run_lists_48_unique_runs(capsys, tmp_path):
 
 def test_table1_runs_match_the_paper_configs():
     runs = expand(load_experiment(EXP / "table1.yaml"))
-    assert {(r.config.env.scenario, r.config.policy.network, r.config.reward.social)
-            for r in runs} == {(s, n, w) for s in ("circle_crossing", "corridor")
-                               for n in ("attngraph", "multisoc")
-                               for w in ("base", "distance", "velocity", "proxemic")}
+    assert {(r.config.env.scenario, r.config.policy.network, r.config.reward.social) for r in runs} == {
+        (s, n, w)
+        for s in ("circle_crossing", "corridor")
+        for n in ("attngraph", "multisoc")
+        for w in ("base", "distance", "velocity", "proxemic")
+    }
     for r in runs:
         assert r.config.env.num_robots == 1  # the paper's runs: one robot, both networks
         assert r.config.seed == r.seed and r.name == f"{r.group}-s{r.seed}"
         assert r.config.train.lr == 5e-5 and r.config.policy.preset == "paper"  # from configs/paper
-        assert Path(r.base).name == (f"{r.config.env.scenario}_{r.config.policy.network}_"
-                                     f"{r.config.reward.social}.yaml")
+        assert Path(r.base).name == (
+            f"{r.config.env.scenario}_{r.config.policy.network}_{r.config.reward.social}.yaml"
+        )
     assert len({r.group for r in runs}) == 16
     assert [r.name for r in runs] == [r.name for r in expand(load_experiment(EXP / "table1.yaml"))]
 
@@ -89,7 +104,8 @@ def test_ablation_grids():
     fov = expand(load_experiment(EXP / "fov.yaml"))
     assert len(fov) == 2 * 4 * 4 * 3
     assert {(r.config.env.sensing.fov_angle, r.config.env.sensing.fov_range) for r in fov} == {
-        (a, d) for a in (90.0, 180.0, 270.0, 360.0) for d in (2.0, 3.0, 4.0, 5.0)}
+        (a, d) for a in (90.0, 180.0, 270.0, 360.0) for d in (2.0, 3.0, 4.0, 5.0)
+    }
     assert "multisoc-fov270-r4-s0" in {r.name for r in fov}
 
     iso = expand(load_experiment(EXP / "iso_aniso.yaml"))
@@ -111,9 +127,11 @@ def test_ablation_grids():
     hm = expand(load_experiment(EXP / "human_models.yaml"))
     assert len(hm) == 2 * 2 * 3 and len({r.name for r in hm}) == 12
     assert {(r.config.env.human_model, r.config.reward.social) for r in hm} == {
-        (m, s) for m in ("orca", "social_force") for s in ("base", "proxemic")}
+        (m, s) for m in ("orca", "social_force") for s in ("base", "proxemic")
+    }
     assert {(r.config.policy.network, r.config.policy.preset, r.config.env.num_robots) for r in hm} == {
-        ("attngraph", "small", 1)}
+        ("attngraph", "small", 1)
+    }
     cpu = expand(load_experiment(EXP / "cpu_repro.yaml"))[0].config
     assert all(vars(r.config.train) == vars(cpu.train) for r in hm)  # the CPU budget of cpu_repro
     assert not any(r.config.env.robots.visible_to_humans for r in hm)
@@ -130,29 +148,31 @@ def test_steps_and_set_apply_to_every_run():
         expand(exp, {"train.bogus": 1})
 
 
-@pytest.mark.parametrize("change, key", [
-    ({"grdi": {}}, "grdi"),
-    ({"grid": {"env.num_humanz": [1, 2]}}, "env.num_humanz"),
-    ({"grid": {"env.num_humans": [-1, 2]}}, "env.num_humans"),  # config validation, per run
-    ({"grid": {"env.num_humans": []}}, "grid.env.num_humans"),
-    ({"grid": {"net": {"policy.network": ["attngraph", "multisoc"], "env.num_robots": [1]}}},
-     "grid.net"),
-    ({"grid": {"env": [1, 2]}}, "grid.env"),  # a section, not a value
-    ({"seeds": [0, 0]}, "seeds"),
-    ({"seeds": ["a"]}, "seeds[0]"),
-    ({"eval": {"episodes": 0}}, "eval.episodes"),
-    ({"eval": {"epsiodes": 3}}, "eval.epsiodes"),
-    ({"output": {"name": "{env.num_humans}"}}, "output.name"),
-    ({"output": {"nmae": "x"}}, "output.nmae"),
-    ({"figure": {"kind": "curves", "x": "env.num_humans"}}, "figure.x"),
-    ({"figure": {"kind": "curves", "x": "reward.social"}}, "figure.x"),  # not numeric
-    ({"figure": {"kind": "bars"}}, "figure.kind"),
-    ({"figure": {"kind": "heatmaps", "rows": "reward.social"}}, "figure.cols"),
-    ({"resources": {"num_gpu": 1}}, "resources.num_gpu"),
-    ({"overrides": {"reward.social": "base"}}, "overrides.reward.social"),
-    ({"base": "missing_{reward.social}.yaml"}, "base"),
-    ({"base": {"env": {"num_humans": "many"}}}, "env.num_humans"),
-])
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        ({"grdi": {}}, "grdi"),
+        ({"grid": {"env.num_humanz": [1, 2]}}, "env.num_humanz"),
+        ({"grid": {"env.num_humans": [-1, 2]}}, "env.num_humans"),  # config validation, per run
+        ({"grid": {"env.num_humans": []}}, "grid.env.num_humans"),
+        ({"grid": {"net": {"policy.network": ["attngraph", "multisoc"], "env.num_robots": [1]}}}, "grid.net"),
+        ({"grid": {"env": [1, 2]}}, "grid.env"),  # a section, not a value
+        ({"seeds": [0, 0]}, "seeds"),
+        ({"seeds": ["a"]}, "seeds[0]"),
+        ({"eval": {"episodes": 0}}, "eval.episodes"),
+        ({"eval": {"epsiodes": 3}}, "eval.epsiodes"),
+        ({"output": {"name": "{env.num_humans}"}}, "output.name"),
+        ({"output": {"nmae": "x"}}, "output.nmae"),
+        ({"figure": {"kind": "curves", "x": "env.num_humans"}}, "figure.x"),
+        ({"figure": {"kind": "curves", "x": "reward.social"}}, "figure.x"),  # not numeric
+        ({"figure": {"kind": "bars"}}, "figure.kind"),
+        ({"figure": {"kind": "heatmaps", "rows": "reward.social"}}, "figure.cols"),
+        ({"resources": {"num_gpu": 1}}, "resources.num_gpu"),
+        ({"overrides": {"reward.social": "base"}}, "overrides.reward.social"),
+        ({"base": "missing_{reward.social}.yaml"}, "base"),
+        ({"base": {"env": {"num_humans": "many"}}}, "env.num_humans"),
+    ],
+)
 def test_schema_errors_name_the_key(tmp_path, change, key):
     p = write_exp(tmp_path, **change)
     with pytest.raises(ConfigError) as e:
@@ -201,9 +221,21 @@ class Fake:
     def suite(self, cfg, policy, episodes, seed):
         self.eval_calls.append((cfg.reward.social, cfg.env.num_humans, episodes, seed))
         sr = 0.5 + 0.01 * cfg.env.num_humans + (0.1 if cfg.reward.social == "proxemic" else 0)
-        agg = {"SR": sr, "CR": 1 - sr, "TO": 0.0, "TL": 10.0, "TT": 11.0, "MD": 0.3 + cfg.seed / 10,
-               "SC_0.25": 1.0, "SC_0.45": 5.0, "SC_0.45_front": 50.0, "SC_0.45_back": 50.0,
-               "TTC": float("nan"), "JE": 2.0, "n_episodes": episodes}
+        agg = {
+            "SR": sr,
+            "CR": 1 - sr,
+            "TO": 0.0,
+            "TL": 10.0,
+            "TT": 11.0,
+            "MD": 0.3 + cfg.seed / 10,
+            "SC_0.25": 1.0,
+            "SC_0.45": 5.0,
+            "SC_0.45_front": 50.0,
+            "SC_0.45_back": 50.0,
+            "TTC": float("nan"),
+            "JE": 2.0,
+            "n_episodes": episodes,
+        }
         return {"aggregate": agg, "episodes": [{"outcome": "success"}] * episodes}
 
 
@@ -224,8 +256,12 @@ def test_fake_sweep_outputs_and_rerun_skips_everything(tmp_path, fake, capsys):
     p = write_exp(tmp_path, seeds=[0, 1])
     out = tmp_path / "sweep"
     assert main_sweep([str(p)]) == 0
-    assert sorted(fake.train_calls) == [("base-s0", False), ("base-s1", False),
-                                        ("proxemic-s0", False), ("proxemic-s1", False)]
+    assert sorted(fake.train_calls) == [
+        ("base-s0", False),
+        ("base-s1", False),
+        ("proxemic-s0", False),
+        ("proxemic-s1", False),
+    ]
     assert len(fake.eval_calls) == 4 and all(c[2:] == (4, 7) for c in fake.eval_calls)
     man = _manifest(out)
     assert man["counts"] == {"done": 4}
@@ -307,15 +343,26 @@ def test_fake_shared_runs_folder(tmp_path, fake, monkeypatch):
     a = write_exp(tmp_path, name="a", output={"dir": "A", "runs": "shared"})
     assert main_sweep([str(a)]) == 0
     b = tmp_path / "b.yaml"
-    b.write_text(yaml.safe_dump({"name": "b", "base": TINY_BASE, "seeds": [0],
-                                 "grid": {"reward.social": ["proxemic", "velocity"]},
-                                 "eval": {"episodes": 4, "seed": 7},
-                                 "output": {"dir": "B", "runs": "shared"}}))
+    b.write_text(
+        yaml.safe_dump(
+            {
+                "name": "b",
+                "base": TINY_BASE,
+                "seeds": [0],
+                "grid": {"reward.social": ["proxemic", "velocity"]},
+                "eval": {"episodes": 4, "seed": 7},
+                "output": {"dir": "B", "runs": "shared"},
+            }
+        )
+    )
     fake.train_calls.clear()
     assert main_sweep([str(b)]) == 0
     assert fake.train_calls == [("velocity-s0", False)]  # proxemic-s0 came from experiment a
     assert sorted(p.name for p in (tmp_path / "shared").iterdir()) == [
-        "base-s0", "proxemic-s0", "velocity-s0"]
+        "base-s0",
+        "proxemic-s0",
+        "velocity-s0",
+    ]
     assert (tmp_path / "B" / "table.md").is_file() and not (tmp_path / "B" / "runs").exists()
 
 
@@ -328,9 +375,17 @@ def test_fake_only_filters_runs(tmp_path, fake, capsys):
 
 
 def test_fake_curves_and_heatmaps(tmp_path, fake):
-    p = write_exp(tmp_path, grid={"reward.social": ["base", "proxemic"], "env.num_humans": [2, 4]},
-                  seeds=[0, 1], figure={"kind": "curves", "x": "env.num_humans",
-                                        "series": "reward.social", "metrics": ["SR", "MD", "SC045"]})
+    p = write_exp(
+        tmp_path,
+        grid={"reward.social": ["base", "proxemic"], "env.num_humans": [2, 4]},
+        seeds=[0, 1],
+        figure={
+            "kind": "curves",
+            "x": "env.num_humans",
+            "series": "reward.social",
+            "metrics": ["SR", "MD", "SC045"],
+        },
+    )
     assert main_sweep([str(p)]) == 0
     out = tmp_path / "sweep"
     assert (out / "figures" / "curves.png").stat().st_size > 1000
@@ -339,15 +394,29 @@ def test_fake_curves_and_heatmaps(tmp_path, fake):
     assert fig["x"] == [2, 4]
     assert fig["metrics"]["SR"]["R_p"]["mean"] == pytest.approx([0.62, 0.64])
     assert fig["metrics"]["MD"]["Base"]["std"] == pytest.approx([0.05, 0.05])
-    assert {r["reward"] for r in res["rows"]} == {"base, num_humans=2", "base, num_humans=4",
-                                                  "proxemic, num_humans=2", "proxemic, num_humans=4"}
+    assert {r["reward"] for r in res["rows"]} == {
+        "base, num_humans=2",
+        "base, num_humans=4",
+        "proxemic, num_humans=2",
+        "proxemic, num_humans=4",
+    }
 
-    p = write_exp(tmp_path, name="fovtiny", output={"dir": str(tmp_path / "fov")},
-                  grid={"network": {"policy.network": ["attngraph", "multisoc"],
-                                    "env.num_robots": [1, 3]},
-                        "env.sensing.fov_angle": [90, 360], "env.sensing.fov_range": [2, 3, 4]},
-                  figure={"kind": "heatmaps", "rows": "env.sensing.fov_angle",
-                          "cols": "env.sensing.fov_range", "facet": "network"})
+    p = write_exp(
+        tmp_path,
+        name="fovtiny",
+        output={"dir": str(tmp_path / "fov")},
+        grid={
+            "network": {"policy.network": ["attngraph", "multisoc"], "env.num_robots": [1, 3]},
+            "env.sensing.fov_angle": [90, 360],
+            "env.sensing.fov_range": [2, 3, 4],
+        },
+        figure={
+            "kind": "heatmaps",
+            "rows": "env.sensing.fov_angle",
+            "cols": "env.sensing.fov_range",
+            "facet": "network",
+        },
+    )
     assert main_sweep([str(p)]) == 0
     res = json.loads((tmp_path / "fov" / "results.json").read_text())
     assert sorted(res["figures"]) == ["figures/heatmaps_attngraph.png", "figures/heatmaps_multisoc.png"]
@@ -494,6 +563,6 @@ def test_potential_weight_experiment_resolves():
     runs = expand(load_experiment(EXP / "potential_weight.yaml"))
     assert len(runs) == 2 * 2 * 3 and len({r.name for r in runs}) == 12
     assert {(r.config.reward.social, r.config.reward.potential_weight) for r in runs} == {
-        (s, w) for s in ("base", "proxemic") for w in (1.0, 2.0)}
+        (s, w) for s in ("base", "proxemic") for w in (1.0, 2.0)
+    }
     assert {r.config.train.total_steps for r in runs} == {2_000_000}
-

@@ -66,9 +66,7 @@ def _rows(with_fb=False):
             for rw, md in (("proxemic", 0.65), ("base", 0.48), ("distance", 0.5)):
                 f = 50.0 if with_fb else None
                 rows.append(
-                    summarise_seeds(
-                        [_agg(0.8, md, 2.0, f), _agg(0.86, md + 0.02, 2.2, f)], sc, me, rw
-                    )
+                    summarise_seeds([_agg(0.8, md, 2.0, f), _agg(0.86, md + 0.02, 2.2, f)], sc, me, rw)
                 )
     return rows
 
@@ -174,9 +172,7 @@ def test_animate_episode(tmp_path):
     from PIL import Image
 
     p = tmp_path / "ep.gif"
-    plots.animate_episode(
-        _episode(n=9), str(p), fov_range=3.0, fov_angle=np.pi / 2, dpi=30, figsize=(2, 2)
-    )
+    plots.animate_episode(_episode(n=9), str(p), fov_range=3.0, fov_angle=np.pi / 2, dpi=30, figsize=(2, 2))
     with Image.open(p) as im:
         assert im.n_frames == 9
     plots.animate_episode(_episode(n=9, h=0), str(p), stride=4, dpi=30, figsize=(2, 2))
@@ -202,9 +198,7 @@ def test_plot_metric_vs_param_and_heatmaps(tmp_path):
     angles = np.radians([90, 180, 360])
     ranges = [3.0, 5.0]
     sr = np.array([[0.5, 0.6], [0.7, np.nan], [0.8, 0.9]])
-    fig = plots.plot_heatmaps(
-        angles, ranges, sr, sr * 0.5, str(tmp_path / "h.png"), sr_std=sr * 0.1
-    )
+    fig = plots.plot_heatmaps(angles, ranges, sr, sr * 0.5, str(tmp_path / "h.png"), sr_std=sr * 0.1)
     _assert_picture(tmp_path / "h.png")
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert "0.50\n±0.05" in texts and len(texts) == 5

@@ -48,15 +48,34 @@ def csv_rows(run):
         return list(csv.DictReader(f))
 
 
-DETERMINISTIC_COLS = ("update", "env_steps", "robot_steps", "episodes", "mean_return",
-                      "success_rate", "loss", "policy_loss", "value_loss", "approx_kl")
+DETERMINISTIC_COLS = (
+    "update",
+    "env_steps",
+    "robot_steps",
+    "episodes",
+    "mean_return",
+    "success_rate",
+    "loss",
+    "policy_loss",
+    "value_loss",
+    "approx_kl",
+)
 
 
-@pytest.mark.parametrize("extra", [
-    {},
-    {"policy.network": "multisoc", "env.num_robots": 2, "train.critic": "centralised",
-     "train.value_norm": True, "train.anneal_lr": True},
-], ids=["attngraph", "multisoc-central-vnorm"])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {},
+        {
+            "policy.network": "multisoc",
+            "env.num_robots": 2,
+            "train.critic": "centralised",
+            "train.value_norm": True,
+            "train.anneal_lr": True,
+        },
+    ],
+    ids=["attngraph", "multisoc-central-vnorm"],
+)
 def test_killed_and_resumed_run_is_bit_exact(tmp_path, extra):
     cfg = tiny(**extra)
     full = train(cfg, tmp_path / "full")
@@ -97,8 +116,16 @@ def test_run_folder_contents_and_checkpoint_loads_weights_only(tmp_path):
         assert key in ck
     assert len(ck["rng"]["env"]) == 2
     rows = csv_rows(run)
-    for col in ("success_rate", "collision_rate", "timeout_rate", "episode_length", "entropy",
-                "clip_frac", "steps_per_s", "r_potential"):
+    for col in (
+        "success_rate",
+        "collision_rate",
+        "timeout_rate",
+        "episode_length",
+        "entropy",
+        "clip_frac",
+        "steps_per_s",
+        "r_potential",
+    ):
         assert col in rows[0], col
     assert load_config(run / "config.yaml").to_dict() == tiny().to_dict()
 
@@ -116,8 +143,11 @@ def test_errors_name_the_problem(tmp_path):
     with pytest.raises(FileExistsError, match="already holds a run"):
         train(cfg, run)
     with pytest.raises(CheckpointError, match="architecture mismatch.*hidden_size"):
-        train(tiny(**{"train.total_steps": 32, "policy.sizes": {"hidden_size": 8, "head_hidden": 16}}),
-              run, resume=True)
+        train(
+            tiny(**{"train.total_steps": 32, "policy.sizes": {"hidden_size": 8, "head_hidden": 16}}),
+            run,
+            resume=True,
+        )
     with pytest.raises(CheckpointError, match="network mismatch"):
         train(tiny(**{"train.total_steps": 32, "policy.network": "multisoc"}), run, resume=True)
     with pytest.raises(ConfigError, match="env.num_humans"):
@@ -137,8 +167,15 @@ def test_errors_name_the_problem(tmp_path):
 @pytest.mark.parametrize("network", ["attngraph", "multisoc"])
 @pytest.mark.parametrize("critic", ["local", "centralised"])
 def test_three_robot_run_and_load_policy(tmp_path, network, critic):
-    cfg = tiny(**{"env.num_robots": 3, "policy.network": network, "train.critic": critic,
-                  "train.total_steps": 2 * 16, "train.value_norm": critic == "centralised"})
+    cfg = tiny(
+        **{
+            "env.num_robots": 3,
+            "policy.network": network,
+            "train.critic": critic,
+            "train.total_steps": 2 * 16,
+            "train.value_norm": critic == "centralised",
+        }
+    )
     from multiprox.mappo.trainer import Trainer
 
     tr = Trainer(cfg, tmp_path / "run")
@@ -182,8 +219,12 @@ def test_device_batch_round_trip():
     from multiprox.mappo.transfer import DeviceBatch
 
     rng = np.random.default_rng(0)
-    arrays = {"a": rng.standard_normal((4, 3, 2)).astype(np.float32), "m": rng.random((4, 5)) < 0.5,
-              "r": rng.standard_normal(4), "empty": np.zeros((4, 0, 2), dtype=np.float32)}
+    arrays = {
+        "a": rng.standard_normal((4, 3, 2)).astype(np.float32),
+        "m": rng.random((4, 5)) < 0.5,
+        "r": rng.standard_normal(4),
+        "empty": np.zeros((4, 0, 2), dtype=np.float32),
+    }
     to_dev = DeviceBatch("cpu")
     out = to_dev(arrays)
     assert out.keys() == arrays.keys()
@@ -191,7 +232,7 @@ def test_device_batch_round_trip():
     assert out["m"].dtype == torch.bool and torch.equal(out["m"], torch.from_numpy(arrays["m"]))
     assert torch.equal(out["r"], torch.as_tensor(arrays["r"], dtype=torch.float32))
     assert out["empty"].shape == (4, 0, 2)
-    again = to_dev({"a": np.zeros((4, 3, 2), dtype=np.float32)})      # no aliasing between calls
+    again = to_dev({"a": np.zeros((4, 3, 2), dtype=np.float32)})  # no aliasing between calls
     assert torch.equal(out["a"], torch.from_numpy(arrays["a"])) and not again["a"].any()
 
 
@@ -201,8 +242,11 @@ def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, mo
 
     calls = []
     real = transfer.DeviceBatch.__call__
-    monkeypatch.setattr(transfer.DeviceBatch, "__call__",
-                        lambda self, arrays: calls.append(sorted(arrays)) or real(self, arrays))
+    monkeypatch.setattr(
+        transfer.DeviceBatch,
+        "__call__",
+        lambda self, arrays: calls.append(sorted(arrays)) or real(self, arrays),
+    )
     tr = Trainer(tiny(**{"env.num_robots": 2, "train.critic": "centralised"}), tmp_path / "r")
     seen = []
     step = tr.env.step
@@ -216,9 +260,9 @@ def test_rollout_sends_one_batch_per_step_and_stores_the_env_values(tmp_path, mo
     T = tr.tc.rollout_steps
     tr.collect_rollout()
     seen.clear()
-    tr.collect_rollout()                                        # steps 16-31: the time limit 20
-    assert len(calls) == 2 * (T + 1)                            # the first observation + one per step
-    assert sum("final/ego" in c for c in calls) >= 1            # with the final observation
+    tr.collect_rollout()  # steps 16-31: the time limit 20
+    assert len(calls) == 2 * (T + 1)  # the first observation + one per step
+    assert sum("final/ego" in c for c in calls) >= 1  # with the final observation
     buf = tr.buffer
     for t, (rew, acting, trunc, term) in enumerate(seen):
         assert torch.equal(buf.terminated[t], torch.from_numpy(term.reshape(-1)))
@@ -243,9 +287,8 @@ def test_thread_plan(tmp_path, monkeypatch):
         return real_update(*a, **k)
 
     monkeypatch.setattr(trainer_mod, "ppo_update", spy)
-    monkeypatch.setenv("MULTIPROX_MAX_THREADS", "1")             # "all cores" capped to 1
-    tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 0, "train.numba_threads": 0}),
-                             tmp_path / "a")
+    monkeypatch.setenv("MULTIPROX_MAX_THREADS", "1")  # "all cores" capped to 1
+    tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 0, "train.numba_threads": 0}), tmp_path / "a")
     assert tr.update_threads == 1 and tr.numba_threads == 1 and numba.get_num_threads() == 1
     monkeypatch.delenv("MULTIPROX_MAX_THREADS")
     tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 2}), tmp_path / "b")

@@ -57,19 +57,34 @@ def test_same_seed_same_episode_bit_for_bit():
 def test_vector_env_seeding_is_deterministic_for_every_human_model(model, scenario):
     """Same seed: the same episodes bit for bit, auto-resets (and mixed crowds' model draws)
     included, whatever ran before; another seed differs."""
+
     def run(seed, B=3, noise_first=False):
         if noise_first:
             np.random.default_rng().random(100)
             np.random.random(10)
-        env = VectorEnv(B, scenario=scenario, num_robots=2, num_humans=8, time_limit=30, human_model=model,
-                        **{"env.robots.visible_to_humans": True})
+        env = VectorEnv(
+            B,
+            scenario=scenario,
+            num_robots=2,
+            num_humans=8,
+            time_limit=30,
+            human_model=model,
+            **{"env.robots.visible_to_humans": True},
+        )
         env.reset(seed=seed)
         rng = np.random.default_rng(123)
         traj = []
         for _ in range(80):  # several episodes per world
             obs, r, te, tr, info = env.step(rng.uniform(-1, 1, (B, 2, 2)))
-            traj.append(np.concatenate([env.world.state.human_pos.reshape(-1), r.reshape(-1),
-                                        env.world.state.human_sf.reshape(-1)]))
+            traj.append(
+                np.concatenate(
+                    [
+                        env.world.state.human_pos.reshape(-1),
+                        r.reshape(-1),
+                        env.world.state.human_sf.reshape(-1),
+                    ]
+                )
+            )
         return traj, env
 
     (a, env), (b, _) = run(7), run(7, noise_first=True)
@@ -255,15 +270,17 @@ def test_multi_robot_agents_leave_and_their_actions_are_ignored():
     s.robot_pos[0, 0] = s.robot_goal[0, 0] - np.array([0.35, 0.0])
     s.robot_theta[0, 0] = 0.0
     env.world.refresh()
-    obs, rew, term, trunc, info = env.step({a: np.array([0.5, 0.0]) if a == "robot_0" else np.zeros(2)
-                                            for a in env.agents})
+    obs, rew, term, trunc, info = env.step(
+        {a: np.array([0.5, 0.0]) if a == "robot_0" else np.zeros(2) for a in env.agents}
+    )
     assert term["robot_0"] and rew["robot_0"] == 10.0 and info["robot_0"]["outcome"] == OUTCOME_SUCCESS
     assert not info["robot_0"]["active"] and info["robot_1"]["active"]
     assert env.agents == ["robot_1", "robot_2"]
     # an action for the finished robot is ignored (not even validated), the others still apply
     pos0 = s.robot_pos[0, 0].copy()
-    obs, rew, term, trunc, info = env.step({"robot_0": np.array([np.nan, 7.0]),
-                                            "robot_1": np.array([1.0, 0.0]), "robot_2": np.zeros(2)})
+    obs, rew, term, trunc, info = env.step(
+        {"robot_0": np.array([np.nan, 7.0]), "robot_1": np.array([1.0, 0.0]), "robot_2": np.zeros(2)}
+    )
     assert set(obs) == {"robot_1", "robot_2"}
     np.testing.assert_array_equal(s.robot_pos[0, 0], pos0)
     assert np.linalg.norm(s.robot_vel[0, 1]) == pytest.approx(1.0)
@@ -273,11 +290,14 @@ def test_multi_robot_agents_leave_and_their_actions_are_ignored():
         env.step({"robot_1": np.zeros(2), "robot_2": np.zeros(2), "robot_9": np.zeros(2)})
 
 
-@pytest.mark.parametrize("bad,match", [
-    (np.array([np.nan, 0.0]), "non-finite action for robot_1"),
-    (np.array([np.inf, 0.0]), "non-finite action for robot_1"),
-    (np.zeros(3), "shape"),
-])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        (np.array([np.nan, 0.0]), "non-finite action for robot_1"),
+        (np.array([np.inf, 0.0]), "non-finite action for robot_1"),
+        (np.zeros(3), "shape"),
+    ],
+)
 def test_bad_actions_rejected_and_world_unchanged(bad, match):
     env = parallel_env(num_robots=2, num_humans=4)
     env.reset(seed=0)
@@ -322,8 +342,11 @@ def test_all_shipped_configs_load():
     for f in files:
         cfg = load_config(f)
         if f.parent.name == "paper":
-            sc, rest = (("circle_crossing", f.stem[16:]) if f.stem.startswith("circle_crossing")
-                        else ("corridor", f.stem[9:]))
+            sc, rest = (
+                ("circle_crossing", f.stem[16:])
+                if f.stem.startswith("circle_crossing")
+                else ("corridor", f.stem[9:])
+            )
             net, rw = rest.split("_", 1)
             assert (cfg.env.scenario, cfg.policy.network, cfg.reward.social) == (sc, net, rw), f
 
@@ -335,8 +358,7 @@ def test_social_term_on_acting_robots_only_is_bit_identical(social):
     from multiprox.env.sensing import rotate_to_frame
     from multiprox.reward.terms import SocialInputs
 
-    w = World(load_config(None, {"env.num_humans": 6, "env.num_robots": 3,
-                                 "reward.social": social}), 6)
+    w = World(load_config(None, {"env.num_humans": 6, "env.num_robots": 3, "reward.social": social}), 6)
     w.reset(seed=3)
     checked = {"steps": 0, "inactive": 0}
     own = w._social_step
@@ -344,13 +366,16 @@ def test_social_term_on_acting_robots_only_is_bit_identical(social):
     def all_rows(s, acting):
         r, c = own(s, acting)
         sen, th = w.sensed, s.robot_theta
-        hv = rotate_to_frame(np.broadcast_to(s.human_vel[:, None], sen.human_rel.shape),
-                             th[:, :, None])
+        hv = rotate_to_frame(np.broadcast_to(s.human_vel[:, None], sen.human_rel.shape), th[:, :, None])
         n = w.B * w.K
-        inputs = SocialInputs(sen.human_rel.reshape(n, -1, 2), hv.reshape(n, -1, 2),
-                              rotate_to_frame(s.robot_vel, th).reshape(n, 2),
-                              sen.human_surface.reshape(n, -1), sen.human_detected.reshape(n, -1),
-                              np.ones((n, w.H), dtype=bool))
+        inputs = SocialInputs(
+            sen.human_rel.reshape(n, -1, 2),
+            hv.reshape(n, -1, 2),
+            rotate_to_frame(s.robot_vel, th).reshape(n, 2),
+            sen.human_surface.reshape(n, -1),
+            sen.human_detected.reshape(n, -1),
+            np.ones((n, w.H), dtype=bool),
+        )
         r_all, c_all = w.social(inputs, s.social_carry.reshape(-1))
         r_all, c_all = r_all.reshape(w.B, w.K), c_all.reshape(w.B, w.K)
         assert np.array_equal(r[acting], r_all[acting]) and np.array_equal(c[acting], c_all[acting])
@@ -366,7 +391,7 @@ def test_social_term_on_acting_robots_only_is_bit_identical(social):
         done = w.episode_done()
         if done.any():
             w.reset_worlds(np.flatnonzero(done))
-    assert checked["steps"] == 60 and checked["inactive"] > 20   # robots that had left were seen
+    assert checked["steps"] == 60 and checked["inactive"] > 20  # robots that had left were seen
 
 
 def test_base_reward_builds_no_social_inputs():
@@ -388,9 +413,21 @@ def test_base_reward_builds_no_social_inputs():
 def test_wall_contact_hand_cases():
     from multiprox.env.world import _wall_contact, _wall_edges
 
-    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])   # counter-clockwise
-    pts = np.array([[[0.5, -0.2], [0.5, -0.3], [0.5, 0.5], [2.0, 0.5], [1.25, 1.25], [-0.25, -0.25],
-                     [1.2, 1.1], [0.5, 1.05]]])
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])  # counter-clockwise
+    pts = np.array(
+        [
+            [
+                [0.5, -0.2],
+                [0.5, -0.3],
+                [0.5, 0.5],
+                [2.0, 0.5],
+                [1.25, 1.25],
+                [-0.25, -0.25],
+                [1.2, 1.1],
+                [0.5, 1.05],
+            ]
+        ]
+    )
     radius = np.array([[0.3, 0.3, 0.1, 0.3, 0.3, 0.3, 0.3, 0.1]])
     # 0.2 < 0.3 | exactly 0.3 is no contact | inside | far | 0.354 from the corner (0.25 from the
     # edges' extensions) x2 | 0.224 from the corner | 0.05 above the top edge
@@ -398,13 +435,15 @@ def test_wall_contact_hand_cases():
     assert _wall_contact(pts, radius, *_wall_edges([square])).tolist() == [expect]
     # two polygons: each point tested against each
     other = square + [3.0, 0.0]
-    two = _wall_contact(np.array([[[3.5, 0.5], [0.5, 0.5], [2.0, 0.5]]]), np.full((1, 3), 0.1),
-                        *_wall_edges([square, other]))
+    two = _wall_contact(
+        np.array([[[3.5, 0.5], [0.5, 0.5], [2.0, 0.5]]]), np.full((1, 3), 0.1), *_wall_edges([square, other])
+    )
     assert two.tolist() == [[True, True, False]]
     # a slanted edge: inside / outside by the sign of the cross product, not by the distance
     tri = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
-    t = _wall_contact(np.array([[[0.5, 0.5], [1.5, 1.5], [1.2, 0.3]]]), np.full((1, 3), 0.1),
-                      *_wall_edges([tri]))
+    t = _wall_contact(
+        np.array([[[0.5, 0.5], [1.5, 1.5], [1.2, 0.3]]]), np.full((1, 3), 0.1), *_wall_edges([tri])
+    )
     assert t.tolist() == [[True, False, True]]
 
 
@@ -412,11 +451,18 @@ def test_proxemic_params_follow_the_config():
     from multiprox.env.world import proxemic_params
     from multiprox.reward.proxemic import DEFAULT_ZONES, ProxemicParams, ProxemicZone
 
-    assert proxemic_params(load_config(None, {})) == ProxemicParams()           # paper defaults
-    cfg = load_config(None, {"reward.proxemic.lam": 3.0, "reward.proxemic.resolution": 0.2,
-                             "reward.proxemic.kernel_sigma": 2.0,
-                             "reward.proxemic.aniso_speed_threshold": 0.1,
-                             "env.sensing.fov_range": 4.0, "env.sensing.fov_angle": 180.0})
+    assert proxemic_params(load_config(None, {})) == ProxemicParams()  # paper defaults
+    cfg = load_config(
+        None,
+        {
+            "reward.proxemic.lam": 3.0,
+            "reward.proxemic.resolution": 0.2,
+            "reward.proxemic.kernel_sigma": 2.0,
+            "reward.proxemic.aniso_speed_threshold": 0.1,
+            "env.sensing.fov_range": 4.0,
+            "env.sensing.fov_angle": 180.0,
+        },
+    )
     p = proxemic_params(cfg)
     assert p.zones == DEFAULT_ZONES
     one = load_config(None, {"reward.proxemic.zones": {"near": [0.1, 0.5, 2.0]}})
@@ -434,10 +480,21 @@ def test_refresh_recomputes_goal_distances():
 def test_orca_humans_head_for_their_goals_and_ignore_robots_that_left():
     # two humans far apart walk straight at v_pref (diagonal: the norm is per human), a human
     # near its goal asks for to_goal; a robot that finished stands in the first one's way
-    w = make_world(**{"env.num_humans": 2, "env.num_robots": 2, "env.robots.visible_to_humans": True,
-                      "env.humans.v_pref_range": [1.0, 1.0]})
-    place(w, [[[0.6, 0.8], [20.0, 20.0]]], [[[9.0, 9.0], [21.0, 21.0]]], [[[0.0, 0.0], [30.0, -30.0]]],
-          human_goal=[[[3.0, 4.0], [30.5, -30.0]]])
+    w = make_world(
+        **{
+            "env.num_humans": 2,
+            "env.num_robots": 2,
+            "env.robots.visible_to_humans": True,
+            "env.humans.v_pref_range": [1.0, 1.0],
+        }
+    )
+    place(
+        w,
+        [[[0.6, 0.8], [20.0, 20.0]]],
+        [[[9.0, 9.0], [21.0, 21.0]]],
+        [[[0.0, 0.0], [30.0, -30.0]]],
+        human_goal=[[[3.0, 4.0], [30.5, -30.0]]],
+    )
     w.state.human_vpref[:] = 1.0
     w.state.robot_active[0, 0] = False
     w.step(np.zeros((1, 2, 2)))
@@ -451,53 +508,99 @@ def test_orca_radius_includes_pad_and_safety_space(visible):
     from multiprox.env.orca import compute_velocities
 
     w = make_world(**{"env.num_humans": 2, "env.num_robots": 1, "env.robots.visible_to_humans": visible})
-    place(w, [[[1.0, -1.5]]], [[[1.0, 5.0]]], [[[0.0, 0.0], [2.0, 0.05]]],
-          human_goal=[[[4.0, 0.0], [-2.0, 0.0]]])
+    place(
+        w,
+        [[[1.0, -1.5]]],
+        [[[1.0, 5.0]]],
+        [[[0.0, 0.0], [2.0, 0.05]]],
+        human_goal=[[[4.0, 0.0], [-2.0, 0.0]]],
+    )
     w.state.robot_vel[:] = [[[0.0, 1.0]]]
     s, pad = w.state, 0.16
     pref = (s.human_goal - s.human_pos) / np.linalg.norm(s.human_goal - s.human_pos, axis=-1)[..., None]
     pref = pref * s.human_vpref[..., None]
     if visible:
-        want = compute_velocities(np.concatenate([s.human_pos, s.robot_pos], 1),
-                                  np.concatenate([s.human_vel, s.robot_vel], 1),
-                                  np.concatenate([pref, s.robot_vel], 1),
-                                  np.concatenate([s.human_radius, s.robot_radius], 1) + pad,
-                                  np.concatenate([s.human_vpref, s.robot_vpref], 1), params=w.orca_params,
-                                  dt=w.dt, compute_mask=np.array([[True, True, False]]))[:, :2]
+        want = compute_velocities(
+            np.concatenate([s.human_pos, s.robot_pos], 1),
+            np.concatenate([s.human_vel, s.robot_vel], 1),
+            np.concatenate([pref, s.robot_vel], 1),
+            np.concatenate([s.human_radius, s.robot_radius], 1) + pad,
+            np.concatenate([s.human_vpref, s.robot_vpref], 1),
+            params=w.orca_params,
+            dt=w.dt,
+            compute_mask=np.array([[True, True, False]]),
+        )[:, :2]
     else:
-        want = compute_velocities(s.human_pos, s.human_vel, pref, s.human_radius + pad, s.human_vpref,
-                                  params=w.orca_params, dt=w.dt)
+        want = compute_velocities(
+            s.human_pos, s.human_vel, pref, s.human_radius + pad, s.human_vpref, params=w.orca_params, dt=w.dt
+        )
     got = w._orca(s)
     np.testing.assert_allclose(got, want, atol=1e-12)
-    assert np.abs(got - pref).max() > 0.05          # they do avoid each other
+    assert np.abs(got - pref).max() > 0.05  # they do avoid each other
 
 
 def test_global_state_layout_by_hand():
     w = make_world(**{"env.num_humans": 2, "env.num_robots": 2})
-    place(w, [[[1.0, 2.0], [3.0, 4.0]]], [[[5.0, 6.0], [7.0, 8.0]]], [[[9.0, 10.0], [11.0, 12.0]]],
-          human_vel=[[[0.5, -0.5], [0.25, 0.75]]], theta=[[0.5, -1.0]])
+    place(
+        w,
+        [[[1.0, 2.0], [3.0, 4.0]]],
+        [[[5.0, 6.0], [7.0, 8.0]]],
+        [[[9.0, 10.0], [11.0, 12.0]]],
+        human_vel=[[[0.5, -0.5], [0.25, 0.75]]],
+        theta=[[0.5, -1.0]],
+    )
     w.state.robot_vel[:] = [[[0.1, 0.2], [0.3, 0.4]]]
     w.state.robot_active[0, 1] = False
     g = w.global_state()
     assert g.dtype == np.float32 and g.shape == (1, w.state_dim) == (1, 8 * 2 + 4 * 2)
-    want = [1, 2, 0.1, 0.2, 5, 6, 0.5, 1,  3, 4, 0.3, 0.4, 7, 8, -1, 0,       # robots: pos vel goal th act
-            9, 10, 0.5, -0.5,  11, 12, 0.25, 0.75]                             # humans: pos vel
+    want = [
+        1,
+        2,
+        0.1,
+        0.2,
+        5,
+        6,
+        0.5,
+        1,
+        3,
+        4,
+        0.3,
+        0.4,
+        7,
+        8,
+        -1,
+        0,  # robots: pos vel goal th act
+        9,
+        10,
+        0.5,
+        -0.5,
+        11,
+        12,
+        0.25,
+        0.75,
+    ]  # humans: pos vel
     np.testing.assert_array_equal(g[0], np.asarray(want, np.float32))
 
 
 def test_unseen_robots_observe_as_zeros_and_the_time_limit_ends_the_episode():
-    w = make_world(**{"env.num_humans": 0, "env.num_robots": 3, "env.time_limit": 2,
-                      "env.sensing.robot_range": 2.0})
-    place(w, [[[0.0, 0.0], [1.0, 0.0], [9.0, 0.0]]], [[[0.0, 9.0], [1.0, 9.0], [9.0, 9.0]]],
-          np.zeros((1, 0, 2)), theta=[[0.0, 0.0, 0.0]])
+    w = make_world(
+        **{"env.num_humans": 0, "env.num_robots": 3, "env.time_limit": 2, "env.sensing.robot_range": 2.0}
+    )
+    place(
+        w,
+        [[[0.0, 0.0], [1.0, 0.0], [9.0, 0.0]]],
+        [[[0.0, 9.0], [1.0, 9.0], [9.0, 9.0]]],
+        np.zeros((1, 0, 2)),
+        theta=[[0.0, 0.0, 0.0]],
+    )
     o = w.observations()
-    assert o["robot_mask"][0, 0].tolist() == [True, False]                   # robot 2 out of range
+    assert o["robot_mask"][0, 0].tolist() == [True, False]  # robot 2 out of range
     np.testing.assert_array_equal(o["robots"][0, 0, 1], np.zeros(4, np.float32))
     np.testing.assert_allclose(o["robots"][0, 0, 0], [1.0, 0.0, 0.0, 0.0])
     w.step(np.zeros((1, 3, 2)))
     assert not w.episode_done()[0]
     w.step(np.zeros((1, 3, 2)))
-    assert w.episode_done()[0]                                              # t == time_limit
+    assert w.episode_done()[0]  # t == time_limit
 
 
 def test_min_dist_along_is_over_the_step_only():
@@ -515,7 +618,7 @@ def test_float32_actions_step_like_float64():
     runs = []
     for dt in (np.float32, np.float64):
         w = make_world(**{"env.num_robots": 2})
-        a = np.array([[[3.0, 4.0], [0.25, -0.5]]], dtype=dt)                # one clipped, one not
+        a = np.array([[[3.0, 4.0], [0.25, -0.5]]], dtype=dt)  # one clipped, one not
         w.step(a)
         runs.append(w.state.robot_pos.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
@@ -532,9 +635,18 @@ def test_world_passes_its_orca_params_dt_and_walls(visible):
     # makes sure each of them changes this scene (a dropped argument would use the defaults)
     from multiprox.env.orca import OrcaParams, compute_velocities
 
-    cfg = load_config(None, {"env.scenario": "corridor", "env.num_humans": 12, "env.num_robots": 2,
-                             "env.robots.visible_to_humans": visible, "env.dt": 0.1,
-                             "env.orca.time_horizon": 1.0, "env.orca.neighbor_dist": 2.0})
+    cfg = load_config(
+        None,
+        {
+            "env.scenario": "corridor",
+            "env.num_humans": 12,
+            "env.num_robots": 2,
+            "env.robots.visible_to_humans": visible,
+            "env.dt": 0.1,
+            "env.orca.time_horizon": 1.0,
+            "env.orca.neighbor_dist": 2.0,
+        },
+    )
     w = World(cfg, 2)
     w.reset(seed=4)
     s = w.state
@@ -545,21 +657,42 @@ def test_world_passes_its_orca_params_dt_and_walls(visible):
     pref = np.where(d > 1.0, to_goal / d * s.human_vpref[..., None], to_goal)
     args = [s.human_pos, s.human_vel, pref, s.human_radius + 0.16, s.human_vpref]
     if visible:
-        args = [np.concatenate([a, b], 1) for a, b in zip(args, [s.robot_pos, s.robot_vel, s.robot_vel,
-                                                                 s.robot_radius + 0.16, s.robot_vpref])]
+        args = [
+            np.concatenate([a, b], 1)
+            for a, b in zip(
+                args, [s.robot_pos, s.robot_vel, s.robot_vel, s.robot_radius + 0.16, s.robot_vpref]
+            )
+        ]
     kw = {"compute_mask": np.arange(args[0].shape[1])[None].repeat(2, 0) < 12} if visible else {}
-    want = lambda **o: compute_velocities(*args, **{"params": w.orca_params, "dt": 0.1,  # noqa: E731
-                                                    "obstacles": w.obstacles, **kw, **o})[:, :12]
+    want = (
+        lambda **o: compute_velocities(
+            *args,
+            **{
+                "params": w.orca_params,
+                "dt": 0.1,  # noqa: E731
+                "obstacles": w.obstacles,
+                **kw,
+                **o,
+            },
+        )[:, :12]
+    )
     got = w._orca(s)
     np.testing.assert_allclose(got, want(), atol=1e-12)
-    for other in ({"params": OrcaParams(max_neighbors=w.orca_params.max_neighbors)}, {"dt": 0.25},
-                  {"obstacles": None}):
+    for other in (
+        {"params": OrcaParams(max_neighbors=w.orca_params.max_neighbors)},
+        {"dt": 0.25},
+        {"obstacles": None},
+    ):
         assert np.abs(want(**other) - got).max() > 1e-6, other
 
 
 def test_mixed_humans_each_get_their_own_model():
-    w = World(load_config(None, {"env.num_humans": 10, "env.human_model": "mixed",
-                                 "env.humans.social_force_fraction": 0.5}), 3)
+    w = World(
+        load_config(
+            None, {"env.num_humans": 10, "env.human_model": "mixed", "env.humans.social_force_fraction": 0.5}
+        ),
+        3,
+    )
     w.reset(seed=5)
     s = w.state
     s.human_vel[:] = np.random.default_rng(3).normal(0, 0.5, s.human_vel.shape)
@@ -573,15 +706,22 @@ def test_mixed_humans_each_get_their_own_model():
 def test_step_rewards_heading_and_finished_robots_by_hand():
     # reward weights from the config; robot 0 walks (0.6, 0.8) m/s -> heading atan2(0.8, 0.6);
     # robot 1 arrives in step 1, then is idle: reward 0, velocity 0, heading kept
-    w = make_world(**{"env.num_humans": 0, "env.num_robots": 2, "reward.collision": -7.0,
-                      "reward.success": 3.0, "reward.potential_weight": 2.0})
+    w = make_world(
+        **{
+            "env.num_humans": 0,
+            "env.num_robots": 2,
+            "reward.collision": -7.0,
+            "reward.success": 3.0,
+            "reward.potential_weight": 2.0,
+        }
+    )
     place(w, [[0.0, 0.0], [5.0, 5.0]], [[6.0, 8.0], [5.25, 5.0]], np.zeros((0, 2)), theta=0.0)
     res = w.step(np.array([[[0.6, 0.8], [1.0, 0.0]]]))
     assert w.state.robot_theta[0, 0] == pytest.approx(math.atan2(0.8, 0.6))
-    np.testing.assert_allclose(res.reward[0], [2.0 * 0.25, 3.0])       # potential 2 * 0.25 m; success
+    np.testing.assert_allclose(res.reward[0], [2.0 * 0.25, 3.0])  # potential 2 * 0.25 m; success
     np.testing.assert_allclose(res.reward_terms["potential"][0], [0.5, 0.0])
     np.testing.assert_allclose(res.reward_terms["success"][0], [0.0, 3.0])
-    res = w.step(np.array([[[1.0, 0.0], [1.0, 0.0]]]))                # robot frame: straight on
+    res = w.step(np.array([[[1.0, 0.0], [1.0, 0.0]]]))  # robot frame: straight on
     np.testing.assert_allclose(res.reward[0], [0.5, 0.0])
     np.testing.assert_allclose(res.reward_terms["potential"][0], [0.5, 0.0])
     np.testing.assert_array_equal(w.state.robot_vel[0, 1], [0.0, 0.0])

@@ -39,8 +39,13 @@ def place(w, robot_pos, robot_goal, human_pos, human_goal, theta):
 # a robot facing world +y (theta = pi/2) stands still at the origin; a human 1.2 m ahead walks
 # straight at it (goal far behind the robot, ORCA blind to robots: velocity (0, -1) exactly).
 # After the step the human is at (0, 0.95): robot frame position (0.95, 0), velocity (-1, 0).
-AHEAD = dict(robot_pos=[[0.0, 0.0]], robot_goal=[[5.0, 0.0]], human_pos=[[0.0, 1.2]],
-             human_goal=[[0.0, -10.0]], theta=math.pi / 2)
+AHEAD = dict(
+    robot_pos=[[0.0, 0.0]],
+    robot_goal=[[5.0, 0.0]],
+    human_pos=[[0.0, 1.2]],
+    human_goal=[[0.0, -10.0]],
+    theta=math.pi / 2,
+)
 
 
 def test_velocity_term_sees_human_velocity_in_the_robot_frame():
@@ -75,10 +80,20 @@ def test_anisotropic_proxemic_term_uses_robot_frame_velocities():
     c_before = w.state.social_carry[0, 0]
     res = w.step(np.zeros((1, 1, 2)))
     p = proxemic_params(w.cfg)
-    c_robot_frame = proxemic_cost(np.array([[[0.95, 0.0]]]), np.array([[True]]), p,
-                                  human_vel=np.array([[[-1.0, 0.0]]]), anisotropic=True)[0]
-    c_world_axes = proxemic_cost(np.array([[[0.95, 0.0]]]), np.array([[True]]), p,
-                                 human_vel=np.array([[[0.0, -1.0]]]), anisotropic=True)[0]
+    c_robot_frame = proxemic_cost(
+        np.array([[[0.95, 0.0]]]),
+        np.array([[True]]),
+        p,
+        human_vel=np.array([[[-1.0, 0.0]]]),
+        anisotropic=True,
+    )[0]
+    c_world_axes = proxemic_cost(
+        np.array([[[0.95, 0.0]]]),
+        np.array([[True]]),
+        p,
+        human_vel=np.array([[[0.0, -1.0]]]),
+        anisotropic=True,
+    )[0]
     assert abs(c_robot_frame - c_world_axes) > 1e-3  # the case tells the two apart
     assert res.reward_terms["proxemic_cost"][0, 0] == pytest.approx(c_robot_frame, abs=1e-6)
     assert res.reward_terms["social"][0, 0] == pytest.approx(-15.0 * (c_robot_frame - c_before), abs=1e-5)
@@ -88,15 +103,27 @@ def test_anisotropic_proxemic_term_uses_robot_frame_velocities():
 def test_no_social_term_on_terminal_steps(social):
     # the robot arrives at its goal right next to a human: the step pays +10 and nothing else
     w = world(**{"reward.social": social})
-    place(w, robot_pos=[[0.0, 0.0]], robot_goal=[[0.25, 0.0]], human_pos=[[0.25, 0.75]],
-          human_goal=[[0.25, 0.75]], theta=0.0)
+    place(
+        w,
+        robot_pos=[[0.0, 0.0]],
+        robot_goal=[[0.25, 0.0]],
+        human_pos=[[0.25, 0.75]],
+        human_goal=[[0.25, 0.75]],
+        theta=0.0,
+    )
     res = w.step(np.array([[[1.0, 0.0]]]))
     assert res.outcome[0, 0] == OUTCOME_SUCCESS
     assert res.reward_terms["social"][0, 0] == 0.0 and res.reward[0, 0] == 10.0
     # and a collision pays -10 and nothing else
     w = world(**{"reward.social": social})
-    place(w, robot_pos=[[0.0, 0.0]], robot_goal=[[5.0, 0.0]], human_pos=[[0.7, 0.0]],
-          human_goal=[[0.7, 0.0]], theta=0.0)
+    place(
+        w,
+        robot_pos=[[0.0, 0.0]],
+        robot_goal=[[5.0, 0.0]],
+        human_pos=[[0.7, 0.0]],
+        human_goal=[[0.7, 0.0]],
+        theta=0.0,
+    )
     res = w.step(np.array([[[1.0, 0.0]]]))
     assert res.outcome[0, 0] == OUTCOME_COLLISION
     assert res.reward_terms["social"][0, 0] == 0.0 and res.reward[0, 0] == -10.0
@@ -125,8 +152,14 @@ def test_proxemic_carry_after_an_auto_reset_is_the_new_episodes_c0():
 def test_humans_change_goal_in_the_middle_of_an_episode():
     # a human one step short of its goal takes a new one in that step, long before the time limit
     w = world(**{"env.time_limit": 100})
-    place(w, robot_pos=[[-4.0, -4.0]], robot_goal=[[4.0, -4.0]], human_pos=[[0.0, 3.0]],
-          human_goal=[[0.0, 3.2]], theta=0.0)
+    place(
+        w,
+        robot_pos=[[-4.0, -4.0]],
+        robot_goal=[[4.0, -4.0]],
+        human_pos=[[0.0, 3.0]],
+        human_goal=[[0.0, 3.2]],
+        theta=0.0,
+    )
     old_goal = w.state.human_goal[0, 0].copy()
     w.step(np.zeros((1, 1, 2)))
     assert w.state.t[0] == 1 and not w.episode_done()[0]
@@ -142,8 +175,14 @@ def test_true_tunnelling_crossing_is_a_collision():
     # robot and human start 2.3 m apart on crossing lines and end 2.3 m apart after the step: both
     # endpoints are collision-free, their paths cross at mid-step (a fast robot, dt = 1 s)
     w = world(**{"env.dt": 1.0, "env.robots.v_pref": 3.0, "env.humans.v_pref": 3.0})
-    place(w, robot_pos=[[-1.5, 0.0]], robot_goal=[[9.0, 0.0]], human_pos=[[0.0, -1.5]],
-          human_goal=[[0.0, 20.0]], theta=0.0)
+    place(
+        w,
+        robot_pos=[[-1.5, 0.0]],
+        robot_goal=[[9.0, 0.0]],
+        human_pos=[[0.0, -1.5]],
+        human_goal=[[0.0, 20.0]],
+        theta=0.0,
+    )
     w.state.human_vpref[:] = 3.0
     res = w.step(np.array([[[3.0, 0.0]]]))
     np.testing.assert_allclose(w.state.robot_pos[0, 0], [1.5, 0.0], atol=1e-12)
@@ -154,8 +193,14 @@ def test_true_tunnelling_crossing_is_a_collision():
     assert res.outcome[0, 0] == OUTCOME_COLLISION
     # the same crossing, one second later for the human: no contact
     w = world(**{"env.dt": 1.0, "env.robots.v_pref": 3.0, "env.humans.v_pref": 3.0})
-    place(w, robot_pos=[[-1.5, 0.0]], robot_goal=[[9.0, 0.0]], human_pos=[[0.0, -4.5]],
-          human_goal=[[0.0, 20.0]], theta=0.0)
+    place(
+        w,
+        robot_pos=[[-1.5, 0.0]],
+        robot_goal=[[9.0, 0.0]],
+        human_pos=[[0.0, -4.5]],
+        human_goal=[[0.0, 20.0]],
+        theta=0.0,
+    )
     w.state.human_vpref[:] = 3.0
     res = w.step(np.array([[[3.0, 0.0]]]))
     assert res.outcome[0, 0] == 0
@@ -163,8 +208,14 @@ def test_true_tunnelling_crossing_is_a_collision():
 
 def test_a_standing_robot_keeps_its_heading():
     w = world(**{"env.num_humans": 0})
-    place(w, robot_pos=[[0.0, 0.0]], robot_goal=[[5.0, 5.0]], human_pos=np.zeros((1, 0, 2)),
-          human_goal=np.zeros((1, 0, 2)), theta=math.pi / 2)
+    place(
+        w,
+        robot_pos=[[0.0, 0.0]],
+        robot_goal=[[5.0, 5.0]],
+        human_pos=np.zeros((1, 0, 2)),
+        human_goal=np.zeros((1, 0, 2)),
+        theta=math.pi / 2,
+    )
     w.step(np.zeros((1, 1, 2)))
     assert w.state.robot_theta[0, 0] == pytest.approx(math.pi / 2)  # not arctan2(0, 0) = 0
     w.step(np.array([[[0.0, 1.0]]]))  # heading frame: +y of the robot = world -x

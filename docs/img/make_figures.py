@@ -78,9 +78,7 @@ def corridor_episode(bulge, label):
                 [-half_w - 0.3, half_l],
             ]
         ),
-        np.array(
-            [[half_w, -half_l], [half_w + 0.3, -half_l], [half_w + 0.3, half_l], [half_w, half_l]]
-        ),
+        np.array([[half_w, -half_l], [half_w + 0.3, -half_l], [half_w + 0.3, half_l], [half_w, half_l]]),
     ]
     robot = arc_path((0.5, -7.5), (0.5, 7.5), bulge)
     xs = np.array([-3.0, -1.5, 0.0, 1.5, 3.0, -2.2, 0.8, 2.4])

@@ -1,7 +1,8 @@
 """Learning curves (success rate vs env steps) from progress.csv files -> PNG; prints a table.
 
-    python docs/img/plot_training_curves.py OUT.png label=RUN_DIR [label=RUN_DIR ...]
+python docs/img/plot_training_curves.py OUT.png label=RUN_DIR [label=RUN_DIR ...]
 """
+
 import csv
 import sys
 
@@ -25,7 +26,7 @@ for label, d in runs:
     x = column(rows, "env_steps")
     s = column(rows, "success_rate")
     w = 10
-    sm = np.array([np.nanmean(s[max(0, i - w + 1): i + 1]) for i in range(len(s))])
+    sm = np.array([np.nanmean(s[max(0, i - w + 1) : i + 1]) for i in range(len(s))])
     ax.plot(x, s, alpha=0.25)
     ax.plot(x, sm, label=label, color=ax.lines[-1].get_color())
     print(f"## {label} ({d})")
@@ -37,8 +38,9 @@ for label, d in runs:
             continue
         i = min(int(np.searchsorted(x, t)), len(x) - 1)
         sl = slice(max(0, i - 9), i + 1)
-        print(f"| {x[i]:.3g} | {np.nanmean(s[sl]):.2f} | {np.nanmean(col[sl]):.2f} | "
-              f"{np.nanmean(to[sl]):.2f} |")
+        print(
+            f"| {x[i]:.3g} | {np.nanmean(s[sl]):.2f} | {np.nanmean(col[sl]):.2f} | {np.nanmean(to[sl]):.2f} |"
+        )
 ax.axhline(0.7, ls=":", color="gray")
 ax.axhline(0.6, ls=":", color="gray")
 ax.set_xlabel("environment steps")

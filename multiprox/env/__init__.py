@@ -11,7 +11,8 @@ from multiprox.env.parallel_env import MultiproxParallelEnv, parallel_env
 from multiprox.env.vector_env import VectorEnv
 
 if "multiprox/CrowdNav-v0" not in _gym.registry:
-    _gym.register(id="multiprox/CrowdNav-v0", entry_point="multiprox.env.gym_env:CrowdNavEnv",
-                  max_episode_steps=None)
+    _gym.register(
+        id="multiprox/CrowdNav-v0", entry_point="multiprox.env.gym_env:CrowdNavEnv", max_episode_steps=None
+    )
 
 __all__ = ["parallel_env", "MultiproxParallelEnv", "VectorEnv"]

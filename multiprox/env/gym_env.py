@@ -21,16 +21,19 @@ class CrowdNavEnv(gym.Env):
         ov = env_overrides(**overrides)
         cfg = load_config(config, ov)
         if cfg.env.num_robots != 1:
-            raise ValueError(f"CrowdNavEnv is the single-robot env: env.num_robots must be 1, "
-                             f"got {cfg.env.num_robots} (use multiprox.env.parallel_env for several)")
+            raise ValueError(
+                f"CrowdNavEnv is the single-robot env: env.num_robots must be 1, "
+                f"got {cfg.env.num_robots} (use multiprox.env.parallel_env for several)"
+            )
         if render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
         self.cfg = cfg
         self.render_mode = render_mode
         self.world = World(cfg, 1)
         vp = float(cfg.env.robots.v_pref)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),),
-                                            np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, (flat_obs_dim(self.world.H, 0),), np.float32
+        )
         self.action_space = spaces.Box(-vp, vp, (2,), np.float32)
         self._viewer = None
         self._log = EpisodeLog(1)

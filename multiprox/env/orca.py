@@ -56,9 +56,7 @@ class OrcaParams:
     time_horizon_obst: float = 5.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.max_neighbors, bool) or not isinstance(
-            self.max_neighbors, (int, np.integer)
-        ):
+        if isinstance(self.max_neighbors, bool) or not isinstance(self.max_neighbors, (int, np.integer)):
             raise ValueError(f"max_neighbors must be an int >= 0, got {self.max_neighbors!r}")  # noqa: TRY004
         if self.max_neighbors < 0:
             raise ValueError(f"max_neighbors must be >= 0, got {self.max_neighbors}")
@@ -164,8 +162,9 @@ def prepare_obstacles(polygons) -> PreparedObstacles:
     if n_input == 0:
         root = -1
     else:
-        root = _build_obstacle_tree(list(range(n_input)), point, direction, convex, nxt, prv,
-                                    t_obst, t_left, t_right)
+        root = _build_obstacle_tree(
+            list(range(n_input)), point, direction, convex, nxt, prv, t_obst, t_left, t_right
+        )
 
     V = len(point)
     return PreparedObstacles(
@@ -216,10 +215,14 @@ def _build_obstacle_tree(obstacles, point, direction, convex, nxt, prv, t_obst, 
                 left_size += 1
                 right_size += 1
             if (max(left_size, right_size), min(left_size, right_size)) >= (
-                max(min_left, min_right), min(min_left, min_right)):
+                max(min_left, min_right),
+                min(min_left, min_right),
+            ):
                 break
         if (max(left_size, right_size), min(left_size, right_size)) < (
-                max(min_left, min_right), min(min_left, min_right)):
+            max(min_left, min_right),
+            min(min_left, min_right),
+        ):
             min_left = left_size
             min_right = right_size
             optimal_split = i
@@ -245,9 +248,12 @@ def _build_obstacle_tree(obstacles, point, direction, convex, nxt, prv, t_obst, 
             ex = point[i2][0] - point[i1][0]
             ey = point[i2][1] - point[i1][1]
             t = _det(ex, ey, point[j1][0] - point[i1][0], point[j1][1] - point[i1][1]) / _det(
-                ex, ey, point[j1][0] - point[j2][0], point[j1][1] - point[j2][1])
-            split = [point[j1][0] + t * (point[j2][0] - point[j1][0]),
-                     point[j1][1] + t * (point[j2][1] - point[j1][1])]
+                ex, ey, point[j1][0] - point[j2][0], point[j1][1] - point[j2][1]
+            )
+            split = [
+                point[j1][0] + t * (point[j2][0] - point[j1][0]),
+                point[j1][1] + t * (point[j2][1] - point[j1][1]),
+            ]
             new = len(point)
             point.append(split)
             direction.append(list(direction[j1]))
@@ -264,11 +270,9 @@ def _build_obstacle_tree(obstacles, point, direction, convex, nxt, prv, t_obst, 
                 left_obst.append(new)
 
     t_obst[node] = i1
-    left = _build_obstacle_tree(left_obst, point, direction, convex, nxt, prv,
-                                t_obst, t_left, t_right)
+    left = _build_obstacle_tree(left_obst, point, direction, convex, nxt, prv, t_obst, t_left, t_right)
     t_left[node] = left
-    right = _build_obstacle_tree(right_obst, point, direction, convex, nxt, prv,
-                                 t_obst, t_left, t_right)
+    right = _build_obstacle_tree(right_obst, point, direction, convex, nxt, prv, t_obst, t_left, t_right)
     t_right[node] = right
     return node
 
@@ -397,8 +401,7 @@ def linearProgram3(lines, nLines, numObstLines, beginLine, radius, result, projL
                     lpx = 0.5 * (ipx + lines[j, 0])
                     lpy = 0.5 * (ipy + lines[j, 1])
                 else:
-                    f = _det2(lines[j, 2], lines[j, 3], ipx - lines[j, 0], ipy - lines[j, 1]) / (
-                        determinant)
+                    f = _det2(lines[j, 2], lines[j, 3], ipx - lines[j, 0], ipy - lines[j, 1]) / (determinant)
                     lpx = ipx + f * idx
                     lpy = ipy + f * idy
                 ddx = lines[j, 2] - idx
@@ -480,8 +483,9 @@ def insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next, obDist, obIdx, 
 
 
 @njit(cache=True)
-def computeObstacleNeighbors(px, py, rangeSq, o_point, o_next, t_obst, t_left, t_right, t_root,
-                             obDist, obIdx, stack):
+def computeObstacleNeighbors(
+    px, py, rangeSq, o_point, o_next, t_obst, t_left, t_right, t_root, obDist, obIdx, stack
+):
     """KdTree::queryObstacleTreeRecursive (same in-order traversal, explicit stack)."""
     count = 0
     if t_root == -1:
@@ -513,8 +517,7 @@ def computeObstacleNeighbors(px, py, rangeSq, o_point, o_next, t_obst, t_left, t
             if distSqLine < rangeSq:
                 if agentLeftOfLine < 0.0:
                     # Agent on the right side of the edge: it can see it.
-                    count = insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next,
-                                                   obDist, obIdx, count)
+                    count = insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next, obDist, obIdx, count)
                 if far >= 0:
                     stack[top] = far * 2
                     top += 1
@@ -522,10 +525,38 @@ def computeObstacleNeighbors(px, py, rangeSq, o_point, o_next, t_obst, t_left, t
 
 
 @njit(cache=True)
-def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
-                       neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
-                       o_point, o_dir, o_convex, o_next, o_prev, t_obst, t_left, t_right, t_root,
-                       lines, projLines, nbDist, nbIdx, obDist, obIdx, stack, result):
+def computeNewVelocity(
+    b,
+    i,
+    pos,
+    vel,
+    pref,
+    radius,
+    max_speed,
+    neighbor_mask,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    time_horizon_obst,
+    dt,
+    o_point,
+    o_dir,
+    o_convex,
+    o_next,
+    o_prev,
+    t_obst,
+    t_left,
+    t_right,
+    t_root,
+    lines,
+    projLines,
+    nbDist,
+    nbIdx,
+    obDist,
+    obIdx,
+    stack,
+    result,
+):
     px = pos[b, i, 0]
     py = pos[b, i, 1]
     vx = vel[b, i, 0]
@@ -535,10 +566,10 @@ def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
 
     # Agent::computeNeighbors
     rng = time_horizon_obst * maxSpeed + r
-    nObst = computeObstacleNeighbors(px, py, rng * rng, o_point, o_next, t_obst, t_left,
-                                     t_right, t_root, obDist, obIdx, stack)
-    nNb = computeAgentNeighbors(b, i, pos, neighbor_mask, neighbor_dist, max_neighbors,
-                                nbDist, nbIdx)
+    nObst = computeObstacleNeighbors(
+        px, py, rng * rng, o_point, o_next, t_obst, t_left, t_right, t_root, obDist, obIdx, stack
+    )
+    nNb = computeAgentNeighbors(b, i, pos, neighbor_mask, neighbor_dist, max_neighbors, nbDist, nbIdx)
 
     nLines = 0
     invTimeHorizonObst = 1.0 / time_horizon_obst
@@ -556,10 +587,24 @@ def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
         # Already taken care of by previously constructed obstacle ORCA lines?
         alreadyCovered = False
         for j in range(nLines):
-            d1 = _det2(invTimeHorizonObst * rp1x - lines[j, 0], invTimeHorizonObst * rp1y
-                       - lines[j, 1], lines[j, 2], lines[j, 3]) - invTimeHorizonObst * r
-            d2 = _det2(invTimeHorizonObst * rp2x - lines[j, 0], invTimeHorizonObst * rp2y
-                       - lines[j, 1], lines[j, 2], lines[j, 3]) - invTimeHorizonObst * r
+            d1 = (
+                _det2(
+                    invTimeHorizonObst * rp1x - lines[j, 0],
+                    invTimeHorizonObst * rp1y - lines[j, 1],
+                    lines[j, 2],
+                    lines[j, 3],
+                )
+                - invTimeHorizonObst * r
+            )
+            d2 = (
+                _det2(
+                    invTimeHorizonObst * rp2x - lines[j, 0],
+                    invTimeHorizonObst * rp2y - lines[j, 1],
+                    lines[j, 2],
+                    lines[j, 3],
+                )
+                - invTimeHorizonObst * r
+            )
             if d1 >= -RVO_EPSILON and d2 >= -RVO_EPSILON:
                 alreadyCovered = True
                 break
@@ -590,8 +635,11 @@ def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
         if s > 1.0 and distSq2 <= radiusSq:
             # Collision with right vertex. Ignore if non-convex or if it will be taken care of
             # by the neighbouring obstacle.
-            if (o_convex[obstacle2] and distSq2 > 0.0
-                    and _det2(rp2x, rp2y, o_dir[obstacle2, 0], o_dir[obstacle2, 1]) >= 0.0):
+            if (
+                o_convex[obstacle2]
+                and distSq2 > 0.0
+                and _det2(rp2x, rp2y, o_dir[obstacle2, 0], o_dir[obstacle2, 1]) >= 0.0
+            ):
                 nr = np.sqrt(distSq2)
                 lines[nLines, 0] = 0.0
                 lines[nLines, 1] = 0.0
@@ -655,14 +703,12 @@ def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
         leftNeighbor = o_prev[obstacle1]
         isLeftLegForeign = False
         isRightLegForeign = False
-        if o_convex[obstacle1] and _det2(llx, lly, -o_dir[leftNeighbor, 0],
-                                         -o_dir[leftNeighbor, 1]) >= 0.0:
+        if o_convex[obstacle1] and _det2(llx, lly, -o_dir[leftNeighbor, 0], -o_dir[leftNeighbor, 1]) >= 0.0:
             # Left leg points into obstacle.
             llx = -o_dir[leftNeighbor, 0]
             lly = -o_dir[leftNeighbor, 1]
             isLeftLegForeign = True
-        if o_convex[obstacle2] and _det2(rlx, rly, o_dir[obstacle2, 0],
-                                         o_dir[obstacle2, 1]) <= 0.0:
+        if o_convex[obstacle2] and _det2(rlx, rly, o_dir[obstacle2, 0], o_dir[obstacle2, 1]) <= 0.0:
             # Right leg points into obstacle.
             rlx = o_dir[obstacle2, 0]
             rly = o_dir[obstacle2, 1]
@@ -835,17 +881,37 @@ def computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
         lines[nLines, 3] = ldy
         nLines += 1
 
-    lineFail = linearProgram2(lines, nLines, maxSpeed, pref[b, i, 0], pref[b, i, 1], False,
-                              result)
+    lineFail = linearProgram2(lines, nLines, maxSpeed, pref[b, i, 0], pref[b, i, 1], False, result)
     if lineFail < nLines:
         linearProgram3(lines, nLines, numObstLines, lineFail, maxSpeed, result, projLines)
     return nLines
 
 
 @njit(parallel=True, cache=True)
-def _orca_kernel(pos, vel, pref, radius, max_speed, compute_mask, neighbor_mask,
-                 neighbor_dist, max_neighbors, time_horizon, time_horizon_obst, dt,
-                 o_point, o_dir, o_convex, o_next, o_prev, t_obst, t_left, t_right, t_root, out):
+def _orca_kernel(
+    pos,
+    vel,
+    pref,
+    radius,
+    max_speed,
+    compute_mask,
+    neighbor_mask,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    time_horizon_obst,
+    dt,
+    o_point,
+    o_dir,
+    o_convex,
+    o_next,
+    o_prev,
+    t_obst,
+    t_left,
+    t_right,
+    t_root,
+    out,
+):
     B = pos.shape[0]
     N = pos.shape[1]
     total = B * N
@@ -870,11 +936,38 @@ def _orca_kernel(pos, vel, pref, radius, max_speed, compute_mask, neighbor_mask,
                 out[b, i, 0] = vel[b, i, 0]
                 out[b, i, 1] = vel[b, i, 1]
                 continue
-            computeNewVelocity(b, i, pos, vel, pref, radius, max_speed, neighbor_mask,
-                               neighbor_dist, max_neighbors, time_horizon, time_horizon_obst,
-                               dt, o_point, o_dir, o_convex, o_next, o_prev, t_obst, t_left,
-                               t_right, t_root, lines, projLines, nbDist, nbIdx, obDist, obIdx,
-                               stack, result)
+            computeNewVelocity(
+                b,
+                i,
+                pos,
+                vel,
+                pref,
+                radius,
+                max_speed,
+                neighbor_mask,
+                neighbor_dist,
+                max_neighbors,
+                time_horizon,
+                time_horizon_obst,
+                dt,
+                o_point,
+                o_dir,
+                o_convex,
+                o_next,
+                o_prev,
+                t_obst,
+                t_left,
+                t_right,
+                t_root,
+                lines,
+                projLines,
+                nbDist,
+                nbIdx,
+                obDist,
+                obIdx,
+                stack,
+                result,
+            )
             out[b, i, 0] = result[0]
             out[b, i, 1] = result[1]
 
@@ -919,9 +1012,18 @@ def _as_mask(name, m, shape):
     return np.ascontiguousarray(a)
 
 
-def compute_velocities(pos, vel, pref_vel, radius, max_speed, params: OrcaParams | None = None,
-                       dt: float = 0.25, obstacles=None, compute_mask=None,
-                       neighbor_mask=None) -> np.ndarray:
+def compute_velocities(
+    pos,
+    vel,
+    pref_vel,
+    radius,
+    max_speed,
+    params: OrcaParams | None = None,
+    dt: float = 0.25,
+    obstacles=None,
+    compute_mask=None,
+    neighbor_mask=None,
+) -> np.ndarray:
     """New ORCA velocities for B independent worlds of N agents (RVO2 ``doStep`` semantics).
 
     pos, vel, pref_vel: (B, N, 2); radius, max_speed: (B, N).
@@ -969,11 +1071,30 @@ def compute_velocities(pos, vel, pref_vel, radius, max_speed, params: OrcaParams
     out = np.empty((B, N, 2), dtype=np.float64)
     if B * N == 0:
         return out
-    args = (pos, vel, pref_vel, radius, max_speed, cmask, nmask,
-            float(params.neighbor_dist), int(params.max_neighbors),
-            float(params.time_horizon), float(params.time_horizon_obst), dt,
-            obs.point, obs.direction, obs.is_convex, obs.next, obs.prev,
-            obs.tree_obstacle, obs.tree_left, obs.tree_right, int(obs.tree_root), out)
+    args = (
+        pos,
+        vel,
+        pref_vel,
+        radius,
+        max_speed,
+        cmask,
+        nmask,
+        float(params.neighbor_dist),
+        int(params.max_neighbors),
+        float(params.time_horizon),
+        float(params.time_horizon_obst),
+        dt,
+        obs.point,
+        obs.direction,
+        obs.is_convex,
+        obs.next,
+        obs.prev,
+        obs.tree_obstacle,
+        obs.tree_left,
+        obs.tree_right,
+        int(obs.tree_root),
+        out,
+    )
     threads = numba.get_num_threads()
     if B * N < _PARALLEL_MIN_AGENTS and threads > 1:
         numba.set_num_threads(1)

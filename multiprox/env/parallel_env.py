@@ -96,9 +96,11 @@ class EpisodeLog:
 def agent_info(world: World, res: StepResult | None, k: int, active: bool, log: EpisodeLog) -> dict:
     """Robot k's flat info dict in world 0 (scalars only). ``res=None``: the reset info."""
     sensed = res is None or bool(res.acting[0, k])  # its observation of this step is real
-    info = {"active": bool(active),
-            "outcome": int(res.outcome[0, k]) if res is not None else int(Outcome.NONE),
-            "num_detected_humans": int(world.sensed.human_detected[0, k].sum()) if sensed else 0}
+    info = {
+        "active": bool(active),
+        "outcome": int(res.outcome[0, k]) if res is not None else int(Outcome.NONE),
+        "num_detected_humans": int(world.sensed.human_detected[0, k].sum()) if sensed else 0,
+    }
     for name in reward_term_names(world):
         info[f"reward_{name}"] = float(res.reward_terms[name][0, k]) if res is not None else 0.0
     info.update(log.info(k))
@@ -107,13 +109,20 @@ def agent_info(world: World, res: StepResult | None, k: int, active: bool, log: 
 
 def info_keys(world: World) -> tuple[str, ...]:
     """The keys of every robot's info dict, at reset and at every step, in order."""
-    return (("active", "outcome", "num_detected_humans")
-            + tuple(f"reward_{n}" for n in reward_term_names(world)) + EPISODE_KEYS)
+    return (
+        ("active", "outcome", "num_detected_humans")
+        + tuple(f"reward_{n}" for n in reward_term_names(world))
+        + EPISODE_KEYS
+    )
 
 
 class MultiproxParallelEnv(ParallelEnv):
-    metadata = {"name": "multiprox_v0", "render_modes": ["human", "rgb_array"], "render_fps": 4,
-                "is_parallelizable": True}
+    metadata = {
+        "name": "multiprox_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 4,
+        "is_parallelizable": True,
+    }
 
     def __init__(self, config: ConfigLike = None, render_mode: str | None = None, **overrides):
         if render_mode not in (None, "human", "rgb_array"):
@@ -230,8 +239,9 @@ class MultiproxParallelEnv(ParallelEnv):
             self._viewer = None
 
 
-def parallel_env(config: ConfigLike = None, render_mode: str | None = None,
-                 **overrides) -> MultiproxParallelEnv:
+def parallel_env(
+    config: ConfigLike = None, render_mode: str | None = None, **overrides
+) -> MultiproxParallelEnv:
     """The PettingZoo parallel environment. ``config``: a Config, a YAML path or None;
     overrides such as ``scenario="corridor"``, ``num_robots=3``, ``num_humans=15``,
     ``keep_finished=True`` (fixed agent set; module docstring)."""

@@ -53,8 +53,11 @@ def render_frame(world, b: int = 0, size: int = 512, robot: int | None = None) -
     seen = det.any(axis=0) if det.size else np.zeros(world.H, dtype=bool)
     for j in range(world.H):
         c, r = px(s.human_pos[b, j]), s.human_radius[b, j] * scale
-        d.ellipse([c[0] - r, c[1] - r, c[0] + r, c[1] + r], outline=(0, 0, 0),
-                  fill=HUMAN_SEEN if seen[j] else HUMAN_UNSEEN)
+        d.ellipse(
+            [c[0] - r, c[1] - r, c[0] + r, c[1] + r],
+            outline=(0, 0, 0),
+            fill=HUMAN_SEEN if seen[j] else HUMAN_UNSEEN,
+        )
     for k in range(world.K):
         c, r = px(s.robot_pos[b, k]), s.robot_radius[b, k] * scale
         fill = ROBOT if s.robot_active[b, k] else (170, 190, 210)
@@ -112,8 +115,9 @@ def save_costmap_figure(world, path, b: int = 0, k: int = 0, anisotropic: bool |
     from multiprox.env.sensing import rotate_to_frame
 
     hv = rotate_to_frame(s.human_vel[b], s.robot_theta[b, k])
-    maps = proxemic_maps(sen.human_rel[b, k], sen.human_detected[b, k], params, human_vel=hv,
-                         anisotropic=anisotropic)
+    maps = proxemic_maps(
+        sen.human_rel[b, k], sen.human_detected[b, k], params, human_vel=hv, anisotropic=anisotropic
+    )
     fig = plot_costmap(maps, human_xy=sen.human_rel[b, k], mask=sen.human_detected[b, k])
     fig = fig if hasattr(fig, "savefig") else plt.gcf()
     fig.savefig(path, dpi=110, bbox_inches="tight")

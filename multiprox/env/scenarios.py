@@ -95,15 +95,17 @@ class Scenario:
         """How the capacity follows from the geometry (for error messages)."""
         return ""
 
-    def _fill(self, rng: np.random.Generator, radii: np.ndarray, K: int, H: int, ps: np.ndarray,
-              pg: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def _fill(
+        self, rng: np.random.Generator, radii: np.ndarray, K: int, H: int, ps: np.ndarray, pg: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """Keep the p = len(ps) agents placed at random (starts ``ps``, goals ``pg``) and put the
         others on free places of the fallback layout; the (K + H, 2) starts and goals, or None if
         the free places do not suffice. With p = 0 it must succeed within the capacity."""
         raise NotImplementedError
 
-    def _blocked(self, cells: np.ndarray, ps: np.ndarray, pg: np.ndarray, radii: np.ndarray,
-                 r_new: float) -> np.ndarray:
+    def _blocked(
+        self, cells: np.ndarray, ps: np.ndarray, pg: np.ndarray, radii: np.ndarray, r_new: float
+    ) -> np.ndarray:
         """(n,) cells closer to a placed start or goal than the spacing rule allows for an agent of
         radius up to ``r_new``."""
         p = len(ps)
@@ -163,14 +165,24 @@ class Scenario:
         if placed < K + H:
             self.fallbacks += 1
             if K > self.max_robots() or H > self.max_humans():
-                who = f"robot {placed}" if 0 <= placed < K else f"the robots{why}" if placed < 0 else \
-                    f"human {placed - K}"
-                limit = (f"at most {self.max_robots()} robots" if K > self.max_robots() else
-                         f"at most {self.max_humans()} humans beside {K} robot(s)")
+                who = (
+                    f"robot {placed}"
+                    if 0 <= placed < K
+                    else f"the robots{why}"
+                    if placed < 0
+                    else f"human {placed - K}"
+                )
+                limit = (
+                    f"at most {self.max_robots()} robots"
+                    if K > self.max_robots()
+                    else f"at most {self.max_humans()} humans beside {K} robot(s)"
+                )
                 raise RuntimeError(
                     f"{self.name}: could not place {who}, and num_humans={H}, num_robots={K} exceed the "
                     f"capacity of the scenario ({limit}: {self.capacity_note()}); config validation "
-                    "rejects such a config")
+                    "rejects such a config"
+                )
+
             # keep as many random placements as leave room (bisection: fewer kept agents only
             # free places); keeping none always fits within the capacity
             def fill(p):
@@ -191,8 +203,10 @@ class Scenario:
             else:
                 lo = hi
             if best is None:  # unreachable within the capacity
-                raise RuntimeError(f"{self.name}: the fallback layout did not fit num_humans={H}, "
-                                   f"num_robots={K} ({self.capacity_note()})")
+                raise RuntimeError(
+                    f"{self.name}: the fallback layout did not fit num_humans={H}, "
+                    f"num_robots={K} ({self.capacity_note()})"
+                )
             out_s, out_g = best
             self.fallback_agents += K + H - lo
         return Spawn(out_s[:K], out_g[:K], out_s[K:], out_g[K:], human_radius, human_vpref)
@@ -231,13 +245,17 @@ def check_capacity(cfg: EnvConfig, p: str = "env") -> None:
     sc = make_scenario(cfg)
     kmax = sc.max_robots()
     if cfg.num_robots > kmax:
-        raise ConfigError(f"{p}.num_robots = {cfg.num_robots} is more than the {sc.name} scenario can "
-                          f"spawn reliably: at most {kmax} robots ({sc.capacity_note()})")
+        raise ConfigError(
+            f"{p}.num_robots = {cfg.num_robots} is more than the {sc.name} scenario can "
+            f"spawn reliably: at most {kmax} robots ({sc.capacity_note()})"
+        )
     hmax = sc.max_humans()
     if cfg.num_humans > hmax:
-        raise ConfigError(f"{p}.num_humans = {cfg.num_humans} is more than the {sc.name} scenario can "
-                          f"spawn reliably: at most {hmax} humans beside {cfg.num_robots} robot(s) "
-                          f"({sc.capacity_note()})")
+        raise ConfigError(
+            f"{p}.num_humans = {cfg.num_humans} is more than the {sc.name} scenario can "
+            f"spawn reliably: at most {hmax} humans beside {cfg.num_robots} robot(s) "
+            f"({sc.capacity_note()})"
+        )
 
 
 def max_humans(cfg: EnvConfig) -> int:
@@ -315,14 +333,16 @@ class CircleCrossing(Scenario):
             # where a uniform pair is far enough apart with probability >= 2.5%
             s = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
             g = rng.uniform(-c.robot_square, c.robot_square, size=(4 * n, 2))
-            far = ((s - g) ** 2).sum(-1) >= c.min_start_goal ** 2
+            far = ((s - g) ** 2).sum(-1) >= c.min_start_goal**2
             take = min(int(far.sum()), n - have)
-            outs[have:have + take], outg[have:have + take] = s[far][:take], g[far][:take]
+            outs[have : have + take], outg[have : have + take] = s[far][:take], g[far][:take]
             have += take
             if have == n:
                 return outs, outg
-        raise _Exhausted(f"no robot start-goal pair min_start_goal = {c.min_start_goal} apart in "
-                         f"{_MAX_ROUNDS * 4 * n} draws")
+        raise _Exhausted(
+            f"no robot start-goal pair min_start_goal = {c.min_start_goal} apart in "
+            f"{_MAX_ROUNDS * 4 * n} draws"
+        )
 
     def _circle_point(self, rng, n):
         c = self.cfg.circle_crossing
@@ -351,7 +371,8 @@ class CircleCrossing(Scenario):
         a = c.robot_square
         xs, _ = _lattice(-a, a, 2 * rr + gap)
         ys = c.min_start_goal / 2.0 + (2 * rr + gap) * np.arange(
-            max(int(math.floor((a - c.min_start_goal / 2.0) / (2 * rr + gap))) + 1, 0))
+            max(int(math.floor((a - c.min_start_goal / 2.0) / (2 * rr + gap))) + 1, 0)
+        )
         if not len(xs) or not len(ys):
             return np.empty((0, 2))
         cells = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
@@ -404,11 +425,13 @@ class CircleCrossing(Scenario):
     def capacity_note(self) -> str:
         c = self.cfg.circle_crossing
         rr, rh, gap = self._radii()
-        return (f"circle_radius {c.circle_radius:g} holds {self._slots()} spawn slots at spacing "
-                f"2 * {rh:g} (largest human radius) + {gap:g} (spawn_gap), two per human (start and "
-                f"antipodal goal), less those within reach of the robots; robot_square {c.robot_square:g} "
-                f"holds {self.max_robots()} robot start-goal pairs {c.min_start_goal:g} apart at "
-                f"spacing 2 * {rr:g} + {gap:g}")
+        return (
+            f"circle_radius {c.circle_radius:g} holds {self._slots()} spawn slots at spacing "
+            f"2 * {rh:g} (largest human radius) + {gap:g} (spawn_gap), two per human (start and "
+            f"antipodal goal), less those within reach of the robots; robot_square {c.robot_square:g} "
+            f"holds {self.max_robots()} robot start-goal pairs {c.min_start_goal:g} apart at "
+            f"spacing 2 * {rr:g} + {gap:g}"
+        )
 
     def _fill(self, rng, radii, K, H, ps, pg):
         p = len(ps)
@@ -433,7 +456,7 @@ class CircleCrossing(Scenario):
         ang = rng.uniform(0.0, 2.0 * np.pi / M) + 2.0 * np.pi * np.arange(M) / M
         xy = R * np.stack([np.cos(ang), np.sin(ang)], -1)
         blocked = self._blocked(xy, ps, pg, radii, rh)
-        free = np.flatnonzero(~blocked[: M // 2] & ~blocked[M // 2:])
+        free = np.flatnonzero(~blocked[: M // 2] & ~blocked[M // 2 :])
         n = K + H - p
         if len(free) < n:
             return None
@@ -509,9 +532,11 @@ class Corridor(Scenario):
     def capacity_note(self) -> str:
         c = self.cfg.corridor
         xs, ys, _, _, d = self._lattice()
-        return (f"each band of width {c.width:g} and depth {c.band:g} holds a {len(xs)} x {len(ys)} "
-                f"lattice at spacing {d:g} = 2 * largest radius + spawn_gap, inside a margin of "
-                f"radius + 0.1 from the walls; a band takes every robot and every human once")
+        return (
+            f"each band of width {c.width:g} and depth {c.band:g} holds a {len(xs)} x {len(ys)} "
+            f"lattice at spacing {d:g} = 2 * largest radius + spawn_gap, inside a margin of "
+            f"radius + 0.1 from the walls; a band takes every robot and every human once"
+        )
 
     def _fill(self, rng, radii, K, H, ps, pg):
         xs, ys, jx, jy, _ = self._lattice()

@@ -86,18 +86,19 @@ def unflatten_obs(flat: np.ndarray, H: int, R: int) -> dict[str, np.ndarray]:
     """Inverse of :func:`flatten_obs`."""
     flat = np.asarray(flat)
     if flat.shape[-1] != flat_obs_dim(H, R):
-        raise ValueError(f"flat observation has {flat.shape[-1]} features, expected "
-                         f"{flat_obs_dim(H, R)} for H={H}, R={R}")
+        raise ValueError(
+            f"flat observation has {flat.shape[-1]} features, expected {flat_obs_dim(H, R)} for H={H}, R={R}"
+        )
     lead = flat.shape[:-1]
     o = 0
     out = {}
-    out["ego"] = flat[..., o:o + EGO_DIM]
+    out["ego"] = flat[..., o : o + EGO_DIM]
     o += EGO_DIM
-    out["humans"] = flat[..., o:o + 2 * H].reshape(*lead, H, 2)
+    out["humans"] = flat[..., o : o + 2 * H].reshape(*lead, H, 2)
     o += 2 * H
-    out["human_mask"] = flat[..., o:o + H] > 0.5
+    out["human_mask"] = flat[..., o : o + H] > 0.5
     o += H
-    out["robots"] = flat[..., o:o + 4 * R].reshape(*lead, R, 4)
+    out["robots"] = flat[..., o : o + 4 * R].reshape(*lead, R, 4)
     o += 4 * R
-    out["robot_mask"] = flat[..., o:o + R] > 0.5
+    out["robot_mask"] = flat[..., o : o + R] > 0.5
     return out

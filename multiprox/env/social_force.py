@@ -37,8 +37,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["SocialForceParams", "WallEdges", "prepare_walls", "social_force_velocities",
-           "social_force_velocities_reference"]
+__all__ = [
+    "SocialForceParams",
+    "WallEdges",
+    "prepare_walls",
+    "social_force_velocities",
+    "social_force_velocities_reference",
+]
 
 
 @dataclass(frozen=True)
@@ -88,8 +93,11 @@ def prepare_walls(polygons) -> WallEdges:
         ptr.append(ptr[-1] + len(w))
     if not a:
         return WallEdges(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(1, dtype=np.int64))
-    return WallEdges(np.ascontiguousarray(np.concatenate(a)), np.ascontiguousarray(np.concatenate(b)),
-                     np.asarray(ptr, dtype=np.int64))
+    return WallEdges(
+        np.ascontiguousarray(np.concatenate(a)),
+        np.ascontiguousarray(np.concatenate(b)),
+        np.asarray(ptr, dtype=np.int64),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,8 +144,9 @@ def _closest_on_polygon(px, py, a, b, e0, e1):
 
 
 @njit(cache=True)
-def _sf_kernel(pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, A, B, KI, wA, wB, dt,
-               wa, wb, wptr, out):
+def _sf_kernel(
+    pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, A, B, KI, wA, wB, dt, wa, wb, wptr, out
+):
     nB = pos.shape[0]
     N = pos.shape[1]
     P = wptr.shape[0] - 1
@@ -246,9 +255,18 @@ def _inputs(pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, walls):
     return pos, vel, goal, radius, vpref, cm, nm, w
 
 
-def social_force_velocities(pos, vel, goal, radius, vpref, params: SocialForceParams | None = None,
-                            dt: float = 0.25, walls=None, compute_mask=None,
-                            neighbor_mask=None) -> np.ndarray:
+def social_force_velocities(
+    pos,
+    vel,
+    goal,
+    radius,
+    vpref,
+    params: SocialForceParams | None = None,
+    dt: float = 0.25,
+    walls=None,
+    compute_mask=None,
+    neighbor_mask=None,
+) -> np.ndarray:
     """New social-force velocities for B independent worlds of N agents.
 
     pos, vel, goal: (B, N, 2); radius, vpref: (B, N) (vpref is also the speed limit).
@@ -260,13 +278,31 @@ def social_force_velocities(pos, vel, goal, radius, vpref, params: SocialForcePa
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be finite and > 0, got {dt}")
-    pos, vel, goal, radius, vpref, cm, nm, w = _inputs(pos, vel, goal, radius, vpref, compute_mask,
-                                                        neighbor_mask, walls)
+    pos, vel, goal, radius, vpref, cm, nm, w = _inputs(
+        pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, walls
+    )
     out = np.empty(pos.shape, dtype=np.float64)
     if pos.size == 0:
         return out
-    _sf_kernel(pos, vel, goal, radius, vpref, cm, nm, float(p.A), float(p.B), float(p.KI),
-               float(p.wall_A), float(p.wall_B), dt, w.a, w.b, w.ptr, out)
+    _sf_kernel(
+        pos,
+        vel,
+        goal,
+        radius,
+        vpref,
+        cm,
+        nm,
+        float(p.A),
+        float(p.B),
+        float(p.KI),
+        float(p.wall_A),
+        float(p.wall_B),
+        dt,
+        w.a,
+        w.b,
+        w.ptr,
+        out,
+    )
     return out
 
 
@@ -292,13 +328,23 @@ def _polygon_distance_np(p, a, b):
     return d * sign, n * sign[..., None]
 
 
-def social_force_velocities_reference(pos, vel, goal, radius, vpref, params: SocialForceParams | None = None,
-                                      dt: float = 0.25, walls=None, compute_mask=None,
-                                      neighbor_mask=None) -> np.ndarray:
+def social_force_velocities_reference(
+    pos,
+    vel,
+    goal,
+    radius,
+    vpref,
+    params: SocialForceParams | None = None,
+    dt: float = 0.25,
+    walls=None,
+    compute_mask=None,
+    neighbor_mask=None,
+) -> np.ndarray:
     """The equations of :func:`social_force_velocities` in plain float64 numpy."""
     p = params if params is not None else SocialForceParams()
-    pos, vel, goal, radius, vpref, cm, nm, w = _inputs(pos, vel, goal, radius, vpref, compute_mask,
-                                                        neighbor_mask, walls)
+    pos, vel, goal, radius, vpref, cm, nm, w = _inputs(
+        pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, walls
+    )
     B, N = pos.shape[:2]
     g = goal - pos
     dg = np.linalg.norm(g, axis=-1, keepdims=True)

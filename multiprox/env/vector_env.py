@@ -32,10 +32,17 @@ from multiprox.env.world import World, check_num_worlds
 
 def env_overrides(**overrides) -> dict:
     """Map the shells' keyword shortcuts onto dotted config keys."""
-    short = {"scenario": "env.scenario", "num_robots": "env.num_robots", "num_humans": "env.num_humans",
-             "social": "reward.social", "fov_angle": "env.sensing.fov_angle",
-             "fov_range": "env.sensing.fov_range", "time_limit": "env.time_limit",
-             "keep_finished": "env.keep_finished", "human_model": "env.human_model"}
+    short = {
+        "scenario": "env.scenario",
+        "num_robots": "env.num_robots",
+        "num_humans": "env.num_humans",
+        "social": "reward.social",
+        "fov_angle": "env.sensing.fov_angle",
+        "fov_range": "env.sensing.fov_range",
+        "time_limit": "env.time_limit",
+        "keep_finished": "env.keep_finished",
+        "human_model": "env.human_model",
+    }
     out = {}
     for k, v in overrides.items():
         if k in short:
@@ -77,8 +84,9 @@ class VectorEnv:
         B, K = self.num_worlds, self.num_robots
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (B, K, 2):
-            raise ValueError(f"actions must have shape (num_worlds, num_robots, 2) = {(B, K, 2)}, "
-                             f"got {a.shape}")
+            raise ValueError(
+                f"actions must have shape (num_worlds, num_robots, 2) = {(B, K, 2)}, got {a.shape}"
+            )
         active = self.world.state.robot_active
         bad = active & ~np.isfinite(a).all(axis=-1)
         if bad.any():

@@ -115,9 +115,12 @@ class World:
         self._wall_edges = _wall_edges(self.walls)
         n_orca = self.H + (self.K if e.robots.visible_to_humans else 0)
         mn = e.orca.max_neighbors if e.orca.max_neighbors >= 0 else max(n_orca - 1, 0)
-        self.orca_params = OrcaParams(neighbor_dist=e.orca.neighbor_dist, max_neighbors=mn,
-                                      time_horizon=e.orca.time_horizon,
-                                      time_horizon_obst=e.orca.time_horizon_obst)
+        self.orca_params = OrcaParams(
+            neighbor_dist=e.orca.neighbor_dist,
+            max_neighbors=mn,
+            time_horizon=e.orca.time_horizon,
+            time_horizon_obst=e.orca.time_horizon_obst,
+        )
         self._orca_pad = e.orca.radius_pad + e.orca.safety_space
         self.human_model = e.human_model
         sf = e.social_force
@@ -150,14 +153,22 @@ class World:
         spawns = self._spawn_rows(np.arange(B))  # first, so that a failure changes nothing
         z2 = lambda n: np.zeros((B, n, 2))  # noqa: E731
         state = WorldState(
-            robot_pos=z2(K), robot_vel=z2(K), robot_goal=z2(K), robot_theta=np.zeros((B, K)),
+            robot_pos=z2(K),
+            robot_vel=z2(K),
+            robot_goal=z2(K),
+            robot_theta=np.zeros((B, K)),
             robot_frame=np.zeros((B, K)),
             robot_radius=np.full((B, K), self.cfg.env.robots.radius),
             robot_vpref=np.full((B, K), self.cfg.env.robots.v_pref),
             robot_active=np.ones((B, K), dtype=bool),
-            human_pos=z2(H), human_vel=z2(H), human_goal=z2(H),
-            human_radius=np.zeros((B, H)), human_vpref=np.zeros((B, H)),
-            t=np.zeros(B, dtype=np.int64), d_goal=np.zeros((B, K)), social_carry=np.zeros((B, K)),
+            human_pos=z2(H),
+            human_vel=z2(H),
+            human_goal=z2(H),
+            human_radius=np.zeros((B, H)),
+            human_vpref=np.zeros((B, H)),
+            t=np.zeros(B, dtype=np.int64),
+            d_goal=np.zeros((B, K)),
+            social_carry=np.zeros((B, K)),
             human_sf=np.zeros((B, H), dtype=bool),
         )
         self._commit_rows(state, np.arange(B), spawns)
@@ -292,9 +303,15 @@ class World:
         r_social, carry = self._social_step(s, acting)
         s.social_carry = np.where(acting, carry, s.social_carry)
         rc = self.cfg.reward
-        r_base = base_reward(collided.reshape(-1), reached.reshape(-1), d_prev.reshape(-1),
-                             d_goal.reshape(-1), r_collision=rc.collision, r_success=rc.success,
-                             potential_weight=rc.potential_weight).reshape(B, K)
+        r_base = base_reward(
+            collided.reshape(-1),
+            reached.reshape(-1),
+            d_prev.reshape(-1),
+            d_goal.reshape(-1),
+            r_collision=rc.collision,
+            r_success=rc.success,
+            potential_weight=rc.potential_weight,
+        ).reshape(B, K)
         r_social = np.where(acting & ~terminated, r_social, 0.0)
         reward = np.where(acting, r_base + r_social, 0.0)
         potential = np.where(acting & ~terminated, rc.potential_weight * (d_prev - d_goal), 0.0)
@@ -310,8 +327,14 @@ class World:
         }
         if self.cfg.reward.social.startswith("proxemic"):
             terms["proxemic_cost"] = np.where(acting, carry, 0.0)
-        return StepResult(reward=reward, terminated=terminated, truncated=truncated, outcome=outcome,
-                          acting=acting, reward_terms=terms)
+        return StepResult(
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            outcome=outcome,
+            acting=acting,
+            reward_terms=terms,
+        )
 
     def episode_done(self) -> np.ndarray:
         """(B,) worlds whose episode is over (no robot left, or the time limit)."""
@@ -349,12 +372,30 @@ class World:
             cm = np.zeros(pos.shape[:2], dtype=bool)
             cm[:, : self.H] = True if compute is None else compute
             neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
-            out = social_force_velocities(pos, vel, goal, radius, vpref, params=self.sf_params, dt=self.dt,
-                                          walls=self._sf_walls, compute_mask=cm, neighbor_mask=neighbor)
+            out = social_force_velocities(
+                pos,
+                vel,
+                goal,
+                radius,
+                vpref,
+                params=self.sf_params,
+                dt=self.dt,
+                walls=self._sf_walls,
+                compute_mask=cm,
+                neighbor_mask=neighbor,
+            )
             return out[:, : self.H]
-        return social_force_velocities(s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref,
-                                       params=self.sf_params, dt=self.dt, walls=self._sf_walls,
-                                       compute_mask=compute)
+        return social_force_velocities(
+            s.human_pos,
+            s.human_vel,
+            s.human_goal,
+            s.human_radius,
+            s.human_vpref,
+            params=self.sf_params,
+            dt=self.dt,
+            walls=self._sf_walls,
+            compute_mask=compute,
+        )
 
     def _orca(self, s: WorldState, compute_humans: np.ndarray | None = None) -> np.ndarray:
         e = self.cfg.env
@@ -371,13 +412,30 @@ class World:
             compute = np.zeros(pos.shape[:2], dtype=bool)
             compute[:, : self.H] = True if compute_humans is None else compute_humans
             neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
-            out = compute_velocities(pos, vel, pref, radius, vmax, params=self.orca_params, dt=self.dt,
-                                     obstacles=self.obstacles, compute_mask=compute,
-                                     neighbor_mask=neighbor)
+            out = compute_velocities(
+                pos,
+                vel,
+                pref,
+                radius,
+                vmax,
+                params=self.orca_params,
+                dt=self.dt,
+                obstacles=self.obstacles,
+                compute_mask=compute,
+                neighbor_mask=neighbor,
+            )
             return out[:, : self.H]
-        return compute_velocities(s.human_pos, s.human_vel, pref, radius, s.human_vpref,
-                                  params=self.orca_params, dt=self.dt, obstacles=self.obstacles,
-                                  compute_mask=compute_humans)
+        return compute_velocities(
+            s.human_pos,
+            s.human_vel,
+            pref,
+            radius,
+            s.human_vpref,
+            params=self.orca_params,
+            dt=self.dt,
+            obstacles=self.obstacles,
+            compute_mask=compute_humans,
+        )
 
     def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray) -> np.ndarray:
         rr = s.robot_radius
@@ -401,8 +459,9 @@ class World:
             return
         for b in np.flatnonzero(arrived.any(axis=1)):
             j = np.flatnonzero(arrived[b])
-            s.human_goal[b, j] = self.scenario.new_human_goals(self.rngs[b], s.human_pos[b, j],
-                                                               s.human_goal[b, j])
+            s.human_goal[b, j] = self.scenario.new_human_goals(
+                self.rngs[b], s.human_pos[b, j], s.human_goal[b, j]
+            )
 
     def _random_goal_changes(self, s: WorldState) -> None:
         """CrowdNav++'s random goal changing: every ``period`` of simulated time since the episode
@@ -414,8 +473,9 @@ class World:
         for b in np.flatnonzero(s.t % self._goal_change_steps == 0):
             j = np.flatnonzero(self.rngs[b].random(self.H) < p)
             if j.size:
-                s.human_goal[b, j] = self.scenario.changed_human_goals(self.rngs[b], s.human_pos[b, j],
-                                                                       s.human_goal[b, j])
+                s.human_goal[b, j] = self.scenario.changed_human_goals(
+                    self.rngs[b], s.human_pos[b, j], s.human_goal[b, j]
+                )
 
     def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
         """Views of humans and robots in each robot's sensor frame (x along the heading, where the
@@ -455,8 +515,9 @@ class World:
             reward[rows], carry[rows] = r, c
         return reward.reshape(B, K), carry.reshape(B, K)
 
-    def _social_inputs(self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None,
-                       robot_rows: np.ndarray | None = None) -> SocialInputs:
+    def _social_inputs(
+        self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None, robot_rows: np.ndarray | None = None
+    ) -> SocialInputs:
         """The social term's inputs of the robots of worlds ``rows`` (all when None), or of the
         flat robot rows ``robot_rows`` (indices into B*K), in that order."""
         B, K = self.B, self.K
@@ -472,9 +533,14 @@ class World:
         hv = rotate_to_frame(s.human_vel[robot_rows // K], th[:, None])
         rv = rotate_to_frame(take(s.robot_vel), th)
         det = take(sen.human_detected)
-        return SocialInputs(human_rel_pos=take(sen.human_rel), human_rel_vel=hv, robot_vel=rv,
-                            surface_dist=take(sen.human_surface), detected=det,
-                            present=np.ones_like(det))
+        return SocialInputs(
+            human_rel_pos=take(sen.human_rel),
+            human_rel_vel=hv,
+            robot_vel=rv,
+            surface_dist=take(sen.human_surface),
+            detected=det,
+            present=np.ones_like(det),
+        )
 
     # ------------------------------------------------------------------------------------------
     # observations and global state
@@ -490,9 +556,19 @@ class World:
         human_rel = rotate_to_frame(sen.human_rel, turn)
         robot_rel = rotate_to_frame(sen.robot_rel, turn)
         robot_rel_vel = rotate_to_frame(sen.robot_rel_vel, turn)
-        ego = np.concatenate([s.robot_pos, s.robot_goal, goal_r, vel_r, np.cos(th)[..., None],
-                              np.sin(th)[..., None], s.robot_radius[..., None], s.robot_vpref[..., None]],
-                             axis=-1)
+        ego = np.concatenate(
+            [
+                s.robot_pos,
+                s.robot_goal,
+                goal_r,
+                vel_r,
+                np.cos(th)[..., None],
+                np.sin(th)[..., None],
+                s.robot_radius[..., None],
+                s.robot_vpref[..., None],
+            ],
+            axis=-1,
+        )
         det = sen.human_detected
         humans = np.where(det[..., None], human_rel, 0.0)
         seen = sen.robot_seen
@@ -513,8 +589,16 @@ class World:
         """(B, 8K + 4H) float32: robots [pos, vel, goal, theta, active] then humans [pos, vel]."""
         s = self.state
         B = self.B
-        robots = np.concatenate([s.robot_pos, s.robot_vel, s.robot_goal, s.robot_theta[..., None],
-                                 s.robot_active[..., None].astype(np.float64)], axis=-1)
+        robots = np.concatenate(
+            [
+                s.robot_pos,
+                s.robot_vel,
+                s.robot_goal,
+                s.robot_theta[..., None],
+                s.robot_active[..., None].astype(np.float64),
+            ],
+            axis=-1,
+        )
         humans = np.concatenate([s.human_pos, s.human_vel], axis=-1)
         return np.concatenate([robots.reshape(B, -1), humans.reshape(B, -1)], axis=-1).astype(np.float32)
 
@@ -553,9 +637,15 @@ def proxemic_params(cfg: Config):
 
     p, sc = cfg.reward.proxemic, cfg.env.sensing
     zones = tuple(ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items())
-    return ProxemicParams(zones=zones, fov_range=sc.fov_range, fov_angle=math.radians(sc.fov_angle),
-                          resolution=p.resolution, kernel_sigma=p.kernel_sigma, lam=p.lam,
-                          aniso_speed_threshold=p.aniso_speed_threshold)
+    return ProxemicParams(
+        zones=zones,
+        fov_range=sc.fov_range,
+        fov_angle=math.radians(sc.fov_angle),
+        resolution=p.resolution,
+        kernel_sigma=p.kernel_sigma,
+        lam=p.lam,
+        aniso_speed_threshold=p.aniso_speed_threshold,
+    )
 
 
 def _min_dist_along(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:

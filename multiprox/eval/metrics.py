@@ -73,9 +73,7 @@ def _as_positions(robot_xy, human_xy):
         if humans.size == 0 and humans.shape[:1] in ((n,), (0,)):
             humans = np.zeros((n, 0, 2))
         if humans.ndim != 3 or humans.shape[0] != n or humans.shape[2] != 2:
-            raise ValueError(
-                f"human_xy must have shape (T+1, H, 2) with T+1 = {n}, got {humans.shape}"
-            )
+            raise ValueError(f"human_xy must have shape (T+1, H, 2) with T+1 = {n}, got {humans.shape}")
     if not np.all(np.isfinite(robot)):
         raise ValueError("robot_xy contains non-finite values")
     return robot, humans

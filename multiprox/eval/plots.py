@@ -174,9 +174,7 @@ def _extent(eps, margin=1.0):
 
 def _draw_walls(ax, walls):
     for w in walls:
-        ax.add_patch(
-            Polygon(w, closed=True, facecolor=WALL_COLOR, edgecolor="#555555", lw=0.8, zorder=1)
-        )
+        ax.add_patch(Polygon(w, closed=True, facecolor=WALL_COLOR, edgecolor="#555555", lw=0.8, zorder=1))
 
 
 # ----------------------------------------------------------------------------- trajectories
@@ -256,9 +254,7 @@ def plot_trajectories(
         cb.ax.tick_params(labelsize=7)
     handles = [
         Line2D([], [], marker="o", ls="", mfc=ROBOT_COLOR, mec="k", ms=8, label="robot"),
-        Line2D(
-            [], [], marker="o", ls="", mfc=DETECTED_COLOR, mec="k", ms=8, label="human (detected)"
-        ),
+        Line2D([], [], marker="o", ls="", mfc=DETECTED_COLOR, mec="k", ms=8, label="human (detected)"),
         Line2D(
             [],
             [],
@@ -306,9 +302,7 @@ def _draw_episode_static(ax, e, stride, cm, t_max, time_labels=True):
                 continue
             fc = DETECTED_COLOR if det[t, j] else UNDETECTED_COLOR
             ax.add_patch(
-                Circle(
-                    p, e["human_radius"][j], facecolor=fc, edgecolor="k", lw=0.5, alpha=a, zorder=3
-                )
+                Circle(p, e["human_radius"][j], facecolor=fc, edgecolor="k", lw=0.5, alpha=a, zorder=3)
             )
     # robot(s): discs under a time-coloured path
     lc = None
@@ -610,9 +604,7 @@ def plot_heatmaps(
         hi = hi if hi is not None else (float(fin.max()) if fin.size else 1.0)
         if hi <= lo:
             hi = lo + 1e-6
-        im = ax.imshow(
-            np.ma.masked_invalid(val), origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto"
-        )
+        im = ax.imshow(np.ma.masked_invalid(val), origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
         cmo = colormaps[cmap]
         for i in range(shape[0]):
             for j in range(shape[1]):

@@ -41,7 +41,7 @@ class StraightPolicy:
     name = "straight"
 
     def __call__(self, obs, world, first):
-        g = obs["ego"][..., EGO_GXR:EGO_GYR + 1].astype(np.float64)
+        g = obs["ego"][..., EGO_GXR : EGO_GYR + 1].astype(np.float64)
         n = np.linalg.norm(g, axis=-1, keepdims=True)
         vp = world.state.robot_vpref[..., None]
         return np.where(n > 1e-9, g / np.maximum(n, 1e-9) * np.minimum(vp, n / world.dt), 0.0)
@@ -73,8 +73,18 @@ class OrcaPolicy:
         compute[:, :K] = s.robot_active
         neigh = np.concatenate([s.robot_active, np.ones((B, H), dtype=bool)], axis=1)
         params = dataclasses.replace(world.orca_params, max_neighbors=max(K + H - 1, 0))
-        v = compute_velocities(pos, vel, pref, rad, vmax, params=params, dt=world.dt,
-                               obstacles=world.obstacles, compute_mask=compute, neighbor_mask=neigh)
+        v = compute_velocities(
+            pos,
+            vel,
+            pref,
+            rad,
+            vmax,
+            params=params,
+            dt=world.dt,
+            obstacles=world.obstacles,
+            compute_mask=compute,
+            neighbor_mask=neigh,
+        )
         return rotate_to_frame(v[:, :K], s.robot_frame)
 
 
@@ -156,20 +166,35 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
         for k in range(K):
             te = int(end[b, k])
             name = OUTCOME_NAMES.get(int(outcome[b, k]), "timeout")
-            m = episode_metrics(robot_xy[: te + 1, b, k], human_xy[: te + 1, b], dt=world.dt,
-                                robot_radius=float(s.robot_radius[b, k]), human_radius=s.human_radius[b],
-                                outcome=name, human_vel=human_vel[: te + 1, b],
-                                ttc_horizon=cfg.eval.ttc_horizon)
+            m = episode_metrics(
+                robot_xy[: te + 1, b, k],
+                human_xy[: te + 1, b],
+                dt=world.dt,
+                robot_radius=float(s.robot_radius[b, k]),
+                human_radius=s.human_radius[b],
+                outcome=name,
+                human_vel=human_vel[: te + 1, b],
+                ttc_horizon=cfg.eval.ttc_horizon,
+            )
             m.update(episode=b, robot=k, **{"return": float(ret[b, k])})
             per_episode.append(m)
             if record:
-                trajs.append({"robot_xy": robot_xy[: te + 1, b, k], "human_xy": human_xy[: te + 1, b],
-                              "human_vel": human_vel[: te + 1, b],
-                              "detected": detected[: te + 1, b, k], "goal": s.robot_goal[b, k].copy(),
-                              "robot_radius": float(s.robot_radius[b, k]),
-                              "human_radius": s.human_radius[b].copy(), "outcome": name,
-                              "walls": [np.asarray(w) for w in world.walls], "dt": world.dt,
-                              "fov_range": world.fov_range, "fov_angle": world.fov_angle})
+                trajs.append(
+                    {
+                        "robot_xy": robot_xy[: te + 1, b, k],
+                        "human_xy": human_xy[: te + 1, b],
+                        "human_vel": human_vel[: te + 1, b],
+                        "detected": detected[: te + 1, b, k],
+                        "goal": s.robot_goal[b, k].copy(),
+                        "robot_radius": float(s.robot_radius[b, k]),
+                        "human_radius": s.human_radius[b].copy(),
+                        "outcome": name,
+                        "walls": [np.asarray(w) for w in world.walls],
+                        "dt": world.dt,
+                        "fov_range": world.fov_range,
+                        "fov_angle": world.fov_angle,
+                    }
+                )
     return {"episodes": per_episode, "aggregate": aggregate(per_episode), "trajectories": trajs}
 
 
@@ -200,8 +225,14 @@ def crowd_label(cfg: Config) -> str:
     return f"{model}, {'sees robots' if e.robots.visible_to_humans else 'blind to robots'}"
 
 
-def evaluate(models: list[tuple[dict, Config, object]], episodes: int, seed: int, out_dir: str | None,
-             figures: bool = False, title: str = "Evaluation") -> tuple[list[dict], str]:
+def evaluate(
+    models: list[tuple[dict, Config, object]],
+    episodes: int,
+    seed: int,
+    out_dir: str | None,
+    figures: bool = False,
+    title: str = "Evaluation",
+) -> tuple[list[dict], str]:
     """Evaluate ``models`` = [(identity {scenario, method, reward, run}, cfg, policy)], group runs
     of the same (scenario, method, reward) as training seeds, write results and tables.
 
@@ -226,16 +257,28 @@ def evaluate(models: list[tuple[dict, Config, object]], episodes: int, seed: int
         results.append({**ident, "aggregate": out["aggregate"], "episodes": out["episodes"]})
         if figures and key[:3] not in samples and out["trajectories"]:
             samples[key[:3]] = out["trajectories"]
-    rows = [{**summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]), "crowd": k[3],
-             "trained_crowd": k[4]} for k, aggs in groups.items()]
+    rows = [
+        {
+            **summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]),
+            "crowd": k[3],
+            "trained_crowd": k[4],
+        }
+        for k, aggs in groups.items()
+    ]
     crowds = sorted({k[3] for k in groups})
     title = f"{title}; crowd: {' | '.join(crowds)}"
     md = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-        atomic_write_text(os.path.join(out_dir, "results.json"),
-                          json.dumps(_jsonable({"episodes": episodes, "seed": seed, "crowds": crowds,
-                                                "runs": results, "rows": rows}), indent=1))
+        atomic_write_text(
+            os.path.join(out_dir, "results.json"),
+            json.dumps(
+                _jsonable(
+                    {"episodes": episodes, "seed": seed, "crowds": crowds, "runs": results, "rows": rows}
+                ),
+                indent=1,
+            ),
+        )
         md = write_tables(rows, out_dir, title=title)
         if figures:
             _figures(samples, out_dir)
@@ -256,16 +299,26 @@ def _figures(samples: dict, out_dir: str) -> None:
     for sc, eps in by_scenario.items():
         plot_trajectories(eps, os.path.join(out_dir, f"trajectories_{sc}.png"))
         first_label, ep = next(iter(eps.items()))
-        animate_episode(ep, os.path.join(out_dir, f"episode_{sc}.gif"), fov_range=ep["fov_range"],
-                        fov_angle=ep["fov_angle"])
+        animate_episode(
+            ep,
+            os.path.join(out_dir, f"episode_{sc}.gif"),
+            fov_range=ep["fov_range"],
+            fov_angle=ep["fov_angle"],
+        )
 
 
 def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> dict:
     """A learned run's identity; ``trained``: its training config (default ``cfg``)."""
     trained = cfg if trained is None else trained
-    return {"scenario": cfg.env.scenario, "method": cfg.policy.network, "reward": cfg.reward.social,
-            "run": str(run_dir), "seed": cfg.seed, "trained_crowd": crowd_label(trained),
-            "trained_scenario": trained.env.scenario}
+    return {
+        "scenario": cfg.env.scenario,
+        "method": cfg.policy.network,
+        "reward": cfg.reward.social,
+        "run": str(run_dir),
+        "seed": cfg.seed,
+        "trained_crowd": crowd_label(trained),
+        "trained_scenario": trained.env.scenario,
+    }
 
 
 # Keys that change a policy's observation or action shapes: a trained run cannot meet them.
@@ -280,12 +333,16 @@ def check_run_overrides(overrides: dict) -> None:
 
     for k in overrides:
         if k in SHAPE_KEYS:
-            raise ConfigError(f"--set {k}: a trained run keeps its observation and action shapes, so "
-                              f"{' and '.join(SHAPE_KEYS)} cannot change when evaluating it")
+            raise ConfigError(
+                f"--set {k}: a trained run keeps its observation and action shapes, so "
+                f"{' and '.join(SHAPE_KEYS)} cannot change when evaluating it"
+            )
         if not (k.startswith("env.") or k.startswith("eval.")):
-            raise ConfigError(f"--set {k}: evaluating a trained run takes env.* overrides (e.g. "
-                              "env.human_model=social_force) and eval.*; its network, reward and training "
-                              "settings are those it was trained with")
+            raise ConfigError(
+                f"--set {k}: evaluating a trained run takes env.* overrides (e.g. "
+                "env.human_model=social_force) and eval.*; its network, reward and training "
+                "settings are those it was trained with"
+            )
 
 
 def _default_scenario_configs():

@@ -293,9 +293,7 @@ def format_latex(
         ),
         f"\\cmidrule(lr){{3-{2 + len(nav)}}}\\cmidrule(l){{{3 + len(nav)}-{ncol}}}",
         " & & "
-        + " & ".join(
-            f"\\textbf{{{_HEAD_TEX.get(m, m)}}}{arrows[HIGHER_IS_BETTER.get(m)]}" for m in cols
-        )
+        + " & ".join(f"\\textbf{{{_HEAD_TEX.get(m, m)}}}{arrows[HIGHER_IS_BETTER.get(m)]}" for m in cols)
         + " \\\\",
     ]
     for sc, methods in _ordered_groups(rows):

@@ -4,14 +4,13 @@ evaluated and tabulated by ``multiprox sweep`` (:mod:`multiprox.experiments.swee
 on a Ray cluster (:mod:`multiprox.experiments.ray_backend`). See ``docs/experiments.md``."""
 
 from multiprox.experiments.grid import (
-                                        Axis,
-                                        Experiment,
-                                        ExperimentError,
-                                        FigureSpec,
-                                        Run,
-                                        expand,
-                                        load_experiment,
+    Axis,
+    Experiment,
+    ExperimentError,
+    FigureSpec,
+    Run,
+    expand,
+    load_experiment,
 )
 
-__all__ = ["Axis", "Experiment", "ExperimentError", "FigureSpec", "Run", "expand",
-           "load_experiment"]
+__all__ = ["Axis", "Experiment", "ExperimentError", "FigureSpec", "Run", "expand", "load_experiment"]

@@ -64,8 +64,18 @@ class ExperimentError(ConfigError):
     """An experiment file is malformed; the message names the key (``grid.env.num_humans``)."""
 
 
-TOP_KEYS = ("name", "description", "base", "overrides", "grid", "seeds", "eval", "output", "figure",
-            "resources")
+TOP_KEYS = (
+    "name",
+    "description",
+    "base",
+    "overrides",
+    "grid",
+    "seeds",
+    "eval",
+    "output",
+    "figure",
+    "resources",
+)
 EVAL_KEYS = ("episodes", "seed", "device")
 OUTPUT_KEYS = ("dir", "runs", "name")
 FIGURE_KINDS = ("table", "curves", "heatmaps")
@@ -77,10 +87,26 @@ FIGURE_KEYS = {
 RESOURCE_KEYS = ("num_cpus", "num_gpus", "memory_gb", "max_retries")
 DEFAULT_CURVE_METRICS = ("SR", "MD", "SC_0.45", "TTC")
 #: metric names accepted in ``figure.metrics`` -> key of :func:`multiprox.eval.metrics.aggregate`
-METRIC_ALIASES = {"SC025": "SC_0.25", "SC045": "SC_0.45", "SC045_front": "SC_0.45_front",
-                  "SC045_back": "SC_0.45_back"}
-AGGREGATE_METRICS = ("SR", "CR", "TO", "TL", "TT", "MD", "SC_0.25", "SC_0.45", "SC_0.45_front",
-                     "SC_0.45_back", "TTC", "JE")
+METRIC_ALIASES = {
+    "SC025": "SC_0.25",
+    "SC045": "SC_0.45",
+    "SC045_front": "SC_0.45_front",
+    "SC045_back": "SC_0.45_back",
+}
+AGGREGATE_METRICS = (
+    "SR",
+    "CR",
+    "TO",
+    "TL",
+    "TT",
+    "MD",
+    "SC_0.25",
+    "SC_0.45",
+    "SC_0.45_front",
+    "SC_0.45_back",
+    "TTC",
+    "JE",
+)
 _FIELD = re.compile(r"\{([^{}]*)\}")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 
@@ -253,13 +279,17 @@ def _parse_grid(grid, source) -> list[Axis]:
                 lists[k] = _values_list(v, f"{where}.{k}", source)
             lengths = {k: len(v) for k, v in lists.items()}
             if len(set(lengths.values())) != 1:
-                raise _err(source, f"{where}: the lists of a zip group must have the same length, "
-                                   f"got {lengths}")
+                raise _err(
+                    source, f"{where}: the lists of a zip group must have the same length, got {lengths}"
+                )
             keys = tuple(lists)
             values = tuple(zip(*lists.values()))
             if "." in str(name):
-                raise _err(source, f"{where}: a zip group's name must not contain '.' (it would read "
-                                   "as a config key); e.g. 'network'")
+                raise _err(
+                    source,
+                    f"{where}: a zip group's name must not contain '.' (it would read "
+                    "as a config key); e.g. 'network'",
+                )
         else:
             try:
                 check_config_key(name)
@@ -271,8 +301,7 @@ def _parse_grid(grid, source) -> list[Axis]:
             if k in seen:
                 raise _err(source, f"{where}: key {k!r} is already set by grid.{seen[k]}")
             if k == "seed":
-                raise _err(source, f"{where}: the seed is not a grid axis; list training seeds "
-                                   "under 'seeds'")
+                raise _err(source, f"{where}: the seed is not a grid axis; list training seeds under 'seeds'")
             seen[k] = str(name)
         axes.append(Axis(str(name), keys, values))
     return axes
@@ -311,8 +340,10 @@ def _parse_figure(v, axes: list[Axis], source) -> FigureSpec:
         ref = v.get(key)
         if ref is None:
             if required:
-                raise _err(source, f"figure.{key} is required for figure.kind {kind!r} "
-                                   f"(a grid axis: {sorted(names)})")
+                raise _err(
+                    source,
+                    f"figure.{key} is required for figure.kind {kind!r} (a grid axis: {sorted(names)})",
+                )
             return None
         if ref not in names:
             raise _err(source, f"figure.{key} must name a grid axis ({sorted(names)}), got {ref!r}")
@@ -327,8 +358,12 @@ def _parse_figure(v, axes: list[Axis], source) -> FigureSpec:
 
     spec = {"kind": kind, "title": v.get("title")}
     if kind == "curves":
-        spec.update(x=axis_ref("x", True), series=axis_ref("series", False),
-                    facet=axis_ref("facet", False), xlabel=v.get("xlabel"))
+        spec.update(
+            x=axis_ref("x", True),
+            series=axis_ref("series", False),
+            facet=axis_ref("facet", False),
+            xlabel=v.get("xlabel"),
+        )
         metrics = v.get("metrics", list(DEFAULT_CURVE_METRICS))
         if not isinstance(metrics, list) or not metrics:
             raise _err(source, f"figure.metrics must be a non-empty list, got {metrics!r}")
@@ -345,8 +380,7 @@ def _parse_figure(v, axes: list[Axis], source) -> FigureSpec:
                 if k < k2 and spec[k] is not None and spec[k] == spec[k2]:
                     raise _err(source, f"figure.{k} and figure.{k2} name the same axis {spec[k]!r}")
     elif kind == "heatmaps":
-        spec.update(rows=axis_ref("rows", True), cols=axis_ref("cols", True),
-                    facet=axis_ref("facet", False))
+        spec.update(rows=axis_ref("rows", True), cols=axis_ref("cols", True), facet=axis_ref("facet", False))
         if spec["rows"] == spec["cols"]:
             raise _err(source, "figure.rows and figure.cols must be different axes")
         numeric("rows")
@@ -451,11 +485,22 @@ def load_experiment(source: str | Path | dict, root: str | Path | None = None) -
         raise _err(src, f"output.name must be a template string, got {template!r}")
 
     exp = Experiment(
-        name=name, source=src, base=base, axes=axes, seeds=seeds, overrides=dict(overrides),
-        description=str(data.get("description") or ""), eval_episodes=episodes, eval_seed=eseed,
-        eval_device=device, out_dir=out_dir, runs_dir=runs_dir, name_template=template,
+        name=name,
+        source=src,
+        base=base,
+        axes=axes,
+        seeds=seeds,
+        overrides=dict(overrides),
+        description=str(data.get("description") or ""),
+        eval_episodes=episodes,
+        eval_seed=eseed,
+        eval_device=device,
+        out_dir=out_dir,
+        runs_dir=runs_dir,
+        name_template=template,
         figure=_parse_figure(data.get("figure"), axes, src),
-        resources=_parse_resources(data.get("resources"), src), root=Path(root),
+        resources=_parse_resources(data.get("resources"), src),
+        root=Path(root),
     )
     _check_template_fields(exp)
     return exp
@@ -474,13 +519,19 @@ def _check_template_fields(exp: Experiment) -> None:
     if exp.name_template is not None:
         for f in _FIELD.findall(exp.name_template):
             if f not in fields:
-                raise _err(exp.source, f"output.name: unknown field {{{f}}} (fields: grid axes "
-                                       f"{sorted(fields)}; the seed is appended as -s<seed>)")
+                raise _err(
+                    exp.source,
+                    f"output.name: unknown field {{{f}}} (fields: grid axes "
+                    f"{sorted(fields)}; the seed is appended as -s<seed>)",
+                )
     if isinstance(exp.base, str):
         for f in _FIELD.findall(exp.base):
             if f not in fields | set(exp.overrides):
-                raise _err(exp.source, f"base: unknown field {{{f}}} (fields: grid axes and "
-                                       f"overrides {sorted(fields | set(exp.overrides))})")
+                raise _err(
+                    exp.source,
+                    f"base: unknown field {{{f}}} (fields: grid axes and "
+                    f"overrides {sorted(fields | set(exp.overrides))})",
+                )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -520,8 +571,9 @@ def _fill(template: str, values: dict[str, Any]) -> str:
     return _FIELD.sub(lambda m: format_value(values[m.group(1)]), template)
 
 
-def expand(exp: Experiment, extra_overrides: dict[str, Any] | None = None,
-           steps: int | None = None) -> list[Run]:
+def expand(
+    exp: Experiment, extra_overrides: dict[str, Any] | None = None, steps: int | None = None
+) -> list[Run]:
     """All runs of ``exp`` in grid order (first axis slowest, seeds fastest), each with a validated
     config. ``extra_overrides`` (e.g. from ``--set``) apply to every run and may not touch a grid
     key; ``steps`` overrides ``train.total_steps``."""
@@ -589,13 +641,25 @@ def expand(exp: Experiment, extra_overrides: dict[str, Any] | None = None,
                 cfg = load_config(base_cfg, {**exp.overrides, **extra, **overrides})
             except ConfigError as e:
                 raise _err(exp.source, f"run {name}: {e}") from None
-            runs.append(Run(name=name, group=group, seed=seed, overrides=overrides,
-                            params=dict(params), config=cfg, base=base_src))
+            runs.append(
+                Run(
+                    name=name,
+                    group=group,
+                    seed=seed,
+                    overrides=overrides,
+                    params=dict(params),
+                    config=cfg,
+                    base=base_src,
+                )
+            )
     names: dict[str, Run] = {}
     for r in runs:
         if r.name in names:
-            raise _err(exp.source, f"output.name gives the same run name {r.name!r} to "
-                                   f"{names[r.name].describe()!r} and {r.describe()!r}: "
-                                   "the template must use every grid axis")
+            raise _err(
+                exp.source,
+                f"output.name gives the same run name {r.name!r} to "
+                f"{names[r.name].describe()!r} and {r.describe()!r}: "
+                "the template must use every grid axis",
+            )
         names[r.name] = r
     return runs

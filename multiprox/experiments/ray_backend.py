@@ -27,8 +27,10 @@ def import_ray():
     try:
         import ray
     except ImportError as e:
-        raise RuntimeError("the Ray backend needs Ray: pip install \"multiprox[ray]\" (or "
-                           "pip install \"ray[default]\"), or use --backend local") from e
+        raise RuntimeError(
+            'the Ray backend needs Ray: pip install "multiprox[ray]" (or '
+            'pip install "ray[default]"), or use --backend local'
+        ) from e
     return ray
 
 
@@ -46,9 +48,12 @@ def task_options(task: dict, resources: dict, cluster: dict) -> dict:
             gpus = 0
     elif device == "cuda" and gpus == 0:
         raise RuntimeError(f"run {task['name']}: train.device is 'cuda' but resources.num_gpus is 0")
-    opts = {"num_cpus": resources.get("num_cpus", 1), "num_gpus": gpus,
-            "max_retries": resources.get("max_retries", 1),
-            "name": f"multiprox-sweep:{task['name']}"}
+    opts = {
+        "num_cpus": resources.get("num_cpus", 1),
+        "num_gpus": gpus,
+        "max_retries": resources.get("max_retries", 1),
+        "name": f"multiprox-sweep:{task['name']}",
+    }
     if resources.get("memory_gb"):
         opts["memory"] = int(resources["memory_gb"] * 2**30)
     return opts
@@ -60,18 +65,25 @@ def _check_fits(opts: dict, cluster: dict, name: str, local: bool) -> None:
         if opts[key] and opts[key] > have:
             short.append(f"{key}={opts[key]} but the cluster has {have:g}")
     if short:
-        msg = (f"run {name} asks for more than the Ray cluster offers ({'; '.join(short)}); "
-               "lower the experiment's resources, or --set train.device=cpu")
+        msg = (
+            f"run {name} asks for more than the Ray cluster offers ({'; '.join(short)}); "
+            "lower the experiment's resources, or --set train.device=cpu"
+        )
         if local:
             raise RuntimeError(msg)  # a local instance never grows: the task would wait forever
         print(f"multiprox sweep: warning: {msg} (waiting for the autoscaler)", file=sys.stderr)
 
 
-def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None],
-            execute_run: Callable[[dict], dict],
-            failed_result: Callable[[dict, str, BaseException], dict], address: str | None = None,
-            resources: dict | None = None, num_cpus: int | None = None,
-            on_start: Callable[..., None] | None = None) -> None:
+def run_ray(
+    tasks: list[dict],
+    on_result: Callable[[dict, dict], None],
+    execute_run: Callable[[dict], dict],
+    failed_result: Callable[[dict, str, BaseException], dict],
+    address: str | None = None,
+    resources: dict | None = None,
+    num_cpus: int | None = None,
+    on_start: Callable[..., None] | None = None,
+) -> None:
     """Run ``execute_run(task)`` (the sweep's :func:`multiprox.experiments.sweep.execute_run`,
     passed in, so this module does not import the sweep) for every task as a Ray task and call
     ``on_result(task, result)`` as each finishes (in completion order). A task that Ray reports as
@@ -82,8 +94,12 @@ def run_ray(tasks: list[dict], on_result: Callable[[dict, dict], None],
     resources = dict(resources or {})
     started = False
     if not ray.is_initialized():
-        kw = {"include_dashboard": False, "ignore_reinit_error": True, "log_to_driver": True,
-              "logging_level": "WARNING"}
+        kw = {
+            "include_dashboard": False,
+            "ignore_reinit_error": True,
+            "log_to_driver": True,
+            "logging_level": "WARNING",
+        }
         if address:
             ray.init(address=address, **kw)
         else:

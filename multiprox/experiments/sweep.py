@@ -51,9 +51,16 @@ LATEST = "checkpoint.pt"
 EVAL_FORMAT = "multiprox-sweep-eval"
 #: Config keys that do not change what a run computes; a finished run whose saved config differs
 #: from the requested one only in these still counts as the requested run.
-RUNTIME_KEYS = ("train.progress_bar", "train.tensorboard", "train.log_every",
-                "train.checkpoint_every", "train.device", "train.torch_threads",
-                "train.update_threads", "train.numba_threads")
+RUNTIME_KEYS = (
+    "train.progress_bar",
+    "train.tensorboard",
+    "train.log_every",
+    "train.checkpoint_every",
+    "train.device",
+    "train.torch_threads",
+    "train.update_threads",
+    "train.numba_threads",
+)
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
 TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
 
@@ -119,8 +126,11 @@ def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
     except (ConfigError, yaml.YAMLError) as e:
         return [f"config.yaml unreadable ({e})"]
     a, b = _flat(saved), _flat(load_config(cfg_dict).to_dict())
-    keys = sorted(k for k in set(a) | set(b)
-                  if k not in RUNTIME_KEYS and not k.startswith("eval.") and a.get(k) != b.get(k))
+    keys = sorted(
+        k
+        for k in set(a) | set(b)
+        if k not in RUNTIME_KEYS and not k.startswith("eval.") and a.get(k) != b.get(k)
+    )
     return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys]
 
 
@@ -144,14 +154,19 @@ def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> d
         data = json.loads(p.read_text())
     except (OSError, ValueError):
         return None
-    if (data.get("format") != EVAL_FORMAT or data.get("episodes") != episodes
-            or data.get("seed") != seed or data.get("checkpoint") != _stamp(final)):
+    if (
+        data.get("format") != EVAL_FORMAT
+        or data.get("episodes") != episodes
+        or data.get("seed") != seed
+        or data.get("checkpoint") != _stamp(final)
+    ):
         return None
     return data
 
 
-def evaluate_run(run_dir: str | os.PathLike, cfg, episodes: int, seed: int,
-                 device: str = "cpu") -> tuple[dict, bool]:
+def evaluate_run(
+    run_dir: str | os.PathLike, cfg, episodes: int, seed: int, device: str = "cpu"
+) -> tuple[dict, bool]:
     """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached)."""
     hit = cached_evaluation(run_dir, episodes, seed)
     if hit is not None:
@@ -161,9 +176,15 @@ def evaluate_run(run_dir: str | os.PathLike, cfg, episodes: int, seed: int,
     policy = _policy_for(str(run_dir), device)
     t0 = time.perf_counter()
     out = _suite(cfg, policy, episodes, seed)
-    data = {"format": EVAL_FORMAT, "episodes": episodes, "seed": seed, "checkpoint": stamp,
-            "seconds": round(time.perf_counter() - t0, 2),
-            "aggregate": jsonable(out["aggregate"]), "per_episode": jsonable(out["episodes"])}
+    data = {
+        "format": EVAL_FORMAT,
+        "episodes": episodes,
+        "seed": seed,
+        "checkpoint": stamp,
+        "seconds": round(time.perf_counter() - t0, 2),
+        "aggregate": jsonable(out["aggregate"]),
+        "per_episode": jsonable(out["episodes"]),
+    }
     atomic_write_text(eval_cache_path(run_dir, episodes, seed), json.dumps(data, indent=1))
     return data, False
 
@@ -189,15 +210,33 @@ def jsonable(x):
 
 def make_task(run: Run, run_dir: Path, episodes: int, seed: int, device: str, quiet: bool) -> dict:
     """Everything a worker needs to execute one run (plain, picklable data)."""
-    return {"name": run.name, "group": run.group, "run_dir": str(run_dir),
-            "config": run.config.to_dict(), "episodes": episodes, "eval_seed": seed,
-            "eval_device": device, "quiet": quiet}
+    return {
+        "name": run.name,
+        "group": run.group,
+        "run_dir": str(run_dir),
+        "config": run.config.to_dict(),
+        "episodes": episodes,
+        "eval_seed": seed,
+        "eval_device": device,
+        "quiet": quiet,
+    }
 
 
 def _result(task: dict, **kw) -> dict:
-    base = {"name": task["name"], "status": "failed", "stage": None, "error": None,
-            "traceback": None, "trained": None, "train_seconds": None, "evaluated": None,
-            "eval_seconds": None, "aggregate": None, "summary": None, "host": os.uname().nodename}
+    base = {
+        "name": task["name"],
+        "status": "failed",
+        "stage": None,
+        "error": None,
+        "traceback": None,
+        "trained": None,
+        "train_seconds": None,
+        "evaluated": None,
+        "eval_seconds": None,
+        "aggregate": None,
+        "summary": None,
+        "host": os.uname().nodename,
+    }
     base.update(kw)
     return base
 
@@ -210,8 +249,7 @@ def cached_result(task: dict) -> dict | None:
     hit = cached_evaluation(d, task["episodes"], task["eval_seed"])
     if hit is None:
         return None
-    return _result(task, status="done", trained="skipped", evaluated="cached",
-                   aggregate=hit["aggregate"])
+    return _result(task, status="done", trained="skipped", evaluated="cached", aggregate=hit["aggregate"])
 
 
 def execute_run(task: dict) -> dict:
@@ -230,8 +268,10 @@ def execute_run(task: dict) -> dict:
             if diff:
                 raise ConfigError(
                     f"run folder {run_dir} holds a {state} run of a different config ("
-                    + "; ".join(diff) + "); choose another --out (e.g. a --steps budget gets its "
-                    "own folder) or delete that run folder")
+                    + "; ".join(diff)
+                    + "); choose another --out (e.g. a --steps budget gets its "
+                    "own folder) or delete that run folder"
+                )
         stage = "train"
         if state == "complete":
             trained = "skipped"
@@ -245,14 +285,20 @@ def execute_run(task: dict) -> dict:
                 raise RuntimeError(f"the trainer returned without writing {run_dir / FINAL}")
         stage = "eval"
         t0 = time.perf_counter()
-        data, was_cached = evaluate_run(run_dir, cfg, task["episodes"], task["eval_seed"],
-                                        task.get("eval_device", "cpu"))
+        data, was_cached = evaluate_run(
+            run_dir, cfg, task["episodes"], task["eval_seed"], task.get("eval_device", "cpu")
+        )
         (run_dir / "error.txt").unlink(missing_ok=True)
-        return _result(task, status="done", trained=trained, train_seconds=t_train,
-                       evaluated="cached" if was_cached else "computed",
-                       eval_seconds=None if was_cached else round(time.perf_counter() - t0, 2),
-                       aggregate=data["aggregate"],
-                       summary=jsonable(summary) if trained != "skipped" else None)
+        return _result(
+            task,
+            status="done",
+            trained=trained,
+            train_seconds=t_train,
+            evaluated="cached" if was_cached else "computed",
+            eval_seconds=None if was_cached else round(time.perf_counter() - t0, 2),
+            aggregate=data["aggregate"],
+            summary=jsonable(summary) if trained != "skipped" else None,
+        )
     except Exception as e:  # noqa: BLE001 -- one run's failure must not stop the sweep
         tb = traceback.format_exc()
         if stage != "config":  # a refused run's folder (maybe a finished run) is left untouched
@@ -261,14 +307,19 @@ def execute_run(task: dict) -> dict:
                 atomic_write_text(run_dir / "error.txt", f"stage: {stage}\n{tb}")
             except OSError:
                 pass
-        return _result(task, stage=stage, error=f"{type(e).__name__}: {e}", traceback=tb,
-                       train_seconds=t_train)
+        return _result(
+            task, stage=stage, error=f"{type(e).__name__}: {e}", traceback=tb, train_seconds=t_train
+        )
 
 
 def failed_result(task: dict, stage: str, exc: BaseException) -> dict:
     """A result for a run whose worker died (pool broken, Ray worker lost, ...)."""
-    return _result(task, stage=stage, error=f"{type(exc).__name__}: {exc}",
-                   traceback="".join(traceback.format_exception(exc)))
+    return _result(
+        task,
+        stage=stage,
+        error=f"{type(exc).__name__}: {exc}",
+        traceback="".join(traceback.format_exception(exc)),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -285,8 +336,12 @@ def _init_worker(threads: int) -> None:
     os.environ[MAX_THREADS_ENV] = str(threads)  # "all cores" (update_threads = 0) means its share
 
 
-def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], workers: int = 1,
-              on_start: Callable[..., None] | None = None) -> None:
+def run_local(
+    tasks: list[dict],
+    on_result: Callable[[dict, dict], None],
+    workers: int = 1,
+    on_start: Callable[..., None] | None = None,
+) -> None:
     """Execute ``tasks`` in this process (``workers=1``) or in a pool of ``workers`` spawned
     processes (each with ``cpu_count // workers`` torch threads)."""
     if workers <= 1 or len(tasks) <= 1:
@@ -299,8 +354,9 @@ def run_local(tasks: list[dict], on_result: Callable[[dict, dict], None], worker
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=_init_worker, initargs=(threads,)) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(threads,)
+    ) as pool:
         futures = {}
         for t in tasks:
             futures[pool.submit(execute_run, t)] = t
@@ -324,17 +380,26 @@ class Manifest:
     """``sweep.json``: the runs of the sweep and their status, rewritten atomically on every
     change (a reader never sees a half-written file)."""
 
-    def __init__(self, path: Path, exp: Experiment, runs: list[Run], run_dirs: dict[str, Path],
-                 info: dict):
+    def __init__(self, path: Path, exp: Experiment, runs: list[Run], run_dirs: dict[str, Path], info: dict):
         self.path = path
-        self.data = {"format": "multiprox-sweep", "experiment": exp.name, "source": exp.source,
-                     "description": exp.description, **info,
-                     "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "updated": None,
-                     "runs": OrderedDict()}
+        self.data = {
+            "format": "multiprox-sweep",
+            "experiment": exp.name,
+            "source": exp.source,
+            "description": exp.description,
+            **info,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "updated": None,
+            "runs": OrderedDict(),
+        }
         for r in runs:
-            self.data["runs"][r.name] = {"group": r.group, "seed": r.seed,
-                                         "overrides": jsonable(r.overrides),
-                                         "dir": str(run_dirs[r.name]), "status": "pending"}
+            self.data["runs"][r.name] = {
+                "group": r.group,
+                "seed": r.seed,
+                "overrides": jsonable(r.overrides),
+                "dir": str(run_dirs[r.name]),
+                "status": "pending",
+            }
 
     def update(self, run_name: str, /, **kw) -> None:
         self.data["runs"][run_name].update(jsonable(kw))
@@ -409,8 +474,11 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
     fdir.mkdir(parents=True, exist_ok=True)
 
     def select(**want) -> list[dict]:
-        return [aggs[r.name] for r in runs if r.name in aggs
-                and all(k is None or r.params[k] == v for k, v in want.items())]
+        return [
+            aggs[r.name]
+            for r in runs
+            if r.name in aggs and all(k is None or r.params[k] == v for k, v in want.items())
+        ]
 
     data = {}
     if fig.kind == "curves":
@@ -422,8 +490,12 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
             for m in fig.metrics:
                 curves = {}
                 for sv in series:
-                    st = [_metric_stats(select(**{xk: x, **({sk: sv} if sk else {}),
-                                                  **({fk: fv} if fk else {})}), m) for x in xs]
+                    st = [
+                        _metric_stats(
+                            select(**{xk: x, **({sk: sv} if sk else {}), **({fk: fv} if fk else {})}), m
+                        )
+                        for x in xs
+                    ]
                     label = _display(sv) if sk else m
                     curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
                 metric_curves[m] = curves
@@ -431,11 +503,16 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
             title = fig.title or exp.description or exp.name
             if fk:
                 title = f"{title} ({_display(fv)})"
-            plots.plot_metrics_vs_param(xs, metric_curves, str(fdir / fname),
-                                        xlabel=fig.xlabel or xk, title=title)
-            data[f"figures/{fname}"] = {"x": xs, "metrics": {
-                m: {lab: {"mean": c[0].tolist(), "std": c[1].tolist()} for lab, c in cs.items()}
-                for m, cs in metric_curves.items()}}
+            plots.plot_metrics_vs_param(
+                xs, metric_curves, str(fdir / fname), xlabel=fig.xlabel or xk, title=title
+            )
+            data[f"figures/{fname}"] = {
+                "x": xs,
+                "metrics": {
+                    m: {lab: {"mean": c[0].tolist(), "std": c[1].tolist()} for lab, c in cs.items()}
+                    for m, cs in metric_curves.items()
+                },
+            }
     elif fig.kind == "heatmaps":
         rk, ck, fk = (_axis_name(exp, fig.rows), _axis_name(exp, fig.cols), _axis_name(exp, fig.facet))
         rows, cols = _axis_labels(exp, rk), _axis_labels(exp, ck)
@@ -452,16 +529,27 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
                 title = f"{title} ({_display(fv)})"
             # rows are FOV apertures in degrees; plot_heatmaps takes radians
             angles = [math.radians(float(v)) for v in rows]
-            plots.plot_heatmaps(angles, [float(c) for c in cols], grids["SR"][..., 0],
-                                grids["MD"][..., 0], str(fdir / fname), sr_std=grids["SR"][..., 1],
-                                md_std=grids["MD"][..., 1], title=title)
-            data[f"figures/{fname}"] = {"rows": rows, "cols": cols, **{
-                m: {"mean": g[..., 0].tolist(), "std": g[..., 1].tolist()} for m, g in grids.items()}}
+            plots.plot_heatmaps(
+                angles,
+                [float(c) for c in cols],
+                grids["SR"][..., 0],
+                grids["MD"][..., 0],
+                str(fdir / fname),
+                sr_std=grids["SR"][..., 1],
+                md_std=grids["MD"][..., 1],
+                title=title,
+            )
+            data[f"figures/{fname}"] = {
+                "rows": rows,
+                "cols": cols,
+                **{m: {"mean": g[..., 0].tolist(), "std": g[..., 1].tolist()} for m, g in grids.items()},
+            }
     return jsonable(data)
 
 
-def write_outputs(exp: Experiment, runs: list[Run], results: dict[str, dict], out_dir: Path,
-                  episodes: int, seed: int) -> dict:
+def write_outputs(
+    exp: Experiment, runs: list[Run], results: dict[str, dict], out_dir: Path, episodes: int, seed: int
+) -> dict:
     """results.json, table.{csv,md,tex} and figures from the runs that have an aggregate."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
@@ -475,22 +563,38 @@ def write_outputs(exp: Experiment, runs: list[Run], results: dict[str, dict], ou
         if not have:
             continue
         r0 = rs[0]
-        row = summarise_seeds(have, scenario=r0.config.env.scenario, method=r0.config.policy.network,
-                              reward=_row_label(exp, r0))
+        row = summarise_seeds(
+            have, scenario=r0.config.env.scenario, method=r0.config.policy.network, reward=_row_label(exp, r0)
+        )
         row["group"] = g
         rows.append(row)
     title = exp.figure.title or f"{exp.name}: {episodes} episodes (seed {seed}), mean ± std over seeds"
     md = write_tables(rows, str(out_dir), title=title) if rows else ""
     figs = make_figures(exp, runs, aggs, out_dir) if aggs else {}
-    doc = {"experiment": exp.name, "source": exp.source, "episodes": episodes, "seed": seed,
-           "runs": [{"name": r.name, "group": r.group, "seed": r.seed,
-                     "overrides": r.overrides, "params": r.params,
-                     "scenario": r.config.env.scenario, "method": r.config.policy.network,
-                     "reward": r.config.reward.social,
-                     "status": results.get(r.name, {}).get("status", "missing"),
-                     "aggregate": aggs.get(r.name)} for r in runs],
-           "rows": rows, "figures": figs,
-           "missing": [r.name for r in runs if r.name not in aggs]}
+    doc = {
+        "experiment": exp.name,
+        "source": exp.source,
+        "episodes": episodes,
+        "seed": seed,
+        "runs": [
+            {
+                "name": r.name,
+                "group": r.group,
+                "seed": r.seed,
+                "overrides": r.overrides,
+                "params": r.params,
+                "scenario": r.config.env.scenario,
+                "method": r.config.policy.network,
+                "reward": r.config.reward.social,
+                "status": results.get(r.name, {}).get("status", "missing"),
+                "aggregate": aggs.get(r.name),
+            }
+            for r in runs
+        ],
+        "rows": rows,
+        "figures": figs,
+        "missing": [r.name for r in runs if r.name not in aggs],
+    }
     atomic_write_text(out_dir / "results.json", json.dumps(jsonable(doc), indent=1))
     return {"markdown": md, "rows": rows, "figures": sorted(figs)}
 

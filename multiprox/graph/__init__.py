@@ -6,6 +6,7 @@
 
 See docs/networks.md.
 """
+
 from .attention import MultiHeadAttention, masked_attention, masked_softmax
 from .attngraph import AttnGraph
 from .common import EGO_DIM, RecurrentGraphPolicy

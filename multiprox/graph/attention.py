@@ -8,6 +8,7 @@ Conventions (used by every module in ``multiprox.graph``):
 * a query row with no valid key gets an all-zero weight row, hence a zero output -- never NaN,
   and the gradients through such a row are finite (zero).
 """
+
 from __future__ import annotations
 
 import math
@@ -95,12 +96,17 @@ class MultiHeadAttention(nn.Module):
     -> (B, Lq, E)``; with ``need_weights=True`` also the head-averaged ``(B, Lq, Lk)`` weights.
     """
 
-    def __init__(self, embed_dim: int, num_heads: int, kdim: int | None = None,
-                 vdim: int | None = None, bias: bool = True):
+    def __init__(
+        self,
+        embed_dim: int,
+        num_heads: int,
+        kdim: int | None = None,
+        vdim: int | None = None,
+        bias: bool = True,
+    ):
         super().__init__()
         if embed_dim % num_heads != 0:
-            raise ValueError(f"embed_dim ({embed_dim}) must be divisible by "
-                             f"num_heads ({num_heads})")
+            raise ValueError(f"embed_dim ({embed_dim}) must be divisible by num_heads ({num_heads})")
         self.embed_dim = embed_dim
         self.num_heads = num_heads
         self.head_dim = embed_dim // num_heads
@@ -125,8 +131,14 @@ class MultiHeadAttention(nn.Module):
         b, n, _ = x.shape
         return x.view(b, n, self.num_heads, self.head_dim).transpose(1, 2)  # (B, h, L, hd)
 
-    def forward(self, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor,
-                key_mask: torch.Tensor | None = None, need_weights: bool = False):
+    def forward(
+        self,
+        query: torch.Tensor,
+        key: torch.Tensor,
+        value: torch.Tensor,
+        key_mask: torch.Tensor | None = None,
+        need_weights: bool = False,
+    ):
         b, lq, _ = query.shape
         q = self._split(self.q_proj(query))
         k = self._split(self.k_proj(key))
@@ -139,8 +151,9 @@ class MultiHeadAttention(nn.Module):
             return out, w.mean(dim=1)
         return out
 
-    def forward_packed(self, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor,
-                       packing) -> torch.Tensor:
+    def forward_packed(
+        self, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor, packing
+    ) -> torch.Tensor:
         """Self-attention within each row of a packed set: ``query``, ``key``, ``value`` are flat
         ``(n, ·)`` entities of a :class:`multiprox.graph.common.Packing`; every entity attends to
         the entities of its own row. Returns the flat ``(n, E)`` outputs, equal (up to rounding)
@@ -151,7 +164,7 @@ class MultiHeadAttention(nn.Module):
         # unbind, not indexing: the backward of three selects would fill three full-size zeros
         q, k, v = qkv.reshape(b, w, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4).unbind(0)
         out = masked_attention(q, k, v, packing.mask[:, None, :])
-        out = out.transpose(1, 2).reshape(b, w, e)                           # (B, W, E)
+        out = out.transpose(1, 2).reshape(b, w, e)  # (B, W, E)
         return self.out_proj(packing.unpad(out))
 
     @torch.no_grad()

@@ -12,6 +12,7 @@
 AttnGraph is a single-robot network: it ignores ``obs["robots"]`` (but runs with any R).
 See docs/networks.md for sizes and the differences from the CrowdNav++ code.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,14 +34,14 @@ class AttnGraph(RecurrentGraphPolicy):
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # CrowdNav++ (A) sizes: about 2.4 M parameters.
         "paper": {
-            "robot_embed": 256,      # robot node MLP 12 -> 256
-            "human_hidden": 128,     # human MLP 3 -> 128 -> 512
+            "robot_embed": 256,  # robot node MLP 12 -> 256
+            "human_hidden": 128,  # human MLP 3 -> 128 -> 512
             "human_embed": 512,
-            "hh_heads": 8,           # human-human self-attention over 512
-            "qkv_pre_proj": True,    # (A)'s extra q/k/v linears in front of the attention
-            "hh_out": 256,           # 512 -> 256 after the self-attention
-            "rh_attn_dim": 64,       # robot-human dot attention dimension
-            "gru_in": 64,            # robot / context projections in front of the GRU
+            "hh_heads": 8,  # human-human self-attention over 512
+            "qkv_pre_proj": True,  # (A)'s extra q/k/v linears in front of the attention
+            "hh_out": 256,  # 512 -> 256 after the self-attention
+            "rh_attn_dim": 64,  # robot-human dot attention dimension
+            "gru_in": 64,  # robot / context projections in front of the GRU
             "hidden_size": 128,
             "head_hidden": 256,
             "head_layers": 2,
@@ -87,22 +88,22 @@ class AttnGraph(RecurrentGraphPolicy):
         if not self.pack_entities:
             return self._encode_padded(obs, return_weights)
         pk = Packing(obs["human_mask"])
-        pos = pk.pack(obs["humans"])                                             # (n, 2)
+        pos = pk.pack(obs["humans"])  # (n, 2)
         dist = torch.sqrt((pos * pos).sum(-1, keepdim=True))
-        e = self.human_mlp(torch.cat([pos, dist], dim=-1))                       # (n, e_h)
+        e = self.human_mlp(torch.cat([pos, dist], dim=-1))  # (n, e_h)
         if self.hh_q is not None:
             q, k, v = self.hh_q(e), self.hh_k(e), self.hh_v(e)
         else:
             q = k = v = e
-        s = self.hh_out(self.hh_attn.forward_packed(q, k, v, pk))               # (n, d_out)
+        s = self.hh_out(self.hh_attn.forward_packed(q, k, v, pk))  # (n, d_out)
         d_out = s.shape[-1]
-        sk = pk.pad(torch.cat([s, self.rh_key(s)], dim=-1))                      # (M, W, ...)
-        r = self.robot_mlp(obs["ego"])                                           # (M, e_r)
-        query = self.rh_query(r).unsqueeze(1)                                    # (M, 1, d_att)
-        ctx, w = masked_attention(query, sk[..., d_out:], sk[..., :d_out], pk.mask,
-                                  scale=self.rh_scale, return_weights=True)      # (M, 1, d_out)
-        x = torch.cat([F.relu(self.robot_to_gru(r)),
-                       F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
+        sk = pk.pad(torch.cat([s, self.rh_key(s)], dim=-1))  # (M, W, ...)
+        r = self.robot_mlp(obs["ego"])  # (M, e_r)
+        query = self.rh_query(r).unsqueeze(1)  # (M, 1, d_att)
+        ctx, w = masked_attention(
+            query, sk[..., d_out:], sk[..., :d_out], pk.mask, scale=self.rh_scale, return_weights=True
+        )  # (M, 1, d_out)
+        x = torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
         if return_weights:
             return x, pk.scatter(w.squeeze(1))
         return x
@@ -113,19 +114,19 @@ class AttnGraph(RecurrentGraphPolicy):
         hmask = obs["human_mask"].to(torch.bool)
         pos = masked_entities(obs["humans"], hmask)
         dist = torch.sqrt((pos * pos).sum(-1, keepdim=True))
-        e = self.human_mlp(torch.cat([pos, dist], dim=-1))                       # (M, H, e_h)
+        e = self.human_mlp(torch.cat([pos, dist], dim=-1))  # (M, H, e_h)
         if self.hh_q is not None:
             q, k, v = self.hh_q(e), self.hh_k(e), self.hh_v(e)
         else:
             q = k = v = e
-        s = self.hh_out(self.hh_attn(q, k, v, key_mask=hmask))                   # (M, H, d_out)
-        r = self.robot_mlp(ego)                                                  # (M, e_r)
-        query = self.rh_query(r).unsqueeze(1)                                    # (M, 1, d_att)
-        keys = self.rh_key(s)                                                    # (M, H, d_att)
-        ctx, w = masked_attention(query, keys, s, hmask, scale=self.rh_scale,
-                                  return_weights=True)                           # (M, 1, d_out)
-        x = torch.cat([F.relu(self.robot_to_gru(r)),
-                       F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
+        s = self.hh_out(self.hh_attn(q, k, v, key_mask=hmask))  # (M, H, d_out)
+        r = self.robot_mlp(ego)  # (M, e_r)
+        query = self.rh_query(r).unsqueeze(1)  # (M, 1, d_att)
+        keys = self.rh_key(s)  # (M, H, d_att)
+        ctx, w = masked_attention(
+            query, keys, s, hmask, scale=self.rh_scale, return_weights=True
+        )  # (M, 1, d_out)
+        x = torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
         if return_weights:
             return x, w.squeeze(1)
         return x

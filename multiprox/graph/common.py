@@ -4,6 +4,7 @@ Both networks are ``encoder -> GRU -> (actor MLP, critic MLP)``; only the encode
 base class here owns the GRU, the heads, the learned log-std, the preset/override machinery and
 the one-step / sequence forward passes, so the two networks cannot disagree about the recurrence.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,24 +50,25 @@ def check_obs(obs: Mapping[str, torch.Tensor]) -> None:
     if humans.dim() != 3 or humans.shape[0] != n or humans.shape[-1] != HUMAN_DIM:
         raise ValueError(f"obs['humans'] must be (N, H, {HUMAN_DIM}), got {tuple(humans.shape)}")
     if tuple(hmask.shape) != tuple(humans.shape[:2]):
-        raise ValueError(f"obs['human_mask'] must be (N, H) = {tuple(humans.shape[:2])}, "
-                         f"got {tuple(hmask.shape)}")
+        raise ValueError(
+            f"obs['human_mask'] must be (N, H) = {tuple(humans.shape[:2])}, got {tuple(hmask.shape)}"
+        )
     if "robots" in obs:
         robots = obs["robots"]
         if robots.dim() != 3 or robots.shape[0] != n or robots.shape[-1] != ROBOT_DIM:
-            raise ValueError(f"obs['robots'] must be (N, R, {ROBOT_DIM}), "
-                             f"got {tuple(robots.shape)}")
+            raise ValueError(f"obs['robots'] must be (N, R, {ROBOT_DIM}), got {tuple(robots.shape)}")
         if "robot_mask" not in obs:
             raise ValueError("observation has 'robots' but no 'robot_mask'")
         if tuple(obs["robot_mask"].shape) != tuple(robots.shape[:2]):
-            raise ValueError(f"obs['robot_mask'] must be (N, R) = {tuple(robots.shape[:2])}, "
-                             f"got {tuple(obs['robot_mask'].shape)}")
+            raise ValueError(
+                f"obs['robot_mask'] must be (N, R) = {tuple(robots.shape[:2])}, "
+                f"got {tuple(obs['robot_mask'].shape)}"
+            )
 
 
 def masked_entities(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Zero the rows of ``x (N, L, D)`` where ``mask (N, L)`` is False (also removes NaN/inf)."""
-    return torch.where(mask.to(torch.bool).unsqueeze(-1), x, torch.zeros((), dtype=x.dtype,
-                                                                          device=x.device))
+    return torch.where(mask.to(torch.bool).unsqueeze(-1), x, torch.zeros((), dtype=x.dtype, device=x.device))
 
 
 class Packing:
@@ -91,13 +93,13 @@ class Packing:
         device = mask.device
         counts = mask.sum(1)
         self.width = int(counts.max()) if m > 0 and n > 0 else 0
-        self.src = mask.reshape(-1).nonzero().squeeze(1)                     # (n,) into M*L
+        self.src = mask.reshape(-1).nonzero().squeeze(1)  # (n,) into M*L
         slot = mask.cumsum(1) - 1
         row = torch.arange(m, device=device).unsqueeze(1) * self.width
-        self.dst = (row + slot)[mask]                                        # (n,) into M*W
+        self.dst = (row + slot)[mask]  # (n,) into M*W
         self.mask = torch.arange(self.width, device=device) < counts.unsqueeze(1)  # (M, W)
         self.counts = counts
-        self.starts = counts.cumsum(0) - counts        # (M,) flat index of each row's first entity
+        self.starts = counts.cumsum(0) - counts  # (M,) flat index of each row's first entity
 
     def pack(self, x: torch.Tensor) -> torch.Tensor:
         """``(M, L, ...)`` -> the present entities ``(n, ...)``."""
@@ -132,8 +134,12 @@ def init_linear(layer: nn.Linear, gain: float = 1.0) -> nn.Linear:
     return layer
 
 
-def mlp(sizes: list[int], activation: type[nn.Module] = nn.ReLU, last_activation: bool = True,
-        orthogonal_gain: float | None = None) -> nn.Sequential:
+def mlp(
+    sizes: list[int],
+    activation: type[nn.Module] = nn.ReLU,
+    last_activation: bool = True,
+    orthogonal_gain: float | None = None,
+) -> nn.Sequential:
     """Linear layers ``sizes[0] -> ... -> sizes[-1]``, activation after each (or all but last)."""
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
@@ -155,10 +161,10 @@ def flatten_time(obs_seq: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]
 # Recurrent actor-critic base
 # ---------------------------------------------------------------------------------------------
 COMMON_DEFAULTS: dict[str, Any] = {
-    "hidden_size": 64,      # GRU hidden size
-    "head_hidden": 64,      # width of the actor / critic MLP layers
-    "head_layers": 2,       # number of tanh layers in each head
-    "log_std_init": -0.5,   # initial log-std of the diagonal Gaussian (std ~ 0.61 m/s)
+    "hidden_size": 64,  # GRU hidden size
+    "head_hidden": 64,  # width of the actor / critic MLP layers
+    "head_layers": 2,  # number of tanh layers in each head
+    "log_std_init": -0.5,  # initial log-std of the diagonal Gaussian (std ~ 0.61 m/s)
 }
 
 
@@ -178,13 +184,15 @@ class RecurrentGraphPolicy(nn.Module):
     def __init__(self, preset: str = "small", critic_state_dim: int = 0, **size_overrides: Any):
         super().__init__()
         if preset not in self.PRESETS:
-            raise ValueError(f"unknown preset {preset!r} for {type(self).__name__}; "
-                             f"choose from {sorted(self.PRESETS)}")
+            raise ValueError(
+                f"unknown preset {preset!r} for {type(self).__name__}; choose from {sorted(self.PRESETS)}"
+            )
         sizes = {**COMMON_DEFAULTS, **self.PRESETS[preset]}
         for key, value in size_overrides.items():
             if key not in sizes:
-                raise TypeError(f"{type(self).__name__}: unknown size override {key!r}; "
-                                f"valid keys are {sorted(sizes)}")
+                raise TypeError(
+                    f"{type(self).__name__}: unknown size override {key!r}; valid keys are {sorted(sizes)}"
+                )
             sizes[key] = value
         critic_state_dim = int(critic_state_dim)
         if critic_state_dim < 0:
@@ -204,8 +212,9 @@ class RecurrentGraphPolicy(nn.Module):
         width, depth = int(sizes["head_hidden"]), int(sizes["head_layers"])
         gain = math.sqrt(2.0)
         self.actor = mlp([self.hidden_size] + [width] * depth, nn.Tanh, orthogonal_gain=gain)
-        self.critic = mlp([self.hidden_size + critic_state_dim] + [width] * depth, nn.Tanh,
-                          orthogonal_gain=gain)
+        self.critic = mlp(
+            [self.hidden_size + critic_state_dim] + [width] * depth, nn.Tanh, orthogonal_gain=gain
+        )
         self.mean_head = init_linear(nn.Linear(width, 2), gain=0.01)
         self.value_head = init_linear(nn.Linear(width, 1), gain=1.0)
         self.log_std = nn.Parameter(torch.full((2,), float(sizes["log_std_init"])))
@@ -248,8 +257,13 @@ class RecurrentGraphPolicy(nn.Module):
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
-    def forward(self, obs: Mapping[str, torch.Tensor], h: torch.Tensor, reset: torch.Tensor,
-                state: torch.Tensor | None = None):
+    def forward(
+        self,
+        obs: Mapping[str, torch.Tensor],
+        h: torch.Tensor,
+        reset: torch.Tensor,
+        state: torch.Tensor | None = None,
+    ):
         """One step. Returns mean ``(N, 2)``, value ``(N,)``, new hidden ``(N, hidden_size)``."""
         self._check_state(state)
         x = self.encode(obs)
@@ -257,8 +271,13 @@ class RecurrentGraphPolicy(nn.Module):
         mean, value = self._heads(h, state)
         return mean, value, h
 
-    def forward_sequence(self, obs_seq: Mapping[str, torch.Tensor], h0: torch.Tensor,
-                         resets: torch.Tensor, state_seq: torch.Tensor | None = None):
+    def forward_sequence(
+        self,
+        obs_seq: Mapping[str, torch.Tensor],
+        h0: torch.Tensor,
+        resets: torch.Tensor,
+        state_seq: torch.Tensor | None = None,
+    ):
         """T steps: encoders on all T*N samples at once, the GRU looped over time.
 
         Returns means ``(T, N, 2)``, values ``(T, N)`` and the last hidden ``(N, hidden_size)``.
@@ -279,12 +298,14 @@ class RecurrentGraphPolicy(nn.Module):
     # -- internals --------------------------------------------------------------------------------
     def _check_state(self, state: torch.Tensor | None) -> None:
         if self.critic_state_dim > 0 and state is None:
-            raise ValueError(f"{type(self).__name__} was built with critic_state_dim="
-                             f"{self.critic_state_dim}: pass the global state")
-        if (self.critic_state_dim > 0 and state is not None
-                and state.shape[-1] != self.critic_state_dim):
-            raise ValueError(f"state has {state.shape[-1]} features, expected "
-                             f"critic_state_dim={self.critic_state_dim}")
+            raise ValueError(
+                f"{type(self).__name__} was built with critic_state_dim="
+                f"{self.critic_state_dim}: pass the global state"
+            )
+        if self.critic_state_dim > 0 and state is not None and state.shape[-1] != self.critic_state_dim:
+            raise ValueError(
+                f"state has {state.shape[-1]} features, expected critic_state_dim={self.critic_state_dim}"
+            )
 
     def _gru_step(self, x: torch.Tensor, h: torch.Tensor, reset: torch.Tensor) -> torch.Tensor:
         # where() rather than a multiply, so a stale non-finite hidden cannot leak through a reset

@@ -39,6 +39,7 @@ takes the argmax-like softmax at tau): evaluation is deterministic.
 
 Differences from the authors' code are listed in docs/networks.md.
 """
+
 from __future__ import annotations
 
 import math
@@ -90,8 +91,14 @@ def build_nodes(obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Te
     r, h = robots.shape[1], humans.shape[1]
 
     g = ego[:, [EGO_GXR, EGO_GYR]]
-    goal_block = torch.cat([g, torch.sqrt((g * g).sum(-1, keepdim=True)),
-                            ego[:, [EGO_RADIUS, EGO_VPREF, EGO_COS, EGO_SIN, EGO_PX, EGO_PY]]], -1)
+    goal_block = torch.cat(
+        [
+            g,
+            torch.sqrt((g * g).sum(-1, keepdim=True)),
+            ego[:, [EGO_RADIUS, EGO_VPREF, EGO_COS, EGO_SIN, EGO_PX, EGO_PY]],
+        ],
+        -1,
+    )
     zeros2 = torch.zeros(m, 2, dtype=dtype, device=device)
     onehot = torch.zeros(m, 3, dtype=dtype, device=device)
     onehot[:, 0] = 1.0
@@ -100,12 +107,18 @@ def build_nodes(obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Te
     rest = NODE_DIM - 4 - 3
     rob_type = torch.zeros(m, r, 3, dtype=dtype, device=device)
     rob_type[..., 1] = 1.0
-    rob_nodes = torch.cat([robots, rob_type,
-                           torch.zeros(m, r, rest, dtype=dtype, device=device)], -1)
+    rob_nodes = torch.cat([robots, rob_type, torch.zeros(m, r, rest, dtype=dtype, device=device)], -1)
     hum_type = torch.zeros(m, h, 3, dtype=dtype, device=device)
     hum_type[..., 2] = 1.0
-    hum_nodes = torch.cat([humans, torch.zeros(m, h, 2, dtype=dtype, device=device), hum_type,
-                           torch.zeros(m, h, rest, dtype=dtype, device=device)], -1)
+    hum_nodes = torch.cat(
+        [
+            humans,
+            torch.zeros(m, h, 2, dtype=dtype, device=device),
+            hum_type,
+            torch.zeros(m, h, rest, dtype=dtype, device=device),
+        ],
+        -1,
+    )
     nodes = torch.cat([ego_node.unsqueeze(1), rob_nodes, hum_nodes], 1)
     # Zero the type one-hot of absent nodes as well, so padding carries no information at all.
     mask = torch.cat([torch.ones(m, 1, dtype=torch.bool, device=device), rmask, hmask], 1)
@@ -128,12 +141,10 @@ class _AttentionBlock(nn.Module):
     """Node MLP (in -> hidden -> embed, ReLU) -> q, k, v (embed) -> heads -> dense (embed -> out):
     the layout of both of the authors' attention modules."""
 
-    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int,
-                 what: str):
+    def __init__(self, in_dim: int, hidden: int, embed_dim: int, out_dim: int, num_heads: int, what: str):
         super().__init__()
         if embed_dim % num_heads != 0:
-            raise ValueError(f"{what} ({embed_dim}) must be divisible by its number of heads "
-                             f"({num_heads})")
+            raise ValueError(f"{what} ({embed_dim}) must be divisible by its number of heads ({num_heads})")
         self.num_heads = num_heads
         self.embed = mlp([in_dim, hidden, embed_dim])
         self.q = nn.Linear(embed_dim, embed_dim)
@@ -164,7 +175,7 @@ class EdgeSelector(_AttentionBlock):
         :class:`Packing`), ``edge_mask (M, W, W)`` on the packed layout -> flat outputs
         ``(n, out)`` and the probabilities ``(M, K, W, W)``."""
         e = self.embed(nodes)
-        qkv = packing.pad(torch.cat([self.q(e), self.k(e), self.v(e)], -1))    # (M, W, 3E)
+        qkv = packing.pad(torch.cat([self.q(e), self.k(e), self.v(e)], -1))  # (M, W, 3E)
         m, w, _ = qkv.shape
         q, k, v = qkv.reshape(m, w, 3, self.num_heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
         scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
@@ -183,11 +194,11 @@ class EgoGraphAttention(_AttentionBlock):
     def forward(self, x: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
         """``x (M, L, in)`` node features (node 0 = ego), ``keep (M, L)`` bool -> ``(M, embed)``."""
         e = self.embed(x)
-        q = _heads(self.q(e[:, :1]), self.num_heads)                             # (M, G, 1, d)
+        q = _heads(self.q(e[:, :1]), self.num_heads)  # (M, G, 1, d)
         k, v = _heads(self.k(e), self.num_heads), _heads(self.v(e), self.num_heads)
-        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, L)
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])  # (M, G, 1, L)
         p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
-        ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape[0], -1)         # (M, embed)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(e.shape[0], -1)  # (M, embed)
         return self.dense(ctx)
 
     def forward_packed(self, x: torch.Tensor, keep: torch.Tensor, packing: Packing) -> torch.Tensor:
@@ -195,12 +206,12 @@ class EgoGraphAttention(_AttentionBlock):
         whose rows start with the ego), ``keep (M, W)`` on the packed layout -> ``(M, embed)``."""
         e = self.embed(x)
         q = _heads(self.q(e.index_select(0, packing.starts)).unsqueeze(1), self.num_heads)
-        kv = packing.pad(torch.cat([self.k(e), self.v(e)], -1))                  # (M, W, 2E)
+        kv = packing.pad(torch.cat([self.k(e), self.v(e)], -1))  # (M, W, 2E)
         m, w, _ = kv.shape
         k, v = kv.reshape(m, w, 2, self.num_heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
-        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])   # (M, G, 1, W)
+        scores = torch.matmul(q, k.transpose(-2, -1)) / math.sqrt(q.shape[-1])  # (M, G, 1, W)
         p = masked_softmax(scores, keep[:, None, None, :], dim=-1)
-        ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, -1)                  # (M, embed)
+        ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, -1)  # (M, embed)
         return self.dense(ctx)
 
 
@@ -211,34 +222,53 @@ class MultiSoc(RecurrentGraphPolicy):
         # 256 output, graph attention 256 wide with 8 heads, robot path 256 -> 64, GRU 128,
         # heads 256 wide (their output_linear 128 -> 256 plus 2 tanh layers: here 3 tanh layers).
         "paper": {
-            "es_hidden": 128, "es_embed": 512, "es_heads": 4, "es_out": 256,
-            "gat_hidden": 128, "gat_embed": 256, "gat_heads": 8,
-            "robot_embed": 256, "gru_embed": 64,
+            "es_hidden": 128,
+            "es_embed": 512,
+            "es_heads": 4,
+            "es_out": 256,
+            "gat_hidden": 128,
+            "gat_embed": 256,
+            "gat_heads": 8,
+            "robot_embed": 256,
+            "gru_embed": 64,
             "edge_logit_scale": 1.0,  # the authors' untrained nn.Linear(1, 1) on the probabilities
             "mask_threshold": 0.1,
-            "tau_start": 0.05,        # Gumbel-softmax temperature at progress 0 ...
-            "tau_end": 0.03,          # ... and at progress 1 (linear in between)
-            "gumbel_noise": True,     # sample Gumbel noise in train mode
-            "hidden_size": 128, "head_hidden": 256, "head_layers": 3,
+            "tau_start": 0.05,  # Gumbel-softmax temperature at progress 0 ...
+            "tau_end": 0.03,  # ... and at progress 1 (linear in between)
+            "gumbel_noise": True,  # sample Gumbel noise in train mode
+            "hidden_size": 128,
+            "head_hidden": 256,
+            "head_layers": 3,
         },
         # CPU-sized network with the same structure.
         "small": {
-            "es_hidden": 64, "es_embed": 64, "es_heads": 4, "es_out": 64,
-            "gat_hidden": 64, "gat_embed": 64, "gat_heads": 4,
-            "robot_embed": 64, "gru_embed": 32,
-            "edge_logit_scale": 1.0, "mask_threshold": 0.1,
-            "tau_start": 0.05, "tau_end": 0.03, "gumbel_noise": True,
-            "hidden_size": 64, "head_hidden": 64, "head_layers": 2,
+            "es_hidden": 64,
+            "es_embed": 64,
+            "es_heads": 4,
+            "es_out": 64,
+            "gat_hidden": 64,
+            "gat_embed": 64,
+            "gat_heads": 4,
+            "robot_embed": 64,
+            "gru_embed": 32,
+            "edge_logit_scale": 1.0,
+            "mask_threshold": 0.1,
+            "tau_start": 0.05,
+            "tau_end": 0.03,
+            "gumbel_noise": True,
+            "hidden_size": 64,
+            "head_hidden": 64,
+            "head_layers": 2,
         },
     }
 
     def _build_encoder(self, sizes: dict[str, Any]) -> int:
         es_out, gat_embed = int(sizes["es_out"]), int(sizes["gat_embed"])
         g = int(sizes["gru_embed"])
-        self.edge_selector = EdgeSelector(NODE_DIM, int(sizes["es_hidden"]),
-                                          int(sizes["es_embed"]), es_out, int(sizes["es_heads"]))
-        self.gat = EgoGraphAttention(es_out, int(sizes["gat_hidden"]), gat_embed,
-                                     int(sizes["gat_heads"]))
+        self.edge_selector = EdgeSelector(
+            NODE_DIM, int(sizes["es_hidden"]), int(sizes["es_embed"]), es_out, int(sizes["es_heads"])
+        )
+        self.gat = EgoGraphAttention(es_out, int(sizes["gat_hidden"]), gat_embed, int(sizes["gat_heads"]))
         self.robot_mlp = mlp([EGO_DIM, int(sizes["robot_embed"])])
         self.robot_to_gru = nn.Linear(int(sizes["robot_embed"]), g)
         self.context_to_gru = nn.Linear(gat_embed, g)
@@ -269,8 +299,7 @@ class MultiSoc(RecurrentGraphPolicy):
         """Inputs the policy adds to an observation (``draw_extras``): shapes without the row axis."""
         if not self.gumbel_noise:
             return {}
-        return {"gumbel": ((self.edge_selector.num_heads, 1 + num_other_robots + num_humans),
-                           torch.float32)}
+        return {"gumbel": ((self.edge_selector.num_heads, 1 + num_other_robots + num_humans), torch.float32)}
 
     def draw_extras(self, obs: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """The Gumbel noise of one forward pass (train mode with ``gumbel_noise``), else {}."""
@@ -278,8 +307,7 @@ class MultiSoc(RecurrentGraphPolicy):
             return {}
         ego = obs["ego"]
         nodes = self._robot_nodes(obs) + obs["human_mask"].shape[1]
-        z = torch.empty(ego.shape[0], self.edge_selector.num_heads, nodes, dtype=ego.dtype,
-                        device=ego.device)
+        z = torch.empty(ego.shape[0], self.edge_selector.num_heads, nodes, dtype=ego.dtype, device=ego.device)
         return {"gumbel": gumbel_like(z)}
 
     # -- forward ---------------------------------------------------------------------------------
@@ -307,8 +335,7 @@ class MultiSoc(RecurrentGraphPolicy):
             return obs["gumbel"]
         return self.draw_extras(obs).get("gumbel")
 
-    def _encode(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
-                noise: torch.Tensor | None):
+    def _encode(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None):
         if self.pack_entities:
             return self._encode_packed(nodes, mask, robot_nodes, noise)
         return self._encode_nodes(nodes, mask, robot_nodes, noise)
@@ -316,48 +343,49 @@ class MultiSoc(RecurrentGraphPolicy):
     def _sample_edges(self, p0: torch.Tensor, ego_ok: torch.Tensor, noise: torch.Tensor | None):
         """The ego row's summed Gumbel-softmax edge samples ``(M, L)`` from its hop-1
         probabilities ``p0 (M, K, L)`` over the allowed edges ``ego_ok (M, 1, L)``."""
-        logits = torch.log(masked_softmax(self.edge_logit_scale * p0, ego_ok, dim=-1)
-                           .clamp_min(1e-10))
+        logits = torch.log(masked_softmax(self.edge_logit_scale * p0, ego_ok, dim=-1).clamp_min(1e-10))
         if noise is not None:
             logits = logits + noise
-        samples = masked_softmax(logits / self._temperature(), ego_ok, dim=-1)   # (M, K, L)
+        samples = masked_softmax(logits / self._temperature(), ego_ok, dim=-1)  # (M, K, L)
         return samples.sum(dim=1)
 
-    def _encode_packed(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
-                       noise: torch.Tensor | None):
+    def _encode_packed(
+        self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None
+    ):
         """:meth:`_encode_nodes` on the present nodes only (:class:`Packing`): the ego stays in
         slot 0, the present robots follow it, then the present humans."""
         pk = Packing(mask)
         w = pk.width
-        robots_c = 1 + mask[:, 1:robot_nodes].sum(1)           # present robot nodes (with ego)
+        robots_c = 1 + mask[:, 1:robot_nodes].sum(1)  # present robot nodes (with ego)
         slot = torch.arange(w, device=nodes.device)
         eye = torch.eye(w, dtype=torch.bool, device=nodes.device)
-        self_ok = eye & (slot < robots_c.unsqueeze(1)).unsqueeze(2)             # (M, W, W)
+        self_ok = eye & (slot < robots_c.unsqueeze(1)).unsqueeze(2)  # (M, W, W)
         allowed = pk.mask.unsqueeze(2) & pk.mask.unsqueeze(1) & (~eye | self_ok)
 
         x1, p = self.edge_selector.forward_packed(pk.pack(nodes), allowed, pk)  # (n, E)
-        ego_ok = allowed[:, :1]                                                   # (M, 1, W)
+        ego_ok = allowed[:, :1]  # (M, 1, W)
         if noise is not None:
-            noise = pk.gather(noise.transpose(1, 2)).transpose(1, 2)              # (M, K, W)
-        s = self._sample_edges(p[:, :, 0], ego_ok, noise)                         # (M, W)
+            noise = pk.gather(noise.transpose(1, 2)).transpose(1, 2)  # (M, K, W)
+        s = self._sample_edges(p[:, :, 0], ego_ok, noise)  # (M, W)
         keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]
         return self.gat.forward_packed(x1, keep, pk), pk.scatter(s)
 
-    def _encode_nodes(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int,
-                      noise: torch.Tensor | None):
+    def _encode_nodes(
+        self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None
+    ):
         """Ego context ``(M, gat_embed)`` and the ego's summed edge samples ``(M, L)``."""
         n = nodes.shape[1]
         # allowed edges: between existing nodes; self-edges for the robot nodes only
         eye = torch.eye(n, dtype=torch.bool, device=nodes.device)
         self_ok = eye & (torch.arange(n, device=nodes.device) < robot_nodes)
-        allowed = mask.unsqueeze(2) & mask.unsqueeze(1) & (~eye | self_ok)       # (M, L, L)
+        allowed = mask.unsqueeze(2) & mask.unsqueeze(1) & (~eye | self_ok)  # (M, L, L)
 
         # hop 1: every node attends to its neighbours
-        x1, p = self.edge_selector(nodes, allowed)                 # (M, L, E), (M, K, L, L)
+        x1, p = self.edge_selector(nodes, allowed)  # (M, L, E), (M, K, L, L)
 
         # edge sampling for the ego's row: Gumbel-softmax over the categorical softmax(c * P)
-        ego_ok = allowed[:, :1]                                                   # (M, 1, L)
-        s = self._sample_edges(p[:, :, 0], ego_ok, noise)                         # (M, L)
+        ego_ok = allowed[:, :1]  # (M, 1, L)
+        s = self._sample_edges(p[:, :, 0], ego_ok, noise)  # (M, L)
 
         # hop 2: the ego attends over the kept edges only (a hard mask, no gradient through it)
         keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]

@@ -20,6 +20,17 @@ def train(cfg, out_dir, resume=False, max_updates=None):
     return _train(cfg, out_dir, resume=resume, max_updates=max_updates)
 
 
-__all__ = ["Policy", "build_network", "obs_to_torch", "RolloutBuffer", "compute_gae",
-           "ValueNormalizer", "ppo_update", "train", "save_checkpoint", "load_checkpoint",
-           "load_policy", "CheckpointError"]
+__all__ = [
+    "Policy",
+    "build_network",
+    "obs_to_torch",
+    "RolloutBuffer",
+    "compute_gae",
+    "ValueNormalizer",
+    "ppo_update",
+    "train",
+    "save_checkpoint",
+    "load_checkpoint",
+    "load_policy",
+    "CheckpointError",
+]

@@ -29,9 +29,17 @@ from __future__ import annotations
 import torch
 
 
-def compute_gae(rewards: torch.Tensor, values: torch.Tensor, final_values: torch.Tensor,
-                next_value: torch.Tensor, acting: torch.Tensor, terminated: torch.Tensor,
-                truncated: torch.Tensor, gamma: float, gae_lambda: float):
+def compute_gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    final_values: torch.Tensor,
+    next_value: torch.Tensor,
+    acting: torch.Tensor,
+    terminated: torch.Tensor,
+    truncated: torch.Tensor,
+    gamma: float,
+    gae_lambda: float,
+):
     """GAE(lambda) over (T, N) arrays; returns ``advantages``, ``returns`` (0 where not acting).
 
     For an acting row at step t::
@@ -61,8 +69,16 @@ def compute_gae(rewards: torch.Tensor, values: torch.Tensor, final_values: torch
 class RolloutBuffer:
     """Fixed-size storage for one rollout of T steps x N rows (tensors on ``device``)."""
 
-    def __init__(self, T: int, N: int, obs_spec: dict[str, tuple[tuple[int, ...], torch.dtype]],
-                 hidden_size: int, chunk_len: int, state_dim: int = 0, device="cpu"):
+    def __init__(
+        self,
+        T: int,
+        N: int,
+        obs_spec: dict[str, tuple[tuple[int, ...], torch.dtype]],
+        hidden_size: int,
+        chunk_len: int,
+        state_dim: int = 0,
+        device="cpu",
+    ):
         if T % chunk_len != 0:
             raise ValueError(f"rollout length {T} must be a multiple of chunk_len {chunk_len}")
         self.T, self.N, self.L = T, N, chunk_len
@@ -85,8 +101,18 @@ class RolloutBuffer:
         self.advantages = z(T, N)
         self.returns = z(T, N)
 
-    def insert_policy_step(self, t: int, obs: dict[str, torch.Tensor], state, h_in: torch.Tensor,
-                           reset: torch.Tensor, action, log_prob, value, value_raw) -> None:
+    def insert_policy_step(
+        self,
+        t: int,
+        obs: dict[str, torch.Tensor],
+        state,
+        h_in: torch.Tensor,
+        reset: torch.Tensor,
+        action,
+        log_prob,
+        value,
+        value_raw,
+    ) -> None:
         """What the policy saw and did before env step t (``h_in``: hidden entering step t)."""
         for k, v in obs.items():
             self.obs[k][t] = v
@@ -110,8 +136,16 @@ class RolloutBuffer:
     def compute_returns(self, next_value: torch.Tensor, gamma: float, gae_lambda: float) -> None:
         self.next_value.copy_(next_value)
         self.advantages, self.returns = compute_gae(
-            self.rewards, self.values, self.final_values, self.next_value, self.acting,
-            self.terminated, self.truncated, gamma, gae_lambda)
+            self.rewards,
+            self.values,
+            self.final_values,
+            self.next_value,
+            self.acting,
+            self.terminated,
+            self.truncated,
+            gamma,
+            gae_lambda,
+        )
 
     def chunked(self) -> dict:
         """All rollout data cut into sequence chunks: tensors (L, C*N, ...) where column
@@ -122,10 +156,20 @@ class RolloutBuffer:
             x = x.reshape(C, L, N, *x.shape[2:]).transpose(0, 1)
             return x.reshape(L, C * N, *x.shape[3:])
 
-        out = {"obs": {k: cut(v) for k, v in self.obs.items()},
-               "state": None if self.state is None else cut(self.state),
-               "hidden": self.hidden.reshape(C * N, -1)}
-        for name in ("actions", "log_probs", "values", "values_raw", "returns", "advantages",
-                     "acting", "resets"):
+        out = {
+            "obs": {k: cut(v) for k, v in self.obs.items()},
+            "state": None if self.state is None else cut(self.state),
+            "hidden": self.hidden.reshape(C * N, -1),
+        }
+        for name in (
+            "actions",
+            "log_probs",
+            "values",
+            "values_raw",
+            "returns",
+            "advantages",
+            "acting",
+            "resets",
+        ):
             out[name] = cut(getattr(self, name))
         return out

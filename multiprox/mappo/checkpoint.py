@@ -118,23 +118,26 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # truncated zip, garbage bytes, foreign pickles ...
-        raise CheckpointError(f"cannot read checkpoint {path} (corrupt or not a multiprox "
-                              f"checkpoint): {type(e).__name__}: {' '.join(str(e).split())}") from e
+        raise CheckpointError(
+            f"cannot read checkpoint {path} (corrupt or not a multiprox "
+            f"checkpoint): {type(e).__name__}: {' '.join(str(e).split())}"
+        ) from e
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a multiprox checkpoint (no format={FORMAT!r} key)")
     version = ckpt.get("version")
     if version == 1:
         warnings.warn(f"{path}: a version 1 checkpoint has no checksum; loaded unverified", stacklevel=2)
     elif version != VERSION:
-        raise CheckpointError(f"{path}: checkpoint version {version!r} is not "
-                              f"supported (expected {VERSION})")
+        raise CheckpointError(f"{path}: checkpoint version {version!r} is not supported (expected {VERSION})")
     else:
         saved = ckpt.get("checksum")
         if not isinstance(saved, dict) or saved.get("algorithm") != "sha256":
             raise CheckpointError(f"{path}: checkpoint has no sha256 checksum (corrupt)")
         if saved.get("digest") != payload_digest(ckpt):
-            raise CheckpointError(f"checksum mismatch in {path}: the file is corrupt (its contents do not "
-                                  "match the sha256 digest written with it)")
+            raise CheckpointError(
+                f"checksum mismatch in {path}: the file is corrupt (its contents do not "
+                "match the sha256 digest written with it)"
+            )
     for key in ("config", "network", "model"):
         if key not in ckpt:
             raise CheckpointError(f"{path}: checkpoint has no {key!r} entry")
@@ -159,8 +162,10 @@ def check_architecture(ckpt: dict, net, path: str | os.PathLike = "checkpoint") 
     architecture."""
     saved = ckpt["network"]
     if saved.get("name") != net.name:
-        raise CheckpointError(f"{path}: network mismatch: checkpoint holds {saved.get('name')!r}, "
-                              f"the config builds {net.name!r} (policy.network)")
+        raise CheckpointError(
+            f"{path}: network mismatch: checkpoint holds {saved.get('name')!r}, "
+            f"the config builds {net.name!r} (policy.network)"
+        )
     a, b = dict(saved.get("config", {})), net.config()
     diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     if diff:
@@ -213,10 +218,16 @@ def tensors_to_arrays(d: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
 
 def numpy_rng_state() -> dict:
     name, keys, pos, has_gauss, cached = np.random.get_state()
-    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
-            "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+    return {
+        "name": name,
+        "keys": torch.from_numpy(keys.astype(np.int64)),
+        "pos": int(pos),
+        "has_gauss": int(has_gauss),
+        "cached_gaussian": float(cached),
+    }
 
 
 def set_numpy_rng_state(s: dict) -> None:
-    np.random.set_state((s["name"], s["keys"].numpy().astype(np.uint32), s["pos"],
-                         s["has_gauss"], s["cached_gaussian"]))
+    np.random.set_state(
+        (s["name"], s["keys"].numpy().astype(np.uint32), s["pos"], s["has_gauss"], s["cached_gaussian"])
+    )

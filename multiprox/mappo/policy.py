@@ -44,16 +44,18 @@ def build_network(cfg: Config, state_dim: int = 0) -> nn.Module:
     sizes = dict(cfg.policy.sizes)
     sizes.setdefault("log_std_init", cfg.policy.log_std_init)
     try:
-        return make_network(cfg.policy.network, preset=cfg.policy.preset,
-                            critic_state_dim=critic_state_dim, **sizes)
+        return make_network(
+            cfg.policy.network, preset=cfg.policy.preset, critic_state_dim=critic_state_dim, **sizes
+        )
     except (TypeError, ValueError, RuntimeError, AssertionError) as e:  # an unknown or invalid size
         from multiprox.config import ConfigError
 
         raise ConfigError(f"policy.sizes = {cfg.policy.sizes!r}: {' '.join(str(e).split())}") from e
 
 
-def obs_to_torch(obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu",
-                 lead_dims: int = 2) -> dict[str, torch.Tensor]:
+def obs_to_torch(
+    obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu", lead_dims: int = 2
+) -> dict[str, torch.Tensor]:
     """Env observation dict with ``lead_dims`` leading axes (B, K) -> tensors with one row axis."""
     out = {}
     for k, v in obs.items():
@@ -85,8 +87,14 @@ class Policy(nn.Module):
         return torch.distributions.Normal(mean, self.net.log_std.exp().expand_as(mean))
 
     @torch.no_grad()
-    def act(self, obs: Mapping[str, torch.Tensor], h: torch.Tensor, reset: torch.Tensor,
-            state: torch.Tensor | None = None, deterministic: bool = False):
+    def act(
+        self,
+        obs: Mapping[str, torch.Tensor],
+        h: torch.Tensor,
+        reset: torch.Tensor,
+        state: torch.Tensor | None = None,
+        deterministic: bool = False,
+    ):
         """One step for N rows. Returns ``action (N, 2)``, ``log_prob (N,)``, ``value (N,)``,
         the new hidden ``(N, hidden)``. ``reset (N,)`` bool zeroes the hidden state of rows that
         start an episode. ``deterministic`` returns the mean (log_prob is still the mean's).
@@ -110,14 +118,24 @@ class Policy(nn.Module):
         return action, dist.log_prob(action).sum(-1), value, h
 
     @torch.no_grad()
-    def value(self, obs: Mapping[str, torch.Tensor], h: torch.Tensor, reset: torch.Tensor,
-              state: torch.Tensor | None = None) -> torch.Tensor:
+    def value(
+        self,
+        obs: Mapping[str, torch.Tensor],
+        h: torch.Tensor,
+        reset: torch.Tensor,
+        state: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Critic output ``(N,)`` for one step (no sampling, no RNG use)."""
         return self.net(obs, h, reset, state)[1]
 
-    def evaluate_actions(self, obs_seq: Mapping[str, torch.Tensor], h0: torch.Tensor,
-                         resets: torch.Tensor, actions: torch.Tensor,
-                         state_seq: torch.Tensor | None = None):
+    def evaluate_actions(
+        self,
+        obs_seq: Mapping[str, torch.Tensor],
+        h0: torch.Tensor,
+        resets: torch.Tensor,
+        actions: torch.Tensor,
+        state_seq: torch.Tensor | None = None,
+    ):
         """Re-run T steps from ``h0 (N, hidden)``; returns ``log_prob (T, N)``,
         ``entropy (T, N)`` and ``value (T, N)`` of the given ``actions (T, N, 2)``, with grad."""
         mean, value, _ = self.net.forward_sequence(obs_seq, h0, resets, state_seq)

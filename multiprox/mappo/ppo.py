@@ -87,8 +87,9 @@ class ValueNormalizer(nn.Module):
 def minibatch_loss(policy, mb: dict, tc: TrainConfig, clip_value_loss: bool = False):
     """PPO loss of one minibatch of chunks (tensors (L, M, ...)); returns (loss, stats dict)."""
     mask = mb["acting"]
-    new_logp, entropy, new_v = policy.evaluate_actions(mb["obs"], mb["hidden"], mb["resets"],
-                                                       mb["actions"], mb["state"])
+    new_logp, entropy, new_v = policy.evaluate_actions(
+        mb["obs"], mb["hidden"], mb["resets"], mb["actions"], mb["state"]
+    )
     # Inactive robot-steps may carry anything: keep their ratio at exactly 1 so no inf/NaN leaks.
     logratio = torch.where(mask, new_logp - mb["log_probs"], torch.zeros_like(new_logp))
     ratio = logratio.exp()
@@ -114,13 +115,20 @@ def minibatch_loss(policy, mb: dict, tc: TrainConfig, clip_value_loss: bool = Fa
     with torch.no_grad():
         approx_kl = masked_mean((ratio - 1.0) - logratio, mask)
         clip_frac = masked_mean(((ratio - 1.0).abs() > tc.clip).to(ratio.dtype), mask)
-    stats = {"loss": loss.detach(), "policy_loss": pg_loss.detach(), "value_loss": v_loss.detach(),
-             "entropy": ent.detach(), "approx_kl": approx_kl, "clip_frac": clip_frac}
+    stats = {
+        "loss": loss.detach(),
+        "policy_loss": pg_loss.detach(),
+        "value_loss": v_loss.detach(),
+        "entropy": ent.detach(),
+        "approx_kl": approx_kl,
+        "clip_frac": clip_frac,
+    }
     return loss, stats
 
 
-def prepare_batch(buffer: RolloutBuffer, value_normalizer: ValueNormalizer | None = None,
-                  update_normalizer: bool = True) -> dict:
+def prepare_batch(
+    buffer: RolloutBuffer, value_normalizer: ValueNormalizer | None = None, update_normalizer: bool = True
+) -> dict:
     """Chunked rollout with normalised advantages and value targets."""
     data = buffer.chunked()
     mask = data["acting"]
@@ -141,16 +149,20 @@ def prepare_batch(buffer: RolloutBuffer, value_normalizer: ValueNormalizer | Non
 
 def select_chunks(data: dict, idx: torch.Tensor) -> dict:
     """Columns ``idx`` of every (L, C*N, ...) tensor; rows of ``hidden``."""
-    mb = {k: (None if v is None else v[:, idx]) for k, v in data.items()
-          if k not in ("obs", "hidden")}
+    mb = {k: (None if v is None else v[:, idx]) for k, v in data.items() if k not in ("obs", "hidden")}
     mb["obs"] = {k: v[:, idx] for k, v in data["obs"].items()}
     mb["hidden"] = data["hidden"][idx]
     return mb
 
 
-def ppo_update(policy, optimizer: torch.optim.Optimizer, buffer: RolloutBuffer, tc: TrainConfig,
-               value_normalizer: ValueNormalizer | None = None,
-               clip_value_loss: bool = False) -> dict[str, float]:
+def ppo_update(
+    policy,
+    optimizer: torch.optim.Optimizer,
+    buffer: RolloutBuffer,
+    tc: TrainConfig,
+    value_normalizer: ValueNormalizer | None = None,
+    clip_value_loss: bool = False,
+) -> dict[str, float]:
     """``tc.epochs`` x ``tc.minibatches`` gradient steps on the rollout; returns mean stats."""
     data = prepare_batch(buffer, value_normalizer)
     n_chunks = data["hidden"].shape[0]
@@ -161,7 +173,7 @@ def ppo_update(policy, optimizer: torch.optim.Optimizer, buffer: RolloutBuffer, 
     for _epoch in range(tc.epochs):
         perm = torch.randperm(n_chunks, device=data["hidden"].device)
         for start in range(0, n_chunks, mb_size):
-            mb = select_chunks(data, perm[start:start + mb_size])
+            mb = select_chunks(data, perm[start : start + mb_size])
             loss, stats = minibatch_loss(policy, mb, tc, clip_value_loss)
             optimizer.zero_grad()
             loss.backward()

@@ -54,25 +54,67 @@ import torch
 from multiprox.config import Config, ConfigError, load_config, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
-from multiprox.mappo.checkpoint import (FINAL, LATEST, PREVIOUS, CheckpointError, arrays_to_tensors,
-                                        check_architecture, load_checkpoint, numpy_rng_state,
-                                        save_checkpoint, set_numpy_rng_state, tensors_to_arrays)
+from multiprox.mappo.checkpoint import (
+    FINAL,
+    LATEST,
+    PREVIOUS,
+    CheckpointError,
+    arrays_to_tensors,
+    check_architecture,
+    load_checkpoint,
+    numpy_rng_state,
+    save_checkpoint,
+    set_numpy_rng_state,
+    tensors_to_arrays,
+)
 from multiprox.mappo.policy import Policy, build_network
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
 from multiprox.mappo.transfer import DeviceBatch, rows
-from multiprox.utils import (atomic_write_text, available_cores, remove_stale_temp_files,
-                             resolve_torch_device, set_numba_threads)
+from multiprox.utils import (
+    atomic_write_text,
+    available_cores,
+    remove_stale_temp_files,
+    resolve_torch_device,
+    set_numba_threads,
+)
 
 # Config keys that may differ between a run and its resumption (they do not change the result,
 # except total_steps, which extends or shortens the run).
-RESUMABLE_KEYS = ("train.total_steps", "train.progress_bar", "train.tensorboard", "train.log_every",
-                  "train.checkpoint_every", "train.device", "train.torch_threads",
-                  "train.update_threads", "train.numba_threads")
+RESUMABLE_KEYS = (
+    "train.total_steps",
+    "train.progress_bar",
+    "train.tensorboard",
+    "train.log_every",
+    "train.checkpoint_every",
+    "train.device",
+    "train.torch_threads",
+    "train.update_threads",
+    "train.numba_threads",
+)
 
-CSV_BASE = ["update", "env_steps", "robot_steps", "time_s", "steps_per_s", "episodes",
-            "mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length",
-            "loss", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "grad_norm",
-            "explained_variance", "lr", "action_std"]
+CSV_BASE = [
+    "update",
+    "env_steps",
+    "robot_steps",
+    "time_s",
+    "steps_per_s",
+    "episodes",
+    "mean_return",
+    "success_rate",
+    "collision_rate",
+    "timeout_rate",
+    "episode_length",
+    "loss",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_frac",
+    "grad_norm",
+    "explained_variance",
+    "lr",
+    "action_std",
+]
 WINDOW = 100  # episodes in the progress bar's running means
 # What a run writes into its folder; a fresh run refuses a folder that holds any of them.
 RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "summary.json")
@@ -140,7 +182,8 @@ class Trainer:
                 raise FileExistsError(
                     f"{self.out} already holds a run ({', '.join(found)}); continue it with "
                     f"`multiprox train --resume {self.out}` (train(..., resume=True)), choose another "
-                    f"--out folder, or delete {self.out} to start over")
+                    f"--out folder, or delete {self.out} to start over"
+                )
             self.out.mkdir(parents=True, exist_ok=True)
         remove_stale_temp_files(self.out, RUN_OUTPUTS)
 
@@ -174,12 +217,17 @@ class Trainer:
         self._reset_log_stats()
         self.term_names: list[str] | None = None
 
-        obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype)
-                    for k, v in self.obs.items()}
+        obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype) for k, v in self.obs.items()}
         obs_spec.update(self.net.extra_obs_spec(self.env.num_humans, self.K - 1))
-        self.buffer = RolloutBuffer(tc.rollout_steps, self.N, obs_spec, self.policy.hidden_size,
-                                    tc.chunk_len, self.env.state_dim if self.centralised else 0,
-                                    self.device)
+        self.buffer = RolloutBuffer(
+            tc.rollout_steps,
+            self.N,
+            obs_spec,
+            self.policy.hidden_size,
+            tc.chunk_len,
+            self.env.state_dim if self.centralised else 0,
+            self.device,
+        )
         if ckpt is not None:
             self._restore(ckpt)
         save_config(cfg, self.out / "config.yaml")
@@ -226,8 +274,11 @@ class Trainer:
                             if k != "update" and isinstance(v, float) and math.isfinite(v):
                                 writer.add_scalar(f"train/{k}", v, self.env_steps)
                     rets = [r for r, _ in self.window]
-                    bar.set_postfix(sps=f"{sps:.0f}", ret=f"{np.mean(rets):.2f}" if rets else "-",
-                                    succ=f"{np.mean([s for _, s in self.window]):.2f}" if rets else "-")
+                    bar.set_postfix(
+                        sps=f"{sps:.0f}",
+                        ret=f"{np.mean(rets):.2f}" if rets else "-",
+                        succ=f"{np.mean([s for _, s in self.window]):.2f}" if rets else "-",
+                    )
                 if self.update % tc.checkpoint_every == 0 and self.update < self.num_updates:
                     self.save(self.out / LATEST)
             self.save(self.out / LATEST)
@@ -244,8 +295,14 @@ class Trainer:
         """The PPO update on the collected rollout, with ``update_threads`` torch threads."""
         torch.set_num_threads(self.update_threads)
         try:
-            return ppo_update(self.policy, self.optimizer, self.buffer, self.tc, self.value_norm,
-                              clip_value_loss=self.tc.clip_value_loss)
+            return ppo_update(
+                self.policy,
+                self.optimizer,
+                self.buffer,
+                self.tc,
+                self.value_norm,
+                clip_value_loss=self.tc.clip_value_loss,
+            )
         finally:
             torch.set_num_threads(self.rollout_threads)
 
@@ -266,8 +323,9 @@ class Trainer:
         for t in range(T):
             h_in = self.h
             action, log_prob, v_raw, h_out = policy.act(obs_t, h_in, self.reset, state_t)
-            buf.insert_policy_step(t, obs_t, state_t, h_in, self.reset, action, log_prob,
-                                   self._denorm(v_raw), v_raw)
+            buf.insert_policy_step(
+                t, obs_t, state_t, h_in, self.reset, action, log_prob, self._denorm(v_raw), v_raw
+            )
 
             # raw Gaussian samples go to the env, which clips their norm to v_pref
             a = action.reshape(B, K, 2).cpu().numpy().astype(np.float64)
@@ -279,12 +337,21 @@ class Trainer:
 
             # everything the device needs from this step, in one copy
             arrays = self._stage(obs, self.env.state() if self.centralised else None)
-            arrays.update({"step/reward": rew.astype(np.float32), "step/acting": acting,
-                           "step/term": term, "step/trunc": trunc,
-                           "step/reset": np.repeat(world_done, K)})
+            arrays.update(
+                {
+                    "step/reward": rew.astype(np.float32),
+                    "step/acting": acting,
+                    "step/term": term,
+                    "step/trunc": trunc,
+                    "step/reset": np.repeat(world_done, K),
+                }
+            )
             if trunc.any():
-                arrays.update(self._stage(infos["final_obs"], infos["final_state"]
-                                          if self.centralised else None, prefix="final"))
+                arrays.update(
+                    self._stage(
+                        infos["final_obs"], infos["final_state"] if self.centralised else None, prefix="final"
+                    )
+                )
             sent = to_dev(arrays)
 
             # bootstrap value of time-limited robots: V(final_obs) continuing their recurrence
@@ -293,8 +360,14 @@ class Trainer:
                 f_obs, f_state = self._unstage(sent, prefix="final")
                 fv = self._denorm(policy.value(f_obs, h_out, no_reset, f_state))
                 final_value = torch.where(sent["step/trunc"], fv, final_value)
-            buf.insert_env_step(t, sent["step/reward"], sent["step/acting"], sent["step/term"],
-                                sent["step/trunc"], final_value)
+            buf.insert_env_step(
+                t,
+                sent["step/reward"],
+                sent["step/acting"],
+                sent["step/term"],
+                sent["step/trunc"],
+                final_value,
+            )
 
             # the next step: worlds that auto-reset start new episodes on all their rows
             self.obs, self.h = obs, h_out
@@ -302,8 +375,7 @@ class Trainer:
             self.reset = sent["step/reset"]
             self.env_steps += B
             self.robot_steps += int(acting.sum())
-            self._record(rew, acting, term | trunc, infos["outcome"].reshape(-1),
-                         infos["reward_terms"])
+            self._record(rew, acting, term | trunc, infos["outcome"].reshape(-1), infos["reward_terms"])
 
         next_value = self._denorm(policy.value(obs_t, self.h, self.reset, state_t))
         buf.compute_returns(next_value, self.tc.gamma, self.tc.gae_lambda)
@@ -319,7 +391,7 @@ class Trainer:
     def _unstage(sent: dict, prefix: str = "obs"):
         """The observation dict and the row state (or None) of a :meth:`_stage` block."""
         head = f"{prefix}/"
-        obs = {k[len(head):]: v for k, v in sent.items() if k.startswith(head)}
+        obs = {k[len(head) :]: v for k, v in sent.items() if k.startswith(head)}
         return obs, sent.get(f"{prefix}_state")
 
     # ------------------------------------------------------------------------------------------
@@ -329,8 +401,16 @@ class Trainer:
         return v if self.value_norm is None else self.value_norm.denormalize(v)
 
     def _reset_log_stats(self) -> None:
-        self.stats = {"episodes": 0, "return": 0.0, "length": 0, "success": 0, "collision": 0,
-                      "timeout": 0, "term_sums": {}, "term_count": 0}
+        self.stats = {
+            "episodes": 0,
+            "return": 0.0,
+            "length": 0,
+            "success": 0,
+            "collision": 0,
+            "timeout": 0,
+            "term_sums": {},
+            "term_count": 0,
+        }
 
     def _record(self, rew, acting, done, outcome, terms) -> None:
         s = self.stats
@@ -341,7 +421,8 @@ class Trainer:
         s["term_count"] += int(acting.sum())
         for name in self.term_names:
             s["term_sums"][name] = s["term_sums"].get(name, 0.0) + float(
-                np.asarray(terms[name]).reshape(-1)[acting].sum())
+                np.asarray(terms[name]).reshape(-1)[acting].sum()
+            )
         for n in np.flatnonzero(done):
             ret, success = float(self.ep_return[n]), int(outcome[n] == Outcome.SUCCESS)
             s["episodes"] += 1
@@ -358,14 +439,21 @@ class Trainer:
         s = self.stats
         n = s["episodes"]
         nan = float("nan")
-        row = {"update": self.update, "env_steps": self.env_steps, "robot_steps": self.robot_steps,
-               "time_s": round(self.elapsed, 3), "steps_per_s": round(sps, 1), "episodes": n,
-               "mean_return": s["return"] / n if n else nan,
-               "success_rate": s["success"] / n if n else nan,
-               "collision_rate": s["collision"] / n if n else nan,
-               "timeout_rate": s["timeout"] / n if n else nan,
-               "episode_length": s["length"] / n if n else nan,
-               "lr": lr, "action_std": float(self.net.log_std.detach().exp().mean())}
+        row = {
+            "update": self.update,
+            "env_steps": self.env_steps,
+            "robot_steps": self.robot_steps,
+            "time_s": round(self.elapsed, 3),
+            "steps_per_s": round(sps, 1),
+            "episodes": n,
+            "mean_return": s["return"] / n if n else nan,
+            "success_rate": s["success"] / n if n else nan,
+            "collision_rate": s["collision"] / n if n else nan,
+            "timeout_rate": s["timeout"] / n if n else nan,
+            "episode_length": s["length"] / n if n else nan,
+            "lr": lr,
+            "action_std": float(self.net.log_std.detach().exp().mean()),
+        }
         for k in CSV_BASE:
             if k in losses:
                 row[k] = float(losses[k])
@@ -404,9 +492,15 @@ class Trainer:
     def _progress_bar(self):
         from tqdm import tqdm
 
-        return tqdm(total=self.num_updates * self.steps_per_update,
-                    initial=self.update * self.steps_per_update, unit="step", unit_scale=True,
-                    disable=not self.tc.progress_bar, dynamic_ncols=True, mininterval=2.0)
+        return tqdm(
+            total=self.num_updates * self.steps_per_update,
+            initial=self.update * self.steps_per_update,
+            unit="step",
+            unit_scale=True,
+            disable=not self.tc.progress_bar,
+            dynamic_ncols=True,
+            mininterval=2.0,
+        )
 
     def _tensorboard(self):
         if not self.tc.tensorboard:
@@ -414,21 +508,28 @@ class Trainer:
         try:
             from torch.utils.tensorboard import SummaryWriter
         except Exception:  # tensorboard not installed
-            warnings.warn("train.tensorboard is on but tensorboard is not installed; "
-                          "logging to progress.csv only", stacklevel=2)
+            warnings.warn(
+                "train.tensorboard is on but tensorboard is not installed; logging to progress.csv only",
+                stacklevel=2,
+            )
             return None
-        return SummaryWriter(str(self.out / "tb"),
-                             purge_step=self.env_steps + 1 if self.update else None)
+        return SummaryWriter(str(self.out / "tb"), purge_step=self.env_steps + 1 if self.update else None)
 
     def summary(self, completed: bool) -> dict:
         rets = [r for r, _ in self.window]
-        return {"out_dir": str(self.out), "completed": completed, "updates": self.update,
-                "num_updates": self.num_updates, "env_steps": self.env_steps,
-                "robot_steps": self.robot_steps, "time_s": round(self.elapsed, 2),
-                "steps_per_s": round(self.env_steps / max(self.elapsed, 1e-9), 1),
-                "recent_mean_return": float(np.mean(rets)) if rets else None,
-                "recent_success_rate": float(np.mean([s for _, s in self.window])) if rets else None,
-                "checkpoint": str(self.out / (FINAL if completed else LATEST))}
+        return {
+            "out_dir": str(self.out),
+            "completed": completed,
+            "updates": self.update,
+            "num_updates": self.num_updates,
+            "env_steps": self.env_steps,
+            "robot_steps": self.robot_steps,
+            "time_s": round(self.elapsed, 2),
+            "steps_per_s": round(self.env_steps / max(self.elapsed, 1e-9), 1),
+            "recent_mean_return": float(np.mean(rets)) if rets else None,
+            "recent_success_rate": float(np.mean([s for _, s in self.window])) if rets else None,
+            "checkpoint": str(self.out / (FINAL if completed else LATEST)),
+        }
 
     # ------------------------------------------------------------------------------------------
     # checkpoints
@@ -441,19 +542,29 @@ class Trainer:
             "model": self.net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "value_normalizer": None if self.value_norm is None else self.value_norm.state_dict(),
-            "update": self.update, "env_steps": self.env_steps, "robot_steps": self.robot_steps,
+            "update": self.update,
+            "env_steps": self.env_steps,
+            "robot_steps": self.robot_steps,
             "elapsed": self.elapsed,
-            "rng": {"numpy": numpy_rng_state(), "torch": torch.get_rng_state(),
-                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-                    "env": [g.bit_generator.state for g in w.rngs]},
-            "env": {"state": arrays_to_tensors(vars(w.state)),
-                    "sensed": arrays_to_tensors(vars(w.sensed))},
-            "rollout": {"obs": arrays_to_tensors(self.obs), "h": self.h.cpu(),
-                        "reset": self.reset.cpu(),
-                        "ep_return": torch.from_numpy(self.ep_return.copy()),
-                        "ep_len": torch.from_numpy(self.ep_len.copy())},
-            "stats": {"log": self.stats, "window": [list(x) for x in self.window],
-                      "term_names": self.term_names},
+            "rng": {
+                "numpy": numpy_rng_state(),
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+                "env": [g.bit_generator.state for g in w.rngs],
+            },
+            "env": {"state": arrays_to_tensors(vars(w.state)), "sensed": arrays_to_tensors(vars(w.sensed))},
+            "rollout": {
+                "obs": arrays_to_tensors(self.obs),
+                "h": self.h.cpu(),
+                "reset": self.reset.cpu(),
+                "ep_return": torch.from_numpy(self.ep_return.copy()),
+                "ep_len": torch.from_numpy(self.ep_len.copy()),
+            },
+            "stats": {
+                "log": self.stats,
+                "window": [list(x) for x in self.window],
+                "term_names": self.term_names,
+            },
         }
         save_checkpoint(path, payload, keep_previous=path.name == LATEST)
 
@@ -467,8 +578,10 @@ class Trainer:
         if not latest.is_file() and not prev.is_file():
             found = run_outputs(self.out)
             if not found:
-                raise CheckpointError(f"cannot resume: no {LATEST} in run folder {self.out} (and no "
-                                      "run output: start a fresh run there instead)")
+                raise CheckpointError(
+                    f"cannot resume: no {LATEST} in run folder {self.out} (and no "
+                    "run output: start a fresh run there instead)"
+                )
             self._restart_without_checkpoint(found)
             return None
         try:
@@ -482,9 +595,12 @@ class Trainer:
                 raise CheckpointError(f"{e}; the previous checkpoint is no better: {e2}") from e
             if latest.is_file():
                 os.replace(latest, latest.with_name(latest.name + CORRUPT_SUFFIX))
-            warnings.warn(f"cannot resume from {latest} ({e}); resuming from the previous checkpoint "
-                          f"{prev} (update {ckpt.get('update')}) instead; the bad file is kept as "
-                          f"{latest.name + CORRUPT_SUFFIX}", stacklevel=3)
+            warnings.warn(
+                f"cannot resume from {latest} ({e}); resuming from the previous checkpoint "
+                f"{prev} (update {ckpt.get('update')}) instead; the bad file is kept as "
+                f"{latest.name + CORRUPT_SUFFIX}",
+                stacklevel=3,
+            )
             self._ckpt_path = prev
             return ckpt
 
@@ -494,17 +610,20 @@ class Trainer:
         if saved.is_file():
             diff = config_differences(load_config(saved).to_dict(), self.cfg.to_dict())
             if diff:
-                raise ConfigError(f"cannot resume {self.out}: config differs from its config.yaml "
-                                  f"({', '.join(diff)})")
+                raise ConfigError(
+                    f"cannot resume {self.out}: config differs from its config.yaml ({', '.join(diff)})"
+                )
         for name in LOG_OUTPUTS:
             p = self.out / name
             if p.is_dir():
                 shutil.rmtree(p)
             elif p.exists():
                 p.unlink()
-        warnings.warn(f"{self.out}: the run never reached a checkpoint; restarting it from update 0 "
-                      f"(its log {', '.join(n for n in found if n in LOG_OUTPUTS) or '-'} discarded)",
-                      stacklevel=3)
+        warnings.warn(
+            f"{self.out}: the run never reached a checkpoint; restarting it from update 0 "
+            f"(its log {', '.join(n for n in found if n in LOG_OUTPUTS) or '-'} discarded)",
+            stacklevel=3,
+        )
 
     def _restore(self, ckpt: dict) -> None:
         from multiprox.env.world import Sensed, WorldState
@@ -518,8 +637,7 @@ class Trainer:
         if diff:
             fa, fb = _flat(saved), _flat(self.cfg.to_dict())
             desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
-            raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's "
-                              f"({desc})")
+            raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's ({desc})")
         try:
             self.net.load_state_dict(ckpt["model"])
             self.optimizer.load_state_dict(ckpt["optimizer"])
@@ -532,8 +650,9 @@ class Trainer:
             w.sensed = Sensed(**tensors_to_arrays(ckpt["env"]["sensed"]))
             rng = ckpt["rng"]
             if len(rng["env"]) != len(w.rngs):
-                raise CheckpointError(f"{path}: {len(rng['env'])} world generators saved, "
-                                      f"{len(w.rngs)} worlds now")
+                raise CheckpointError(
+                    f"{path}: {len(rng['env'])} world generators saved, {len(w.rngs)} worlds now"
+                )
             for g, s in zip(w.rngs, rng["env"]):
                 g.bit_generator.state = s
             set_numpy_rng_state(rng["numpy"])
@@ -553,13 +672,15 @@ class Trainer:
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             if isinstance(e, CheckpointError):
                 raise
-            raise CheckpointError(f"{path}: incomplete or inconsistent checkpoint "
-                                  f"({type(e).__name__}: {e})") from e
+            raise CheckpointError(
+                f"{path}: incomplete or inconsistent checkpoint ({type(e).__name__}: {e})"
+            ) from e
         self._truncate_csv(self.update)
 
 
-def train(cfg: Config, out_dir: str | os.PathLike, resume: bool = False,
-          max_updates: int | None = None) -> dict:
+def train(
+    cfg: Config, out_dir: str | os.PathLike, resume: bool = False, max_updates: int | None = None
+) -> dict:
     """Train ``cfg`` into ``out_dir``; returns a summary dict (see :class:`Trainer`).
 
     ``resume=True`` continues from ``out_dir/checkpoint.pt`` (errors name the missing folder or

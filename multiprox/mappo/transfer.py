@@ -40,13 +40,13 @@ class DeviceBatch:
         flat = host.numpy()
         off = 0
         for _, a in items:
-            flat[off:off + a.size] = a.reshape(-1)        # float32 cast (bools: exactly 0 / 1)
+            flat[off : off + a.size] = a.reshape(-1)  # float32 cast (bools: exactly 0 / 1)
             off += a.size
         # a blocking copy: the pinned block is reused at the next call
         block = host.to(self.device) if self.pinned else host
         out, off = {}, 0
         for k, a in items:
-            t = block[off:off + a.size].reshape(a.shape)
+            t = block[off : off + a.size].reshape(a.shape)
             out[k] = t != 0 if a.dtype == np.bool_ else t
             off += a.size
         return out

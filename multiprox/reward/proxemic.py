@@ -113,7 +113,8 @@ class ProxemicZone:
 
 
 DEFAULT_ZONES: tuple[ProxemicZone, ...] = tuple(
-    ProxemicZone(name, *z) for name, z in _PAPER_ZONES.items())  # the paper's (multiprox.contract)
+    ProxemicZone(name, *z) for name, z in _PAPER_ZONES.items()
+)  # the paper's (multiprox.contract)
 
 
 @dataclass(frozen=True)
@@ -546,10 +547,12 @@ def _make_cost_kernel(aniso: bool):
                     # GROUP look-ups per cell, one multiply into P
                     for q in range(L):
                         uq = np.uint64(q)
-                        g01 = (_look(T0, T1, T2, SB[uq], SF[uq], ushift)
-                               * _look(T0, T1, T2, SB[un + uq], SF[un + uq], ushift))
-                        g23 = (_look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
-                               * _look(T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift))
+                        g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
+                            T0, T1, T2, SB[un + uq], SF[un + uq], ushift
+                        )
+                        g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
+                            T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
+                        )
                         g4 = _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
                         P[uo + uq] *= g01 * g23 * g4
             # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
@@ -662,7 +665,7 @@ def proxemic_maps(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
         hx, hy = xy[j]
         if not (np.isfinite(hx) and np.isfinite(hy)):
             continue
-        vx, vy = (vel[j] if vel is not None else (0.0, 0.0))
+        vx, vy = vel[j] if vel is not None else (0.0, 0.0)
         d = _distance_grid(X, Y, hx, hy, vx, vy, params, anisotropic)
         S += proxemic_field(d, params)
     M = 1.0 - np.exp(-S)

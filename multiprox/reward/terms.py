@@ -101,8 +101,7 @@ class SocialTerm:
             params = self.params_type()
         elif not isinstance(params, self.params_type):
             raise TypeError(
-                f"social term {self.name!r} needs {self.params_type.__name__}, "
-                f"got {type(params).__name__}"
+                f"social term {self.name!r} needs {self.params_type.__name__}, got {type(params).__name__}"
             )
         self.params = params
 
@@ -200,7 +199,5 @@ def make_social_term(name: str, params=None) -> SocialTerm:
     try:
         cls = SOCIAL_TERMS[name]
     except (KeyError, TypeError):
-        raise ValueError(
-            f"unknown social term {name!r}; known: {', '.join(sorted(SOCIAL_TERMS))}"
-        ) from None
+        raise ValueError(f"unknown social term {name!r}; known: {', '.join(sorted(SOCIAL_TERMS))}") from None
     return cls(params)

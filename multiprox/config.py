@@ -27,6 +27,20 @@ from multiprox.contract import (
 )
 
 
+#: Config keys that do not change what a run computes (threads, device, logging): a run may be
+#: resumed, or a finished run reused by a sweep, with different values for them.
+RUNTIME_KEYS = (
+    "train.progress_bar",
+    "train.tensorboard",
+    "train.log_every",
+    "train.checkpoint_every",
+    "train.device",
+    "train.torch_threads",
+    "train.update_threads",
+    "train.numba_threads",
+)
+
+
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is invalid."""
 

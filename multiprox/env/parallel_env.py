@@ -194,6 +194,7 @@ class MultiproxParallelEnv(ParallelEnv):
         flat = flatten_obs(self.world.observations())[0]
         reported = self.agents
         ended = bool(self.world.episode_done()[0])
+        timeup = bool(self.world.state.t[0] >= self.cfg.env.time_limit)
         obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
         for ag in reported:
             k = idx[ag]
@@ -209,7 +210,6 @@ class MultiproxParallelEnv(ParallelEnv):
             cut = acting and bool(res.truncated[0, k]) and not bool(res.terminated[0, k])
             obs[ag] = flat[k] if (active[k] or cut) else self._zero_obs.copy()
             if ended:  # every agent is done in the step that ends the episode
-                timeup = bool(self.world.state.t[0] >= self.cfg.env.time_limit)
                 terms[ag] = bool(res.terminated[0, k]) or not acting or not timeup
                 truncs[ag] = timeup
             else:

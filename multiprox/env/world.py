@@ -364,20 +364,14 @@ class World:
 
     def _social_force(self, s: WorldState, compute: np.ndarray | None = None) -> np.ndarray:
         if self.cfg.env.robots.visible_to_humans:
-            pos = np.concatenate([s.human_pos, s.robot_pos], axis=1)
-            vel = np.concatenate([s.human_vel, s.robot_vel], axis=1)
-            goal = np.concatenate([s.human_goal, s.robot_goal], axis=1)
-            radius = np.concatenate([s.human_radius, s.robot_radius], axis=1)
-            vpref = np.concatenate([s.human_vpref, s.robot_vpref], axis=1)
-            cm = np.zeros(pos.shape[:2], dtype=bool)
-            cm[:, : self.H] = True if compute is None else compute
-            neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
+            j = np.concatenate
+            cm, neighbor = self._joint_masks(s, compute)
             out = social_force_velocities(
-                pos,
-                vel,
-                goal,
-                radius,
-                vpref,
+                j([s.human_pos, s.robot_pos], axis=1),
+                j([s.human_vel, s.robot_vel], axis=1),
+                j([s.human_goal, s.robot_goal], axis=1),
+                j([s.human_radius, s.robot_radius], axis=1),
+                j([s.human_vpref, s.robot_vpref], axis=1),
                 params=self.sf_params,
                 dt=self.dt,
                 walls=self._sf_walls,
@@ -397,6 +391,15 @@ class World:
             compute_mask=compute,
         )
 
+    def _joint_masks(self, s: WorldState, compute_humans: np.ndarray | None):
+        """For an agent set of humans then robots (robots visible to humans): which agents get a
+        new velocity (the humans, or ``compute_humans`` of them) and which are neighbours (every
+        human, the active robots)."""
+        compute = np.zeros((self.B, self.H + self.K), dtype=bool)
+        compute[:, : self.H] = True if compute_humans is None else compute_humans
+        neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
+        return compute, neighbor
+
     def _orca(self, s: WorldState, compute_humans: np.ndarray | None = None) -> np.ndarray:
         e = self.cfg.env
         to_goal = s.human_goal - s.human_pos
@@ -404,20 +407,14 @@ class World:
         pref = np.where(dist > 1.0, to_goal / np.maximum(dist, 1e-12) * s.human_vpref[..., None], to_goal)
         radius = s.human_radius + self._orca_pad
         if e.robots.visible_to_humans:
-            pos = np.concatenate([s.human_pos, s.robot_pos], axis=1)
-            vel = np.concatenate([s.human_vel, s.robot_vel], axis=1)
-            pref = np.concatenate([pref, s.robot_vel], axis=1)
-            radius = np.concatenate([radius, s.robot_radius + self._orca_pad], axis=1)
-            vmax = np.concatenate([s.human_vpref, s.robot_vpref], axis=1)
-            compute = np.zeros(pos.shape[:2], dtype=bool)
-            compute[:, : self.H] = True if compute_humans is None else compute_humans
-            neighbor = np.concatenate([np.ones((self.B, self.H), dtype=bool), s.robot_active], axis=1)
+            j = np.concatenate
+            compute, neighbor = self._joint_masks(s, compute_humans)
             out = compute_velocities(
-                pos,
-                vel,
-                pref,
-                radius,
-                vmax,
+                j([s.human_pos, s.robot_pos], axis=1),
+                j([s.human_vel, s.robot_vel], axis=1),
+                j([pref, s.robot_vel], axis=1),
+                j([radius, s.robot_radius + self._orca_pad], axis=1),
+                j([s.human_vpref, s.robot_vpref], axis=1),
                 params=self.orca_params,
                 dt=self.dt,
                 obstacles=self.obstacles,

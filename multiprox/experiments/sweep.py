@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import CONFIG_DIR, ConfigError, load_config, parse_overrides
+from multiprox.config import CONFIG_DIR, RUNTIME_KEYS, ConfigError, load_config, parse_overrides
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -49,18 +49,6 @@ from multiprox.utils import atomic_write_text
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
 EVAL_FORMAT = "multiprox-sweep-eval"
-#: Config keys that do not change what a run computes; a finished run whose saved config differs
-#: from the requested one only in these still counts as the requested run.
-RUNTIME_KEYS = (
-    "train.progress_bar",
-    "train.tensorboard",
-    "train.log_every",
-    "train.checkpoint_every",
-    "train.device",
-    "train.torch_threads",
-    "train.update_threads",
-    "train.numba_threads",
-)
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
 TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
 

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multiprox.config import Config, ConfigError, load_config, save_config
+from multiprox.config import RUNTIME_KEYS, Config, ConfigError, load_config, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (
@@ -80,17 +80,7 @@ from multiprox.utils import (
 
 # Config keys that may differ between a run and its resumption (they do not change the result,
 # except total_steps, which extends or shortens the run).
-RESUMABLE_KEYS = (
-    "train.total_steps",
-    "train.progress_bar",
-    "train.tensorboard",
-    "train.log_every",
-    "train.checkpoint_every",
-    "train.device",
-    "train.torch_threads",
-    "train.update_threads",
-    "train.numba_threads",
-)
+RESUMABLE_KEYS = ("train.total_steps",) + RUNTIME_KEYS
 
 CSV_BASE = [
     "update",

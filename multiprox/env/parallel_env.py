@@ -58,10 +58,7 @@ def check_action(agent: str, action) -> np.ndarray:
 
 def reward_term_names(world: World) -> tuple[str, ...]:
     """The reward terms a world reports (``StepResult.reward_terms`` keys), in a fixed order."""
-    names = ("collision", "success", "potential", "social")
-    if world.cfg.reward.social.startswith("proxemic"):
-        names += ("proxemic_cost",)
-    return names
+    return world.reward_term_names
 
 
 EPISODE_KEYS = ("episode_outcome", "episode_return", "episode_length")

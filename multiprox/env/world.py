@@ -336,6 +336,12 @@ class World:
             reward_terms=terms,
         )
 
+    @property
+    def reward_term_names(self) -> tuple[str, ...]:
+        """The keys of ``StepResult.reward_terms`` (all but ``proxemic_cost`` sum to the reward)."""
+        names = ("collision", "success", "potential", "social")
+        return names + (("proxemic_cost",) if self.cfg.reward.social.startswith("proxemic") else ())
+
     def episode_done(self) -> np.ndarray:
         """(B,) worlds whose episode is over (no robot left, or the time limit)."""
         return ~self.state.robot_active.any(axis=1) | (self.state.t >= self.cfg.env.time_limit)

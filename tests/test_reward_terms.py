@@ -19,15 +19,14 @@ from multiprox.reward.terms import (
 )
 
 
-def _inputs(pos, vel=None, rvel=None, radius=0.3, detected=None, present=None):
+def _inputs(pos, vel=None, rvel=None, radius=0.3, detected=None):
     pos = np.asarray(pos, dtype=float)
     M, H = pos.shape[:2]
     vel = np.zeros((M, H, 2)) if vel is None else np.asarray(vel, float)
     rvel = np.zeros((M, 2)) if rvel is None else np.asarray(rvel, float)
     sd = np.linalg.norm(pos, axis=-1) - 2 * radius
     det = np.ones((M, H), bool) if detected is None else detected
-    pre = np.ones((M, H), bool) if present is None else present
-    return SocialInputs(pos, vel, rvel, sd, det, pre)
+    return SocialInputs(pos, vel, rvel, sd, det)
 
 
 # ----------------------------------------------------------------------------- base
@@ -44,15 +43,12 @@ def test_base_reward():
 
 # ----------------------------------------------------------------------------- R_d
 def test_distance_reward_hand_cases():
-    d = np.array([[1.0, 0.1, 0.5], [0.3, 0.26, 2.0], [-0.05, 1.0, 1.0], [0.1, 0.2, 0.3]])
-    present = np.array([[1, 1, 1], [1, 1, 1], [1, 1, 1], [0, 0, 1]], bool)
-    r = distance_reward(d, present)
-    # d_min: 0.1 -> 2.5 * (0.1 - 0.25) = -0.375; 0.26 -> 0; -0.05 -> -0.75; 0.3 (others absent)
+    d = np.array([[1.0, 0.1, 0.5], [0.3, 0.26, 2.0], [-0.05, 1.0, 1.0], [0.4, 0.3, 0.3]])
+    r = distance_reward(d)
+    # d_min: 0.1 -> 2.5 * (0.1 - 0.25) = -0.375; 0.26 -> 0; -0.05 -> -0.75; 0.3 -> 0
     np.testing.assert_allclose(r, [-0.375, 0.0, -0.75, 0.0])
-    np.testing.assert_allclose(distance_reward(d, present, d_disc=0.5, k_d=1.0),
-                               [-0.4, -0.24, -0.55, -0.2])  # fmt: skip
+    np.testing.assert_allclose(distance_reward(d, d_disc=0.5, k_d=1.0), [-0.4, -0.24, -0.55, -0.2])
     assert distance_reward(np.zeros((2, 0))).tolist() == [0.0, 0.0]
-    assert distance_reward(d, np.zeros_like(present)).tolist() == [0.0] * 4
 
 
 # ----------------------------------------------------------------------------- R_v
@@ -69,18 +65,17 @@ def test_velocity_reward_hand_cases():
     # moving away: no penalty; beyond d_p: no penalty
     assert velocity_reward(pos, np.array([[[2.0, 0.0]]]), rv, sd)[0] == 0.0
     assert velocity_reward(pos, np.zeros((1, 1, 2)), rv, np.array([[1.3]]))[0] == 0.0
-    # diagonal human, two humans summed, one absent
-    pos = np.array([[[1.0, 1.0], [0.0, -1.0], [0.5, 0.0]]])
-    sd = np.array([[0.2, 0.4, 0.1]])
-    present = np.array([[True, True, False]])
+    # diagonal human, two humans summed
+    pos = np.array([[[1.0, 1.0], [0.0, -1.0]]])
+    sd = np.array([[0.2, 0.4]])
     rv = np.array([[1.0, -1.0]])
     c1 = (1.0 * 1 + (-1.0) * 1) / math.sqrt(2)  # 0 -> no closing
     c2 = 1.0  # (1,-1).(0,-1) = 1
     expected = -0.5 * (max(c1, 0) * (1 - 0.2 / 1.2) + c2 * (1 - 0.4 / 1.2))
-    r = velocity_reward(pos, np.zeros((1, 3, 2)), rv, sd, present)
+    r = velocity_reward(pos, np.zeros((1, 2, 2)), rv, sd)
     assert r[0] == pytest.approx(expected)
     # params
-    r = velocity_reward(pos, np.zeros((1, 3, 2)), rv, sd, present, d_p=2.0, k_v=1.0)
+    r = velocity_reward(pos, np.zeros((1, 2, 2)), rv, sd, d_p=2.0, k_v=1.0)
     assert r[0] == pytest.approx(-(c2 * (1 - 0.4 / 2.0)))
     assert velocity_reward(np.zeros((3, 0, 2)), np.zeros((3, 0, 2)), np.zeros((3, 2)),
                            np.zeros((3, 0))).tolist() == [0.0] * 3  # fmt: skip
@@ -113,12 +108,10 @@ def test_terms_match_the_functions():
     pos = rng.uniform(-3, 3, (5, 6, 2))
     vel = rng.normal(0, 1, (5, 6, 2))
     rv = rng.normal(0, 1, (5, 2))
-    present = rng.uniform(size=(5, 6)) < 0.8
-    inp = _inputs(pos, vel, rv, present=present)
-    for name, fn in [("distance", lambda i: distance_reward(i.surface_dist, i.present)),
+    inp = _inputs(pos, vel, rv)
+    for name, fn in [("distance", lambda i: distance_reward(i.surface_dist)),
                      ("velocity", lambda i: velocity_reward(i.human_rel_pos, i.human_rel_vel,
-                                                            i.robot_vel, i.surface_dist,
-                                                            i.present))]:  # fmt: skip
+                                                            i.robot_vel, i.surface_dist))]:  # fmt: skip
         term = make_social_term(name)
         carry = term.init(inp)
         assert carry.tolist() == [0.0] * 5
@@ -173,7 +166,7 @@ def test_inputs_validation():
     assert inp.n_rows == 3 and inp.n_humans == 2 and inp.detected.dtype == bool
     with pytest.raises(ValueError):
         SocialInputs(np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.zeros((3, 2)),
-                     np.zeros((3, 3)), np.ones((3, 2), bool), np.ones((3, 2), bool))  # fmt: skip
+                     np.zeros((3, 3)), np.ones((3, 2), bool))  # fmt: skip
     with pytest.raises(ValueError):
         make_social_term("proxemic")(inp, np.zeros(2))
     # zero humans
@@ -265,42 +258,25 @@ def test_velocity_reward_human_at_centre_in_a_batch():
     ang = np.arange(8) * np.pi / 4
     rv = np.stack([np.cos(ang), np.sin(ang)], -1)
     sd = np.tile([[-0.6, 0.3]], (8, 1))
-    present = np.tile([[True, False]], (8, 1))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy warns when a masked ufunc leaves cells unset
-        r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd, present)
+        r = velocity_reward(pos[:, :1], np.zeros((8, 1, 2)), rv, sd[:, :1])
     np.testing.assert_array_equal(r, np.zeros(8))
     r = velocity_reward(pos, np.zeros((8, 2, 2)), rv, sd)
     np.testing.assert_allclose(r, -0.5 * np.maximum(np.cos(ang), 0) * 0.75, atol=1e-15)
 
 
-def test_terms_pass_presence_and_params_through():
-    # an absent human inside the discomfort distance is ignored; the params' slopes are used
+def test_baseline_terms_see_undetected_humans_and_use_their_params():
+    # R_d and R_v use ground truth: a human outside the FOV still counts; the params' slopes are used
     pos = np.array([[[0.7, 0.0], [0.0, 1.0]]])  # surface distances 0.1 and 0.4
-    present = np.array([[False, True]])
-    inp = _inputs(pos, rvel=np.array([[0.0, 1.0]]), present=present)
+    inp = _inputs(pos, rvel=np.array([[0.0, 1.0]]), detected=np.array([[False, True]]))
     d = make_social_term("distance", DistanceParams(d_disc=0.5, k_d=4.0))
     r, _ = d(inp, np.zeros(1))
-    assert r[0] == pytest.approx(4.0 * (0.4 - 0.5))
+    assert r[0] == pytest.approx(4.0 * (0.1 - 0.5))
     v = make_social_term("velocity", VelocityParams(d_p=0.8, k_v=3.0))
     r, _ = v(inp, np.zeros(1))
     assert r[0] == pytest.approx(-3.0 * 1.0 * (1 - 0.4 / 0.8))
     assert repr(d) == "DistanceTerm(name='distance', params=DistanceParams(d_disc=0.5, k_d=4.0))"
-
-
-def test_present_may_be_given_as_numbers():
-    # a 0/1 float or int mask (e.g. from a tensor) means the same as the bool one
-    rng = np.random.default_rng(5)
-    pos, vel, rv = rng.uniform(-1.5, 1.5, (4, 6, 2)), rng.normal(0, 1, (4, 6, 2)), rng.normal(0, 1, (4, 2))
-    sd = np.linalg.norm(pos, axis=-1) - 0.6
-    present = rng.uniform(size=(4, 6)) < 0.6
-    for as_num in (present.astype(np.float64), present.astype(np.int64)):
-        np.testing.assert_array_equal(
-            velocity_reward(pos, vel, rv, sd, as_num), velocity_reward(pos, vel, rv, sd, present)
-        )
-        np.testing.assert_array_equal(distance_reward(sd, as_num), distance_reward(sd, present))
-    with pytest.raises(ValueError, match="present must have shape"):
-        distance_reward(sd, present[:, :3])
 
 
 def test_proxemic_term_uses_its_params():
@@ -316,23 +292,22 @@ def test_proxemic_term_uses_its_params():
 
 def test_inputs_and_carry_are_cast_and_errors_name_the_field():
     # plain lists / ints are stored as the documented float64 / bool arrays
-    inp = SocialInputs([[[1, 0], [0, 2]]], [[[0, 1], [1, 0]]], [[1, 0]], [[0, 1]], [[1, 0]], [[1, 1]])
+    inp = SocialInputs([[[1, 0], [0, 2]]], [[[0, 1], [1, 0]]], [[1, 0]], [[0, 1]], [[1, 0]])
     for name, dt in (
         ("human_rel_pos", np.float64),
         ("human_rel_vel", np.float64),
         ("robot_vel", np.float64),
         ("surface_dist", np.float64),
         ("detected", np.bool_),
-        ("present", np.bool_),
     ):
         assert isinstance(getattr(inp, name), np.ndarray) and getattr(inp, name).dtype == dt, name
     assert inp.n_rows == 1 and inp.n_humans == 2
     z = np.zeros((2, 3, 2))
     with pytest.raises(ValueError, match=r"human_rel_pos must have shape \(M, H, 2\)"):
         SocialInputs(np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 2)), np.zeros((2, 3)),
-                     np.ones((2, 3), bool), np.ones((2, 3), bool))  # fmt: skip
+                     np.ones((2, 3), bool))  # fmt: skip
     with pytest.raises(ValueError, match=r"surface_dist must have shape \(2, 3\)"):
-        SocialInputs(z, z, np.zeros((2, 2)), np.zeros((2, 4)), np.ones((2, 3), bool), np.ones((2, 3), bool))
+        SocialInputs(z, z, np.zeros((2, 2)), np.zeros((2, 4)), np.ones((2, 3), bool))
     # an integer carry comes back as float64; a wrong one is named
     for name in ("distance", "proxemic"):
         _r, c = make_social_term(name)(_inputs(np.ones((2, 1, 2))), np.zeros(2, dtype=np.int64))

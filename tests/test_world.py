@@ -374,7 +374,6 @@ def test_social_term_on_acting_robots_only_is_bit_identical(social):
             rotate_to_frame(s.robot_vel, th).reshape(n, 2),
             sen.human_surface.reshape(n, -1),
             sen.human_detected.reshape(n, -1),
-            np.ones((n, w.H), dtype=bool),
         )
         r_all, c_all = w.social(inputs, s.social_carry.reshape(-1))
         r_all, c_all = r_all.reshape(w.B, w.K), c_all.reshape(w.B, w.K)

@@ -535,14 +535,12 @@ class World:
         th = take(s.robot_theta)
         hv = rotate_to_frame(s.human_vel[robot_rows // K], th[:, None])
         rv = rotate_to_frame(take(s.robot_vel), th)
-        det = take(sen.human_detected)
         return SocialInputs(
             human_rel_pos=take(sen.human_rel),
             human_rel_vel=hv,
             robot_vel=rv,
             surface_dist=take(sen.human_surface),
-            detected=det,
-            present=np.ones_like(det),
+            detected=take(sen.human_detected),
         )
 
     # ------------------------------------------------------------------------------------------

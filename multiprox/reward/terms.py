@@ -17,8 +17,8 @@ reset measures C_1 - C_0 of the new episode and never a jump across episodes
 (tests/test_world_rewards.py checks it through an auto-reset).
 
 Which humans each term sees: ``proxemic`` uses only the humans the robot detects
-(``detected & present``, the paper's partial-observability setting); ``distance`` and
-``velocity`` use every ``present`` human (simulator ground truth, as in the original
+(``detected``, the paper's partial-observability setting); ``distance`` and
+``velocity`` use every human of the world (simulator ground truth, as in the original
 papers).  Rewards may use ground truth because they exist only at training time.
 """
 
@@ -55,7 +55,6 @@ class SocialInputs:
     robot_vel: np.ndarray  # (M, 2) robot velocity in that frame
     surface_dist: np.ndarray  # (M, H) centre distance minus both radii (may be negative)
     detected: np.ndarray  # (M, H) bool, humans inside this robot's FOV
-    present: np.ndarray  # (M, H) bool, humans that exist (all True unless padding)
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.human_rel_pos, dtype=np.float64)
@@ -67,7 +66,6 @@ class SocialInputs:
             "robot_vel": ((M, 2), np.float64),
             "surface_dist": ((M, H), np.float64),
             "detected": ((M, H), bool),
-            "present": ((M, H), bool),
         }
         object.__setattr__(self, "human_rel_pos", pos)
         for name, (shape, dt) in checks.items():
@@ -137,26 +135,27 @@ class BaseTerm(SocialTerm):
 
 
 class DistanceTerm(SocialTerm):
-    """R_d (see :mod:`multiprox.reward.baselines`), over present humans."""
+    """R_d (see :mod:`multiprox.reward.baselines`), over all humans."""
 
     name = "distance"
     params_type = DistanceParams
 
     def reward(self, inputs):
         p = self.params
-        return distance_reward(inputs.surface_dist, inputs.present, p.d_disc, p.k_d)
+        return distance_reward(inputs.surface_dist, p.d_disc, p.k_d)
 
 
 class VelocityTerm(SocialTerm):
-    """R_v (see :mod:`multiprox.reward.baselines`), over present humans."""
+    """R_v (see :mod:`multiprox.reward.baselines`), over all humans."""
 
     name = "velocity"
     params_type = VelocityParams
 
     def reward(self, inputs):
         p = self.params
-        return velocity_reward(inputs.human_rel_pos, inputs.human_rel_vel, inputs.robot_vel,
-                               inputs.surface_dist, inputs.present, p.d_p, p.k_v)  # fmt: skip
+        return velocity_reward(
+            inputs.human_rel_pos, inputs.human_rel_vel, inputs.robot_vel, inputs.surface_dist, p.d_p, p.k_v
+        )
 
 
 class ProxemicTerm(SocialTerm):
@@ -168,7 +167,7 @@ class ProxemicTerm(SocialTerm):
 
     def cost(self, inputs: SocialInputs) -> np.ndarray:
         return proxemic_cost(
-            inputs.human_rel_pos, inputs.detected & inputs.present, self.params,
+            inputs.human_rel_pos, inputs.detected, self.params,
             human_vel=inputs.human_rel_vel if self.anisotropic else None,
             anisotropic=self.anisotropic,
         )  # fmt: skip

@@ -7,7 +7,7 @@ import pytest
 
 from multiprox.config import load_config
 from multiprox.cli import main_eval
-from multiprox.eval.runner import OrcaPolicy, StraightPolicy, run_suite
+from multiprox.eval.runner import OrcaPolicy, StraightPolicy, crowd_label, run_suite
 
 
 def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
@@ -198,3 +198,13 @@ def test_suite_ttc_uses_the_configured_horizon():
         both = np.isfinite(runs[h])
         assert np.all(np.isfinite(runs[None][both])) and np.all(runs[h][both] <= runs[None][both] + 1e-12)
     assert np.isfinite(runs[None]).sum() > np.isfinite(runs[5.0]).sum() > np.isfinite(runs[3.0]).sum()
+
+
+def test_crowd_label_names_model_visibility_and_goal_changes():
+    assert crowd_label(load_config(None)) == "orca, blind to robots"
+    cfg = load_config(None, {"env.human_model": "mixed", "env.humans.social_force_fraction": 0.25,
+                             "env.robots.visible_to_humans": True})  # fmt: skip
+    assert crowd_label(cfg) == "mixed 0.25 social_force, sees robots"
+    cfg = load_config(None, {"env.humans.random_goal_change.enabled": True,
+                             "env.humans.random_goal_change.period": 2.5})  # fmt: skip
+    assert crowd_label(cfg) == "orca, blind to robots, goal changes p0.5/2.5s"

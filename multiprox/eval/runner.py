@@ -216,13 +216,18 @@ def _jsonable(x):
 
 
 def crowd_label(cfg: Config) -> str:
-    """The crowd a config's humans make: their model and whether they see the robots, e.g.
-    ``orca, blind to robots``, ``social_force, sees robots``, ``mixed 0.5 social_force, ...``."""
+    """The crowd a config's humans make: their model, whether they see the robots and whether they
+    change goals at random, e.g. ``orca, blind to robots``, ``social_force, sees robots``,
+    ``mixed 0.5 social_force, ...``, ``orca, blind to robots, goal changes p0.5/5s``."""
     e = cfg.env
     model = e.human_model
     if model == "mixed":
         model = f"mixed {e.humans.social_force_fraction:g} social_force"
-    return f"{model}, {'sees robots' if e.robots.visible_to_humans else 'blind to robots'}"
+    label = f"{model}, {'sees robots' if e.robots.visible_to_humans else 'blind to robots'}"
+    gc = e.humans.random_goal_change
+    if gc.enabled:
+        label += f", goal changes p{gc.probability:g}/{gc.period:g}s"
+    return label
 
 
 def evaluate(

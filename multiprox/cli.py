@@ -359,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="SUBSTRING",
-        help="only the runs whose name contains SUBSTRING (repeatable: any of them)",
+        help="only the runs whose name contains SUBSTRING (repeatable: any of them); a substring "
+        "starting with '-' needs the = form: --only=-s0",
     )
     ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
     ap.add_argument(

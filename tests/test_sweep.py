@@ -157,6 +157,9 @@ def test_steps_and_set_apply_to_every_run():
         ({"grid": {"env.num_humans": []}}, "grid.env.num_humans"),
         ({"grid": {"net": {"policy.network": ["attngraph", "multisoc"], "env.num_robots": [1]}}}, "grid.net"),
         ({"grid": {"env": [1, 2]}}, "grid.env"),  # a section, not a value
+        ({"grid": {"env.num_humans": [2, 2]}}, "grid.env.num_humans"),  # a value twice
+        # a zip group may repeat a value of one key, but not a whole point
+        ({"grid": {"r": {"reward.social": ["base", "base"], "reward.proxemic.lam": [3.0, 3.0]}}}, "grid.r"),
         ({"seeds": [0, 0]}, "seeds"),
         ({"seeds": ["a"]}, "seeds[0]"),
         ({"eval": {"episodes": 0}}, "eval.episodes"),
@@ -566,3 +569,12 @@ def test_potential_weight_experiment_resolves():
         (s, w) for s in ("base", "proxemic") for w in (1.0, 2.0)
     }
     assert {r.config.train.total_steps for r in runs} == {2_000_000}
+
+
+def test_lambda_experiment_resolves_with_one_base_reference():
+    runs = expand(load_experiment(EXP / "lambda_small.yaml"))
+    assert len(runs) == 5 * 3 and len({r.name for r in runs}) == 15
+    points = {(r.config.reward.social, r.config.reward.proxemic.lam) for r in runs}
+    assert points == {("base", 15.0)} | {("proxemic", lam) for lam in (3.0, 7.5, 15.0, 30.0)}
+    assert {r.config.train.total_steps for r in runs} == {2_000_000}
+    assert len({r.group for r in runs}) == 5

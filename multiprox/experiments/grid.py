@@ -249,13 +249,17 @@ def _as_int(v, key, source, minimum=None):
     return v
 
 
-def _values_list(v, key, source) -> list:
+def _values_list(v, key, source, unique: bool = True) -> list:
     if not isinstance(v, list) or not v:
         raise _err(source, f"{key} must be a non-empty list of values, got {v!r}")
-    keyed = [yaml.safe_dump(x, sort_keys=True) for x in v]
-    if len(set(keyed)) != len(keyed):
+    if unique and _has_duplicates(v):
         raise _err(source, f"{key} lists a value twice: {v!r}")
     return v
+
+
+def _has_duplicates(values) -> bool:
+    keyed = [yaml.safe_dump(x, sort_keys=True) for x in values]
+    return len(set(keyed)) != len(keyed)
 
 
 def _parse_grid(grid, source) -> list[Axis]:
@@ -276,7 +280,9 @@ def _parse_grid(grid, source) -> list[Axis]:
                     check_config_key(k)
                 except ConfigError as e:
                     raise _err(source, f"{where}.{k}: {e}") from None
-                lists[k] = _values_list(v, f"{where}.{k}", source)
+                # a key may repeat a value inside a zip group (base and R_p at several lambdas:
+                # social [base, proxemic, proxemic], lam [15, 3, 30]); the points may not
+                lists[k] = _values_list(v, f"{where}.{k}", source, unique=False)
             lengths = {k: len(v) for k, v in lists.items()}
             if len(set(lengths.values())) != 1:
                 raise _err(
@@ -284,6 +290,10 @@ def _parse_grid(grid, source) -> list[Axis]:
                 )
             keys = tuple(lists)
             values = tuple(zip(*lists.values()))
+            if _has_duplicates([list(p) for p in values]):
+                raise _err(
+                    source, f"{where} (a zip group) lists a point twice: {[list(p) for p in values]!r}"
+                )
             if "." in str(name):
                 raise _err(
                     source,

@@ -263,3 +263,20 @@ def test_a_standing_robot_beside_a_moving_one_keeps_its_heading():
     w.refresh()
     w.step(np.array([[[1.0, 0.0], [0.0, 0.0]]]))  # robot 0 drives, robot 1 stands
     np.testing.assert_allclose(w.state.robot_theta[0], [0.0, math.pi / 2], atol=1e-12)
+
+
+def test_partial_reset_with_several_robots_gives_each_robot_its_own_c0():
+    # worlds 1 and 3 of 4 reset, 3 robots each: each reset robot's carry is the C_0 of its own
+    # post-reset detections (not another robot's or another world's); the other worlds keep theirs
+    w = World(load_config(None, {"env.num_humans": 12, "env.num_robots": 3, "reward.social": "proxemic"}), 4)
+    w.reset(seed=5)
+    for _ in range(6):
+        w.step(np.zeros((4, 3, 2)))
+    before = w.state.social_carry.copy()
+    w.reset_worlds(np.array([1, 3]))
+    s, sen, p = w.state, w.sensed, proxemic_params(w.cfg)
+    for b in (1, 3):
+        c0 = proxemic_cost(sen.human_rel[b], sen.human_detected[b], p)  # (K,) one per robot
+        assert len(set(np.round(c0, 6))) == 3  # the robots see different crowds
+        np.testing.assert_allclose(s.social_carry[b], c0, atol=1e-6)
+    np.testing.assert_array_equal(s.social_carry[[0, 2]], before[[0, 2]])

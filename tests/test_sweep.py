@@ -133,7 +133,8 @@ def test_ablation_grids():
         ("attngraph", "small", 1)
     }
     cpu = expand(load_experiment(EXP / "cpu_repro.yaml"))[0].config
-    assert all(vars(r.config.train) == vars(cpu.train) for r in hm)  # the CPU budget of cpu_repro
+    same = {**vars(cpu.train), "total_steps": 2_000_000}  # cpu_repro's settings at 2e6 steps
+    assert all(vars(r.config.train) == same for r in hm)
     assert not any(r.config.env.robots.visible_to_humans for r in hm)
     assert "cc15-attngraph_small-social_force-proxemic-s2" in {r.name for r in hm}
 
@@ -578,3 +579,21 @@ def test_lambda_experiment_resolves_with_one_base_reference():
     assert points == {("base", 15.0)} | {("proxemic", lam) for lam in (3.0, 7.5, 15.0, 30.0)}
     assert {r.config.train.total_steps for r in runs} == {2_000_000}
     assert len({r.group for r in runs}) == 5
+
+
+def test_shared_runs_have_identical_configs():
+    # human_models' ORCA runs and lambda_small's base / lambda-15 runs are the potential-weight
+    # sweep's weight-1 runs (docs/results.md copies those folders in): their configs must agree
+    pw_runs = expand(load_experiment(EXP / "potential_weight.yaml"))
+    pw = {
+        (r.config.reward.social, r.config.seed): r.config
+        for r in pw_runs
+        if r.config.reward.potential_weight == 1
+    }
+    hm = [r for r in expand(load_experiment(EXP / "human_models.yaml")) if r.config.env.human_model == "orca"]
+    lam = [
+        r for r in expand(load_experiment(EXP / "lambda_small.yaml")) if r.config.reward.proxemic.lam == 15.0
+    ]
+    assert len(hm) == 6 and len(lam) == 6
+    for r in hm + lam:
+        assert r.config.to_dict() == pw[(r.config.reward.social, r.config.seed)].to_dict(), r.name

@@ -2,7 +2,10 @@
 # robust to the simulator choice (e.g. social forces)" but trains and evaluates on ORCA only).
 # Training grid: AttnGraph `small`, one robot, circle crossing with 15 humans, base vs R_p,
 # trained on ORCA crowds and on social-force crowds (humans blind to the robot in both, the
-# CrowdNav++ / MultiSoc default), 3 seeds, at the CPU budget of cpu_repro.yaml (1e6 steps each).
+# CrowdNav++ / MultiSoc default), 3 seeds, 2e6 steps each with the settings of
+# potential_weight.yaml at reward.potential_weight 1 (eq. 6): the six ORCA runs are exactly that
+# sweep's base-pw1 / proxemic-pw1 runs (same config), so copying those run folders in as
+# runs/cc15-attngraph_small-orca-{base,proxemic}-s{0,1,2} leaves the six social-force runs to train.
 # 2 crowds x 2 rewards x 3 seeds = 12 runs.
 #
 #   multiprox sweep configs/experiments/human_models.yaml --dry-run
@@ -22,8 +25,10 @@ base:
   policy:
     network: attngraph
     preset: small
+  reward:
+    potential_weight: 1.0
   train:
-    total_steps: 1000000
+    total_steps: 2000000
     num_worlds: 32
     rollout_steps: 64
     chunk_len: 16
@@ -49,7 +54,7 @@ output:
   name: "cc15-attngraph_small-{env.human_model}-{reward.social}"
 figure:
   kind: table
-  title: "Trained and evaluated on the same crowd (1e6 steps, AttnGraph small, circle crossing, 15 humans)"
+  title: "Trained and evaluated on the same crowd (2e6 steps, AttnGraph small, circle crossing, 15 humans)"
 resources:
   num_cpus: 1
   num_gpus: 0

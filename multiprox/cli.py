@@ -1,4 +1,4 @@
-"""Command line: ``multiprox {train,eval,render,sweep,quickstart} ...``.
+"""Command line: ``multiprox {train,eval,render,sweep,zoo,quickstart} ...``.
 
 Each subcommand is a thin shell over a library function; ``multiprox SUBCOMMAND --help`` lists
 its options.
@@ -16,11 +16,12 @@ import sys
 
 def _usage() -> str:
     return (
-        "usage: multiprox [--debug] {train,eval,render,sweep,quickstart} ...\n"
+        "usage: multiprox [--debug] {train,eval,render,sweep,zoo,quickstart} ...\n"
         "  train CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME\n"
-        "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca] [--out DIR]\n"
+        "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--out DIR]\n"
         "  render [CONFIG] [--costmap] [--gif PATH] [--out PATH]\n"
         "  sweep EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]\n"
+        "  zoo [list] | zoo export RUN_DIR NAME --description TEXT --command TEXT\n"
         "  quickstart [--steps N] [--out runs/quickstart]\n"
         "  --debug: show the traceback of an error\n"
     )
@@ -65,7 +66,10 @@ def user_error(e: BaseException) -> bool:
     if isinstance(e, (ConfigError, OSError, yaml.YAMLError)):
         return True
     ck = sys.modules.get("multiprox.mappo.checkpoint")
-    return ck is not None and isinstance(e, ck.CheckpointError)
+    if ck is not None and isinstance(e, ck.CheckpointError):
+        return True
+    zoo = sys.modules.get("multiprox.zoo")
+    return zoo is not None and isinstance(e, zoo.ZooError)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -137,12 +141,24 @@ def main_eval(argv=None) -> int:
         "policies on a fixed, seeded episode set and print the paper's Table I.",
     )
     ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
+
+    def policy_name(text: str) -> str:
+        from multiprox import zoo
+
+        if text in REFERENCE_POLICIES or zoo.is_zoo_spec(text):
+            return text
+        raise argparse.ArgumentTypeError(
+            f"must be one of {', '.join(sorted(REFERENCE_POLICIES))} or zoo:NAME "
+            f"(see multiprox zoo), got {text!r}"
+        )
+
     ap.add_argument(
         "--policy",
-        choices=sorted(REFERENCE_POLICIES),
+        type=policy_name,
         action="append",
         default=[],
-        help="evaluate a non-learned reference policy (repeatable)",
+        help="a non-learned reference policy (straight, orca) or a trained policy of the model "
+        "zoo, zoo:NAME (repeatable)",
     )
     ap.add_argument(
         "--config",
@@ -175,7 +191,11 @@ def main_eval(argv=None) -> int:
     ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
-        ap.error("give run directories and/or --policy straight|orca")
+        ap.error("give run directories and/or --policy straight|orca|zoo:NAME")
+    from multiprox import zoo
+
+    args.runs += [p for p in args.policy if zoo.is_zoo_spec(p)]  # learned: evaluated like a run
+    args.policy = [p for p in args.policy if not zoo.is_zoo_spec(p)]
     from multiprox.config import ConfigError, parse_overrides
     from multiprox.utils import resolve_torch_device
 
@@ -213,7 +233,8 @@ def main_eval(argv=None) -> int:
     cfg0 = models[0][1]
     episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
     seed = cfg0.eval.seed if args.seed is None else args.seed
-    out = args.out or (os.path.join(args.runs[0], "eval") if len(args.runs) == 1 else "eval_out")
+    single = len(args.runs) == 1 and not args.policy and not zoo.is_zoo_spec(args.runs[0])
+    out = args.out or (os.path.join(args.runs[0], "eval") if single else "eval_out")
     rows, md = evaluate(
         models, episodes, seed, out, figures=args.figures, title=f"{episodes} episodes, seed {seed}"
     )
@@ -546,6 +567,33 @@ def main_sweep(argv: list[str] | None = None) -> int:
     return 0
 
 
+def main_zoo(argv=None) -> int:
+    """``multiprox zoo [list]`` prints the model zoo; ``multiprox zoo export RUN NAME ...`` adds a
+    finished run's final policy to it (a development command: it writes into the package)."""
+    from multiprox import zoo
+
+    ap = ArgParser(
+        prog="multiprox zoo", description="The model zoo: trained policies shipped with the package."
+    )
+    sub = ap.add_subparsers(dest="action")
+    sub.add_parser("list", help="list the zoo's policies (the default)")
+    ex = sub.add_parser("export", help="add a finished run's final policy to the zoo")
+    ex.add_argument("run", help="a finished run folder (with final.pt)")
+    ex.add_argument("name", help="the entry's name, e.g. attngraph-small-rp-cc15-2e6")
+    ex.add_argument("--description", required=True)
+    ex.add_argument("--command", required=True, help="the exact command that trained the run")
+    ex.add_argument("--zoo-dir", default=str(zoo.ZOO_DIR), help="default: the package's zoo folder")
+    ex.add_argument("--replace", action="store_true", help="overwrite an entry of the same name")
+    args = ap.parse_args(argv)
+    if args.action == "export":
+        e = zoo.export(args.run, args.name, args.description, args.command, args.zoo_dir, args.replace)
+        print(f"wrote {args.zoo_dir}/{e.file} ({e.sha256[:12]}) and {args.zoo_dir}/{zoo.INDEX}")
+        return 0
+    names = zoo.verify()
+    print(zoo.table() if names else "the zoo is empty")
+    return 0
+
+
 def _dispatch(cmd: str, rest: list[str]) -> int | None:
     if cmd == "train":
         return main_train(rest)
@@ -555,12 +603,14 @@ def _dispatch(cmd: str, rest: list[str]) -> int | None:
         return main_render(rest)
     if cmd == "sweep":
         return main_sweep(rest)
+    if cmd == "zoo":
+        return main_zoo(rest)
     if cmd == "quickstart":
         return main_quickstart(rest)
     raise KeyError(cmd)
 
 
-COMMANDS = ("train", "eval", "render", "sweep", "quickstart")
+COMMANDS = ("train", "eval", "render", "sweep", "zoo", "quickstart")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -145,7 +145,12 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
 
 
 def resolve_checkpoint(run_dir_or_ckpt: str | os.PathLike, prefer: str = FINAL) -> Path:
-    """A .pt file as given, or in a run folder ``prefer`` (final.pt) else checkpoint.pt."""
+    """A .pt file as given, in a run folder ``prefer`` (final.pt) else checkpoint.pt, or the file
+    of a zoo entry ``zoo:NAME`` (:mod:`multiprox.zoo`)."""
+    from multiprox import zoo
+
+    if zoo.is_zoo_spec(run_dir_or_ckpt):
+        return zoo.resolve(run_dir_or_ckpt)
     p = Path(run_dir_or_ckpt)
     if p.is_dir():
         for name in (prefer, LATEST, FINAL):
@@ -174,7 +179,8 @@ def check_architecture(ckpt: dict, net, path: str | os.PathLike = "checkpoint") 
 
 
 def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device = "cpu"):
-    """Rebuild the trained policy of a run folder (final.pt, else checkpoint.pt) or a .pt file.
+    """Rebuild the trained policy of a run folder (final.pt, else checkpoint.pt), a .pt file or a
+    zoo entry (``"zoo:NAME"``, see ``multiprox zoo``).
 
     Returns ``(policy, cfg)``: a :class:`multiprox.mappo.policy.Policy` in eval mode on
     ``device`` and the run's :class:`multiprox.config.Config`. Use

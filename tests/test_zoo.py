@@ -1,0 +1,125 @@
+"""The model zoo: every shipped entry loads by name and drives a whole episode; export refuses what
+must not enter it; the zoo files ship in the wheel (a regular, non-editable install)."""
+
+import json
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from multiprox import zoo
+from multiprox.cli import main
+from multiprox.config import load_config
+from multiprox.eval.runner import LearnedPolicy, run_suite
+from multiprox.mappo.checkpoint import CheckpointError, load_policy
+from multiprox.mappo.trainer import train
+
+ENTRIES = sorted(zoo.entries())
+
+
+def test_the_zoo_is_not_empty_and_matches_its_index():
+    assert len(ENTRIES) >= 2
+    assert zoo.verify() == list(zoo.entries())
+    for e in zoo.entries().values():
+        assert e.evaluation.get("episodes") == 100 and 0.0 <= e.evaluation["SR"] <= 1.0
+        assert e.command.startswith("multiprox ")
+
+
+@pytest.mark.parametrize("name", ENTRIES)
+def test_every_zoo_entry_loads_by_name_and_runs_an_episode(name):
+    e = zoo.entries()[name]
+    policy, cfg = load_policy(f"zoo:{name}")
+    assert cfg.policy.network == e.network and cfg.reward.social == e.reward
+    assert cfg.env.num_humans == e.num_humans and cfg.policy.preset == e.preset
+    out = run_suite(cfg, LearnedPolicy(f"zoo:{name}"), episodes=1, seed=123, record=False)
+    ep = out["episodes"][0]
+    assert ep["outcome"] in ("success", "collision", "timeout") and np.isfinite(ep["return"])
+
+
+def test_unknown_zoo_name_is_one_line_error(capsys):
+    with pytest.raises(zoo.ZooError, match="unknown zoo policy 'nope'.*known: "):
+        load_policy("zoo:nope")
+    assert main(["eval", "--policy", "zoo:nope", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "unknown zoo policy 'nope'" in err
+    assert main(["eval", "--policy", "bogus"]) == 2
+    assert "zoo:NAME" in capsys.readouterr().err
+
+
+def test_zoo_list_prints_every_entry(capsys):
+    assert main(["zoo"]) == 0
+    out = capsys.readouterr().out
+    for name in ENTRIES:
+        assert f"| {name} |" in out
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run")
+    cfg = load_config(None, {"env.num_humans": 2, "policy.preset": "small", "train.total_steps": 256,
+                             "train.num_worlds": 4, "train.rollout_steps": 32, "train.progress_bar": False,
+                             "train.tensorboard": False})  # fmt: skip
+    train(cfg, d)
+    return d
+
+
+def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tmp_path, capsys):
+    zdir = tmp_path / "zoo"
+    e = zoo.export(finished_run, "tiny-test", "a test", "multiprox train ...", zoo_dir=zdir)
+    path = zdir / e.file
+    assert path.stat().st_size < 0.5 * (finished_run / "final.pt").stat().st_size  # no optimizer state
+    assert zoo.verify(zdir) == ["tiny-test"] and e.num_humans == 2 and e.crowd == "orca, blind to robots"
+    # the weights are the run's
+    p_run, _ = load_policy(finished_run)
+    p_zoo, _ = load_policy(path)
+    for (k, a), (_, b) in zip(p_run.state_dict().items(), p_zoo.state_dict().items()):
+        assert np.array_equal(a.numpy(), b.numpy()), k
+    # refusals: an existing name, a bad name, an unfinished run, a tampered file
+    with pytest.raises(zoo.ZooError, match="exists"):
+        zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir)
+    zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True)
+    assert zoo.entries(zdir)["tiny-test"].description == "again"
+    with pytest.raises(zoo.ZooError, match="lower-case"):
+        zoo.export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    with pytest.raises(zoo.ZooError, match="no final.pt"):
+        zoo.export(unfinished, "u", "d", "x", zoo_dir=zdir)
+    raw = bytearray(path.read_bytes())
+    raw[-100] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    with pytest.raises(zoo.ZooError, match="sha256"):
+        zoo.verify(zdir)
+    with pytest.raises(CheckpointError):
+        load_policy(path)
+
+
+def test_zoo_files_ship_in_the_wheel(tmp_path):
+    if not ENTRIES:
+        pytest.fail("the zoo is empty")
+    src = tmp_path / "src"
+    root = zoo.ZOO_DIR.parent.parent
+    skip = (
+        ".venv",
+        ".git",
+        "results",
+        "runs",
+        "mutants",
+        ".numba_cache",
+        "__pycache__",
+        "*.egg-info",
+        "build",
+    )
+    shutil.copytree(root, src, ignore=shutil.ignore_patterns(*skip))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                        "-w", str(tmp_path / "dist"), str(src)], capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    (wheel,) = (tmp_path / "dist").glob("multiprox-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert "multiprox/zoo/index.json" in names
+    index = json.loads(zipfile.ZipFile(wheel).read("multiprox/zoo/index.json"))
+    for e in index["entries"]:
+        assert f"multiprox/zoo/{e['file']}" in names

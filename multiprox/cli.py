@@ -1,4 +1,4 @@
-"""Command line: ``multiprox {train,eval,render,sweep,zoo,quickstart} ...``.
+"""Command line: ``multiprox {train,eval,render,sweep,zoo,curves,quickstart} ...``.
 
 Each subcommand is a thin shell over a library function; ``multiprox SUBCOMMAND --help`` lists
 its options.
@@ -16,12 +16,13 @@ import sys
 
 def _usage() -> str:
     return (
-        "usage: multiprox [--debug] {train,eval,render,sweep,zoo,quickstart} ...\n"
+        "usage: multiprox [--debug] {train,eval,render,sweep,zoo,curves,quickstart} ...\n"
         "  train CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME\n"
         "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--out DIR]\n"
         "  render [CONFIG] [--costmap] [--gif PATH] [--out PATH]\n"
         "  sweep EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]\n"
         "  zoo [list] | zoo export RUN_DIR NAME --description TEXT --command TEXT\n"
+        "  curves RUN_DIR... [--metric success_rate ...] [--out curves.png]\n"
         "  quickstart [--steps N] [--out runs/quickstart]\n"
         "  --debug: show the traceback of an error\n"
     )
@@ -594,6 +595,33 @@ def main_zoo(argv=None) -> int:
     return 0
 
 
+def main_curves(argv=None) -> int:
+    """``multiprox curves RUN_DIR... --out curves.png``: training curves of run folders, one
+    curve per group of seeds (mean ± std)."""
+    from multiprox.eval.plots import plot_learning_curves
+
+    ap = ArgParser(
+        prog="multiprox curves",
+        description="Training curves (progress.csv) of run folders: one panel per metric, one curve "
+        "per run name without its -s<seed> suffix (mean ± std over the seeds).",
+    )
+    ap.add_argument("runs", nargs="+", help="run folders (with progress.csv)")
+    ap.add_argument(
+        "--metric",
+        action="append",
+        default=[],
+        help="a progress.csv column (repeatable; default: success_rate, timeout_rate, mean_return)",
+    )
+    ap.add_argument("--smooth", type=positive_int, default=20, help="moving average over N log rows")
+    ap.add_argument("--title", default=None)
+    ap.add_argument("--out", default="curves.png")
+    args = ap.parse_args(argv)
+    metrics = args.metric or ["success_rate", "timeout_rate", "mean_return"]
+    plot_learning_curves(args.runs, args.out, metrics, args.smooth, args.title)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _dispatch(cmd: str, rest: list[str]) -> int | None:
     if cmd == "train":
         return main_train(rest)
@@ -605,12 +633,14 @@ def _dispatch(cmd: str, rest: list[str]) -> int | None:
         return main_sweep(rest)
     if cmd == "zoo":
         return main_zoo(rest)
+    if cmd == "curves":
+        return main_curves(rest)
     if cmd == "quickstart":
         return main_quickstart(rest)
     raise KeyError(cmd)
 
 
-COMMANDS = ("train", "eval", "render", "sweep", "zoo", "quickstart")
+COMMANDS = ("train", "eval", "render", "sweep", "zoo", "curves", "quickstart")
 
 
 def main(argv: list[str] | None = None) -> int:

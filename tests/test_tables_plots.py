@@ -228,3 +228,45 @@ def _assert_picture(path):
     with Image.open(path) as im:
         assert im.format == "PNG" and min(im.size) > 100
         assert np.asarray(im.convert("L")).std() > 1.0  # something drawn, not a blank canvas
+
+
+def _progress(d, steps, success):
+    d.mkdir(parents=True)
+    lines = ["update,env_steps,success_rate,timeout_rate,mean_return"]
+    lines += [f"{i},{x},{s},{1 - s},{10 * s}" for i, (x, s) in enumerate(zip(steps, success))]
+    (d / "progress.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_learning_curves_group_seeds_smooth_and_interpolate(tmp_path):
+    from multiprox.eval.plots import learning_curves, plot_learning_curves
+
+    # two seeds of one group (different lengths: the grid stops at the shorter), one other run
+    _progress(tmp_path / "cc-base-s0", [100, 200, 300, 400], [0.0, 1.0, 0.0, 1.0])
+    _progress(tmp_path / "cc-base-s1", [100, 200, 300], [1.0, 1.0, 1.0])
+    _progress(tmp_path / "cc-rp-s0", [100, 200], [0.5, float("nan")])
+    runs = sorted(tmp_path.iterdir())
+    d = learning_curves(runs, ("success_rate", "mean_return"), smooth=2, points=3)
+    assert sorted(d) == ["cc-base", "cc-rp"] and d["cc-base"]["n_seeds"] == 2
+    np.testing.assert_allclose(d["cc-base"]["env_steps"], [0.0, 150.0, 300.0])
+    # seed 0 smoothed over 2 rows: [0, 0.5, 0.5, 0.5]; at x = 150 -> 0.25, at 300 -> 0.5; x = 0
+    # is before the first row -> NaN
+    sr = d["cc-base"]["curves"]["success_rate"]
+    np.testing.assert_allclose(sr[0], [np.nan, 0.25, 0.5])
+    np.testing.assert_allclose(sr[1], [np.nan, 1.0, 1.0])
+    np.testing.assert_allclose(d["cc-base"]["curves"]["mean_return"][0], [np.nan, 2.5, 5.0])
+    # a NaN row is skipped by the moving average, not propagated
+    np.testing.assert_allclose(d["cc-rp"]["curves"]["success_rate"][0], [np.nan, 0.5, 0.5])
+    fig = plot_learning_curves(runs, str(tmp_path / "c.png"), ("success_rate",), smooth=2)
+    assert (tmp_path / "c.png").stat().st_size > 1000 and len(fig.axes[0].lines) == 2
+    with pytest.raises(ValueError, match="no column 'bogus'"):
+        learning_curves(runs, ("bogus",))
+
+
+def test_curves_command(tmp_path, capsys):
+    from multiprox.cli import main
+
+    _progress(tmp_path / "r-s0", [100, 200, 300], [0.0, 0.5, 1.0])
+    assert main(["curves", str(tmp_path / "r-s0"), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").is_file()
+    assert main(["curves", str(tmp_path / "missing")]) == 2
+    assert "no progress.csv in run folder" in capsys.readouterr().err

@@ -1,5 +1,5 @@
 """Figures of the paper from plain arrays: sample trajectories (Fig. 3), episode GIFs, metric
-versus parameter curves (crowd size, lambda) and FOV heatmaps.
+versus parameter curves (crowd size, lambda), FOV heatmaps, and training curves of run folders.
 
 Everything renders with matplotlib's Agg canvas on explicit ``Figure`` objects (no pyplot, no
 global backend switch), so it is safe in headless workers and threads. Each function takes arrays
@@ -44,7 +44,9 @@ from matplotlib.patches import Circle, Polygon, Wedge
 
 __all__ = [
     "animate_episode",
+    "learning_curves",
     "normalise_episode",
+    "plot_learning_curves",
     "plot_heatmaps",
     "plot_metric_vs_param",
     "plot_metrics_vs_param",
@@ -635,5 +637,106 @@ def plot_heatmaps(
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    _save(fig, path, dpi)
+    return fig
+
+
+# ----------------------------------------------------------------------------- learning curves
+def _run_group(name: str) -> str:
+    """A run folder's group: its name without the trailing ``-s<seed>``."""
+    import re
+
+    return re.sub(r"-s\d+$", "", name)
+
+
+def _trailing_mean(y: np.ndarray, w: int) -> np.ndarray:
+    """Row i -> the mean of the finite values among rows max(0, i - w + 1) .. i (NaN if none)."""
+    ok = np.isfinite(y)
+    c = np.concatenate([[0.0], np.cumsum(np.where(ok, y, 0.0))])
+    n = np.concatenate([[0], np.cumsum(ok)])
+    hi = np.arange(1, len(y) + 1)
+    lo = np.maximum(hi - w, 0)
+    cnt = n[hi] - n[lo]
+    return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
+
+
+def learning_curves(
+    run_dirs: Sequence[str | os.PathLike],
+    metrics: Sequence[str] = ("success_rate", "timeout_rate", "mean_return"),
+    smooth: int = 20,
+    points: int = 200,
+) -> dict[str, dict]:
+    """The training curves of run folders (their ``progress.csv``), grouped by run name without
+    the seed (``...-s0``, ``...-s1`` -> one group): per group the common x grid ``env_steps``
+    (``points`` values up to the shortest run of the group), and per metric the per-seed curves
+    ``(n_seeds, points)`` after a trailing moving average over ``smooth`` log rows, linearly
+    interpolated onto the grid. A missing metric column is an error naming it and the file."""
+    import csv
+
+    groups: dict[str, list] = {}
+    for d in run_dirs:
+        path = os.path.join(os.fspath(d), "progress.csv")
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"no progress.csv in run folder {d}")
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            raise ValueError(f"{path} has no rows")
+        cols = {}
+        for k in ("env_steps", *metrics):
+            if k not in rows[0]:
+                raise ValueError(f"{path} has no column {k!r} (columns: {', '.join(rows[0])})")
+            cols[k] = np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows])
+        groups.setdefault(_run_group(os.path.basename(os.path.normpath(os.fspath(d)))), []).append(cols)
+    out = {}
+    for g, runs in groups.items():
+        x_max = min(r["env_steps"][-1] for r in runs)
+        x = np.linspace(0.0, x_max, points)
+        curves = {}
+        for m in metrics:
+            per_seed = []
+            for r in runs:
+                y = r[m]
+                if smooth > 1:
+                    y = _trailing_mean(y, smooth)
+                per_seed.append(np.interp(x, r["env_steps"], y, left=np.nan))
+            curves[m] = np.array(per_seed)
+        out[g] = {"env_steps": x, "n_seeds": len(runs), "curves": curves}
+    return out
+
+
+def plot_learning_curves(
+    run_dirs: Sequence[str | os.PathLike],
+    path: str | None = None,
+    metrics: Sequence[str] = ("success_rate", "timeout_rate", "mean_return"),
+    smooth: int = 20,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Figure:
+    """One panel per metric, one curve per group of runs (mean over seeds, ±std band) against
+    environment steps; see :func:`learning_curves`."""
+    data = learning_curves(run_dirs, metrics, smooth)
+    fig = _new_figure((4.2 * len(metrics), 3.2), layout="constrained")
+    for i, m in enumerate(metrics):
+        ax = fig.add_subplot(1, len(metrics), i + 1)
+        for g, d in sorted(data.items()):
+            a = d["curves"][m]
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
+            (ln,) = ax.plot(d["env_steps"], mean, lw=1.4, label=f"{g} (n={d['n_seeds']})")
+            if d["n_seeds"] > 1:
+                ax.fill_between(
+                    d["env_steps"], mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0
+                )
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(m)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=6, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
     _save(fig, path, dpi)
     return fig

@@ -300,3 +300,37 @@ def test_thread_plan(tmp_path, monkeypatch):
         tiny(**{"train.update_threads": -2})
     with pytest.raises(ConfigError, match="numba_threads"):
         tiny(**{"train.numba_threads": -1})
+
+
+def test_progress_log_values_and_value_normaliser_updates(tmp_path):
+    # every log row: env_steps counts the updates, the three outcome rates partition the
+    # episodes, lengths are in steps, a row without episodes logs NaN rates; action_std is the
+    # policy's; with value_norm the normaliser has seen every acting robot-step's return
+    run = tmp_path / "run"
+    over = {"env.time_limit": 3, "env.num_humans": 15, "train.value_norm": True, "train.num_worlds": 4}
+    train(tiny(**over, **{"train.total_steps": 4 * 16 * 4}), run)
+    rows = csv_rows(run)
+    per_update = 4 * 16
+    assert [int(r["env_steps"]) for r in rows] == [per_update * (i + 1) for i in range(4)]
+    mixed = 0
+    for r in rows:
+        n = int(r["episodes"])
+        rates = [float(r[k]) for k in ("success_rate", "collision_rate", "timeout_rate")]
+        assert n > 0 and sum(rates) == pytest.approx(1.0)
+        assert all(abs(x * n - round(x * n)) < 1e-9 for x in rates)  # counts over n episodes
+        assert 1 <= float(r["episode_length"]) <= 3 / 0.25
+        mixed += n >= 2 and 0 < rates[1] < 1
+    assert mixed > 0  # some row has several episodes and a collision rate strictly inside (0, 1)
+    ck = load_checkpoint(run / "final.pt")
+    std = float(ck["model"]["log_std"].exp().mean())
+    assert float(rows[-1]["action_std"]) == pytest.approx(std, rel=1e-6)
+    vn = ck["value_normalizer"]
+    assert float(vn["count"]) == 4 * per_update  # 4 updates x 64 robot-steps, one robot, all acting
+    assert float(vn["mean"]) != 0.0
+    # a log row before any episode ended: NaN rates and length, not 0 or an empty cell
+    quiet = tmp_path / "quiet"
+    train(tiny(**{"train.total_steps": 2 * 16}), quiet)  # 16 steps < the 80-step time limit
+    (row,) = csv_rows(quiet)
+    assert row["episodes"] == "0"
+    for k in ("mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length"):
+        assert row[k] == "nan", k

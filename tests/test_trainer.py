@@ -334,3 +334,53 @@ def test_progress_log_values_and_value_normaliser_updates(tmp_path):
     assert row["episodes"] == "0"
     for k in ("mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length"):
         assert row[k] == "nan", k
+
+
+def test_tensorboard_scalars_tags_steps_and_resume_purge(tmp_path, monkeypatch):
+    # a stand-in SummaryWriter (tensorboard itself is optional): every finite float column of
+    # each log row is written as train/<column> at the row's env_steps; the integer counters
+    # (update, env_steps, robot_steps, episodes) and NaN cells are not; a resumed run purges the
+    # steps after its checkpoint
+    import sys
+    import types
+
+    made = []
+
+    class Writer:
+        def __init__(self, logdir, purge_step=None):
+            self.logdir, self.purge_step, self.scalars, self.closed = logdir, purge_step, [], False
+            made.append(self)
+
+        def add_scalar(self, tag, value, step):
+            self.scalars.append((tag, value, step))
+
+        def close(self):
+            self.closed = True
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", types.SimpleNamespace(SummaryWriter=Writer))
+    run = tmp_path / "run"
+    train(tiny(**{"train.tensorboard": True}), run)
+    (w,) = made
+    assert w.logdir == str(run / "tb") and w.purge_step is None and w.closed
+    rows = csv_rows(run)
+    counters = ("update", "env_steps", "robot_steps", "episodes")
+    expected = {
+        (f"train/{k}", int(r["env_steps"])): float(v)
+        for r in rows
+        for k, v in r.items()
+        if k not in counters and v != "nan"
+    }
+    got = {(t, s): v for t, v, s in w.scalars}
+    assert len(got) == len(w.scalars) and got.keys() == expected.keys()
+    for key, v in expected.items():
+        assert got[key] == pytest.approx(v, rel=1e-6, abs=1e-12), key
+    # resume after update 2 of 4 (kill there, then continue): the writer purges from that step on
+    made.clear()
+    part = tmp_path / "part"
+    from multiprox.mappo.trainer import Trainer
+
+    Trainer(tiny(**{"train.tensorboard": True}), part).run(max_updates=2)
+    made.clear()
+    train(tiny(**{"train.tensorboard": True}), part, resume=True)
+    (w2,) = made
+    assert w2.purge_step == 2 * 2 * 16 + 1

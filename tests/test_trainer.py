@@ -1,6 +1,7 @@
 """Trainer integration tests: tiny runs, bit-exact resume, errors, multi-robot, CLI."""
 
 import csv
+import json
 
 import pytest
 import torch
@@ -132,6 +133,9 @@ def test_run_folder_contents_and_checkpoint_loads_weights_only(tmp_path):
 
 def test_errors_name_the_problem(tmp_path):
     cfg = tiny(**{"train.total_steps": 32})
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="train.device"):
+            train(tiny(**{"train.device": "cuda"}), tmp_path / "gpu")
     with pytest.raises(CheckpointError, match="does not exist"):
         train(cfg, tmp_path / "nope", resume=True)
     (tmp_path / "empty").mkdir()
@@ -291,6 +295,7 @@ def test_thread_plan(tmp_path, monkeypatch):
     tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 0, "train.numba_threads": 0}), tmp_path / "a")
     assert tr.update_threads == 1 and tr.numba_threads == 1 and numba.get_num_threads() == 1
     monkeypatch.delenv("MULTIPROX_MAX_THREADS")
+    torch.set_num_threads(2)  # whatever the process had, the rollout runs with torch_threads (1)
     tr = trainer_mod.Trainer(tiny(**{"train.update_threads": 2}), tmp_path / "b")
     step = tr.env.step
     tr.env.step = lambda a: seen.setdefault("rollout", torch.get_num_threads()) and step(a)
@@ -318,7 +323,8 @@ def test_progress_log_values_and_value_normaliser_updates(tmp_path):
         rates = [float(r[k]) for k in ("success_rate", "collision_rate", "timeout_rate")]
         assert n > 0 and sum(rates) == pytest.approx(1.0)
         assert all(abs(x * n - round(x * n)) < 1e-9 for x in rates)  # counts over n episodes
-        assert 1 <= float(r["episode_length"]) <= 3 / 0.25
+        # lengths in steps: a timeout lasts exactly the 3-step limit, any other episode >= 1
+        assert 3 * rates[2] + (1 - rates[2]) - 1e-9 <= float(r["episode_length"]) <= 3
         mixed += n >= 2 and 0 < rates[1] < 1
     assert mixed > 0  # some row has several episodes and a collision rate strictly inside (0, 1)
     ck = load_checkpoint(run / "final.pt")
@@ -327,9 +333,16 @@ def test_progress_log_values_and_value_normaliser_updates(tmp_path):
     vn = ck["value_normalizer"]
     assert float(vn["count"]) == 4 * per_update  # 4 updates x 64 robot-steps, one robot, all acting
     assert float(vn["mean"]) != 0.0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["completed"] and summary["checkpoint"] == str(run / "final.pt")
+    assert summary["env_steps"] == 4 * per_update and summary["updates"] == 4
+    assert summary["time_s"] > 0 and summary["steps_per_s"] == pytest.approx(
+        4 * per_update / summary["time_s"], rel=0.05
+    )
+    assert isinstance(summary["recent_mean_return"], float) and 0 <= summary["recent_success_rate"] <= 1
     # a log row before any episode ended: NaN rates and length, not 0 or an empty cell
     quiet = tmp_path / "quiet"
-    train(tiny(**{"train.total_steps": 2 * 16}), quiet)  # 16 steps < the 80-step time limit
+    train(tiny(**{"train.total_steps": 2 * 16}), quiet)  # 16 steps < the 20-step time limit
     (row,) = csv_rows(quiet)
     assert row["episodes"] == "0"
     for k in ("mean_return", "success_rate", "collision_rate", "timeout_rate", "episode_length"):

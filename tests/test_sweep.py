@@ -599,11 +599,12 @@ def test_shared_runs_have_identical_configs():
         assert r.config.to_dict() == pw[(r.config.reward.social, r.config.seed)].to_dict(), r.name
 
 
-def test_paper_budget_reproduction_is_cpu_repro_at_1e7_steps():
+def test_paper_budget_reproduction_is_cpu_repro_at_1e7_steps_and_weight_2():
     repro = expand(load_experiment(EXP / "repro_1e7.yaml"))
     cpu = {r.name: r.config for r in expand(load_experiment(EXP / "cpu_repro.yaml"))}
     assert len(repro) == 4 * 3 and {r.name for r in repro} == set(cpu)
     for r in repro:
         d, ref = r.config.to_dict(), cpu[r.name].to_dict()
         assert d["train"].pop("total_steps") == 10_000_000 and ref["train"].pop("total_steps") == 1_000_000
+        assert d["reward"].pop("potential_weight") == 2.0 and ref["reward"].pop("potential_weight") == 1.0
         assert d == ref, r.name

@@ -24,8 +24,20 @@ def test_the_zoo_is_not_empty_and_matches_its_index():
     assert len(ENTRIES) >= 2
     assert zoo.verify() == list(zoo.entries())
     for e in zoo.entries().values():
-        assert e.evaluation.get("episodes") == 100 and 0.0 <= e.evaluation["SR"] <= 1.0
+        assert e.evaluation["episodes"] == 100 and e.evaluation["eval_seed"] == 10000
         assert e.command.startswith("multiprox ")
+
+
+@pytest.mark.parametrize("name", ENTRIES)
+def test_every_zoo_entrys_recorded_evaluation_reproduces_from_its_weights(name):
+    # the shipped weights, on the recorded episode set, give exactly the recorded table row
+    e = zoo.entries()[name]
+    _, cfg = load_policy(f"zoo:{name}")
+    ev = e.evaluation
+    agg = run_suite(cfg, LearnedPolicy(f"zoo:{name}"), episodes=ev["episodes"], seed=ev["eval_seed"],
+                    record=False)["aggregate"]  # fmt: skip
+    for k in ("SR", "CR", "TO", "MD", "SC_0.45"):
+        assert agg[k] == pytest.approx(ev[k], abs=1e-9), k
 
 
 @pytest.mark.parametrize("name", ENTRIES)

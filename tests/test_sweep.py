@@ -6,6 +6,7 @@ integration tests train tiny real runs (local backend, and Ray when it is instal
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -520,6 +521,15 @@ def test_tiny_sweep_local_end_to_end_and_resume(tmp_path, monkeypatch):
     after = _files(out / "runs")
     assert main_sweep([str(p)]) == 0  # everything cached: no training, no evaluation
     assert calls == [] and _files(out / "runs") == after
+
+    # a fresh clone gives every file a new mtime: the caches match final.pt's bytes and still hold
+    for f in (out / "runs").rglob("final.pt"):
+        os.utime(f, ns=(1, 1))
+    assert main_sweep([str(p)]) == 0
+    assert calls == [] and sweep.cached_evaluation(base, 4, 7) is not None
+    final = base / "final.pt"
+    final.write_bytes(final.read_bytes()[:-1] + bytes([final.read_bytes()[-1] ^ 1]))
+    assert sweep.cached_evaluation(base, 4, 7) is None  # other bytes: stale
 
 
 @pytest.mark.slow

@@ -2,6 +2,7 @@
 must not enter it; the zoo files ship in the wheel (a regular, non-editable install)."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -80,8 +81,17 @@ def finished_run(tmp_path_factory):
 
 def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tmp_path, capsys):
     zdir = tmp_path / "zoo"
-    e = zoo.export(finished_run, "tiny-test", "a test", "multiprox train ...", zoo_dir=zdir)
+    e = zoo.export(finished_run, "tiny-test", "a test", "multiprox train ...", zoo_dir=zdir,
+                   episodes=3, eval_seed=7)  # fmt: skip
     path = zdir / e.file
+    # an unevaluated run is evaluated on export, on the requested set, and the result cached
+    cache = finished_run / "eval" / "sweep-e3-s7.json"
+    assert e.evaluation["episodes"] == 3 and e.evaluation["eval_seed"] == 7
+    cached = json.loads(cache.read_text())["aggregate"]
+    assert e.evaluation["SR"] == cached["SR"] and e.evaluation["CR"] == cached["CR"]
+    # a fresh clone gives final.pt a new mtime: the cache still matches its bytes and is reused
+    os.utime(finished_run / "final.pt", ns=(1, 1))
+    stamp = cache.stat().st_mtime_ns
     assert path.stat().st_size < 0.5 * (finished_run / "final.pt").stat().st_size  # no optimizer state
     assert zoo.verify(zdir) == ["tiny-test"] and e.num_humans == 2 and e.crowd == "orca, blind to robots"
     # the weights are the run's
@@ -92,8 +102,9 @@ def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tm
     # refusals: an existing name, a bad name, an unfinished run, a tampered file
     with pytest.raises(zoo.ZooError, match="exists"):
         zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir)
-    zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True)
+    zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
     assert zoo.entries(zdir)["tiny-test"].description == "again"
+    assert cache.stat().st_mtime_ns == stamp  # not re-evaluated
     with pytest.raises(zoo.ZooError, match="lower-case"):
         zoo.export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
     unfinished = tmp_path / "unfinished"

@@ -44,7 +44,7 @@ from multiprox.experiments.grid import (
     Run,
     format_value,
 )
-from multiprox.utils import atomic_write_text
+from multiprox.utils import file_sha256, atomic_write_text
 
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
@@ -123,8 +123,19 @@ def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
 
 
 def _stamp(path: Path) -> dict:
-    st = path.stat()
-    return {"file": path.name, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    """What an evaluation cache records of the checkpoint it evaluated: its content hash, so the
+    cache stays valid in a fresh clone (where every file's mtime is the checkout time)."""
+    return {"file": path.name, "size": path.stat().st_size, "sha256": file_sha256(path)}
+
+
+def _stamp_matches(recorded, path: Path) -> bool:
+    """True when ``recorded`` (a cache's ``checkpoint`` field) names the bytes of ``path``. Caches
+    written before content hashes (size + mtime) are accepted while the file is untouched."""
+    if not isinstance(recorded, dict) or recorded.get("size") != path.stat().st_size:
+        return False
+    if "sha256" in recorded:
+        return recorded["sha256"] == file_sha256(path)
+    return recorded.get("mtime_ns") == path.stat().st_mtime_ns
 
 
 def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:
@@ -146,7 +157,7 @@ def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> d
         data.get("format") != EVAL_FORMAT
         or data.get("episodes") != episodes
         or data.get("seed") != seed
-        or data.get("checkpoint") != _stamp(final)
+        or not _stamp_matches(data.get("checkpoint"), final)
     ):
         return None
     return data

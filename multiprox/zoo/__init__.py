@@ -17,12 +17,13 @@ against the index.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from multiprox.utils import file_sha256
 
 ZOO_DIR = Path(__file__).resolve().parent
 INDEX = "index.json"
@@ -80,10 +81,6 @@ def resolve(spec: str, zoo_dir: str | Path = ZOO_DIR) -> Path:
     return Path(zoo_dir) / known[name].file
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
     """Every entry's file exists, matches its recorded sha256 and is at most :data:`MAX_BYTES`;
     returns the names checked, raises :class:`ZooError` on the first problem."""
@@ -92,7 +89,7 @@ def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
         path = Path(zoo_dir) / e.file
         if not path.is_file():
             raise ZooError(f"zoo entry {name!r}: file {e.file} is missing")
-        if _sha256(path) != e.sha256:
+        if file_sha256(path) != e.sha256:
             raise ZooError(f"zoo entry {name!r}: {e.file} does not match the sha256 in {INDEX}")
         if path.stat().st_size > MAX_BYTES:
             raise ZooError(f"zoo entry {name!r}: {e.file} is {path.stat().st_size} bytes (> {MAX_BYTES})")
@@ -100,17 +97,17 @@ def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
     return names
 
 
-def _run_evaluation(run_dir: Path) -> dict[str, Any]:
-    """The run's cached sweep evaluation (``eval/sweep-e*-s*.json``), as metric -> value plus the
-    episode count and seed; empty when the run was never evaluated by a sweep."""
-    found = sorted((run_dir / "eval").glob("sweep-e*-s*.json"))
-    if not found:
-        return {}
-    data = json.loads(found[-1].read_text())
-    agg = data.get("aggregate", {})
+def _run_evaluation(run_dir: Path, cfg, episodes: int, seed: int) -> dict[str, Any]:
+    """The run's evaluation on the shared episode set (``episodes``, ``seed``) as metric -> value
+    plus the episode count and seed: the sweep's cache when it matches ``final.pt``'s bytes,
+    otherwise evaluated now (and cached, as a sweep would)."""
+    from multiprox.experiments.sweep import evaluate_run
+
+    data, _ = evaluate_run(run_dir, cfg, episodes, seed)
+    agg = data["aggregate"]
     out = {k: agg[k] for k in _EVAL_KEYS if agg.get(k) is not None}
-    out["episodes"] = data.get("episodes")
-    out["eval_seed"] = data.get("seed")
+    out["episodes"] = data["episodes"]
+    out["eval_seed"] = data["seed"]
     return out
 
 
@@ -121,10 +118,14 @@ def export(
     command: str,
     zoo_dir: str | Path = ZOO_DIR,
     replace: bool = False,
+    episodes: int | None = None,
+    eval_seed: int | None = None,
 ) -> ZooEntry:
     """Write the final policy of a finished run folder as zoo entry ``name`` (model weights,
     network arguments and config only) and record it in the index. Refuses an unfinished run, a
-    bad name, an existing name (unless ``replace``) and a file over :data:`MAX_BYTES`."""
+    bad name, an existing name (unless ``replace``) and a file over :data:`MAX_BYTES`. The entry's
+    evaluation is the run's on the shared ``episodes`` / ``eval_seed`` set (default: the run's
+    ``eval.episodes`` / ``eval.seed``, the set a sweep evaluates on)."""
     from multiprox.config import load_config
     from multiprox.eval.runner import crowd_label
     from multiprox.mappo.checkpoint import FINAL, load_checkpoint, save_checkpoint
@@ -157,7 +158,7 @@ def export(
     entry = ZooEntry(
         name=name,
         file=path.name,
-        sha256=_sha256(path),
+        sha256=file_sha256(path),
         description=description,
         network=cfg.policy.network,
         preset=cfg.policy.preset,
@@ -170,7 +171,12 @@ def export(
         seed=cfg.seed,
         command=command,
         source=str(run_dir),
-        evaluation=_run_evaluation(run_dir),
+        evaluation=_run_evaluation(
+            run_dir,
+            cfg,
+            cfg.eval.episodes if episodes is None else episodes,
+            cfg.eval.seed if eval_seed is None else eval_seed,
+        ),
     )
     known[name] = entry
     index = {"format": "multiprox-zoo", "entries": [asdict(known[n]) for n in sorted(known)]}

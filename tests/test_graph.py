@@ -522,6 +522,47 @@ def test_packing_layout_and_round_trip():
     assert torch.equal(empty.scatter(empty.gather(torch.ones(3, 5, 2))), torch.zeros(3, 5, 2))
 
 
+@pytest.mark.parametrize(
+    "counts, split",
+    [
+        ([0] * 10 + [15], True),
+        ([2, 3, 1, 2, 15, 2, 3, 0, 14, 2], True),
+        ([4, 4, 4, 3], False),
+        ([15] * 3, False),
+    ],
+)
+def test_packing_groups_and_grouped_attention_equal_the_padded_one(counts, split):
+    from multiprox.graph.attention import MultiHeadAttention
+    from multiprox.graph.common import Packing
+
+    g = torch.Generator().manual_seed(3)
+    mask = torch.zeros(len(counts), 15, dtype=torch.bool)
+    for i, c in enumerate(counts):  # the present slots anywhere in the row
+        mask[i, torch.randperm(15, generator=g)[:c]] = True
+    pk = Packing(mask)
+    groups = pk.groups()
+    rows_x_width2 = sum(sub.shape[0] * sub.width**2 for sub, _ in groups)
+    if len(groups) == 2:  # a real saving, a partition of the rows and of the entities, order kept
+        assert rows_x_width2 <= 0.7 * pk.shape[0] * pk.width**2
+        (narrow, e0), (wide, e1) = groups
+        assert narrow.width < wide.width == pk.width
+        assert sorted(torch.cat([e0, e1]).tolist()) == list(range(int(mask.sum())))
+        assert (e0.diff() > 0).all() and (e1.diff() > 0).all()
+        assert narrow.shape[0] + wide.shape[0] == len(counts)
+    else:
+        assert groups == [(pk, None)]
+    assert (len(groups) == 2) == split
+    torch.manual_seed(0)
+    mha = MultiHeadAttention(16, 4)
+    x = torch.randn(len(counts), 15, 16, requires_grad=True)
+    ref = mha(x, x, x, key_mask=mask)[mask]
+    got = mha.forward_packed(pk.pack(x), pk.pack(x), pk.pack(x), pk)
+    assert got.shape == ref.shape and torch.allclose(got, ref, atol=1e-6)
+    (gx,) = torch.autograd.grad((got * torch.arange(got.numel()).reshape(got.shape)).sum(), x)
+    (rx,) = torch.autograd.grad((ref * torch.arange(ref.numel()).reshape(ref.shape)).sum(), x)
+    assert torch.allclose(gx, rx, atol=1e-4)
+
+
 def _packed_vs_padded(net, obs, state=None):
     """Outputs and parameter gradients of both encoder paths on the same inputs."""
     out = {}
@@ -553,6 +594,9 @@ def test_packed_encoder_equals_padded(cls, preset, r):
     obs["human_mask"][1] = True  # everybody detected
     obs["humans"][2][~obs["human_mask"][2]] = float("nan")  # padding may hold anything
     obs.update(net.draw_extras(obs))
+    from multiprox.graph.common import Packing
+
+    assert len(Packing(obs["human_mask"]).groups()) == 2  # the grouped attention is exercised
     state = torch.randn(24, 4)
     (m0, v0, h0, g0), (m1, v1, h1, g1) = _packed_vs_padded(net, obs, state)
     assert torch.isfinite(m1).all() and torch.isfinite(v1).all()

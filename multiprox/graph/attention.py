@@ -158,14 +158,41 @@ class MultiHeadAttention(nn.Module):
         ``(n, ·)`` entities of a :class:`multiprox.graph.common.Packing`; every entity attends to
         the entities of its own row. Returns the flat ``(n, E)`` outputs, equal (up to rounding)
         to :meth:`forward` on the padded layout with ``key_mask`` = the packing's mask."""
+        flat = torch.cat([self.q_proj(query), self.k_proj(key), self.v_proj(value)], -1)  # (n, 3E)
+        return self.forward_packed_qkv(flat, packing)
+
+    def fused_qkv(self, pre_q: nn.Linear, pre_k: nn.Linear, pre_v: nn.Linear, x: torch.Tensor):
+        """``cat([q_proj(pre_q(x)), k_proj(pre_k(x)), v_proj(pre_v(x))], -1)`` as one linear map:
+        two stacked linears are one (``W2 (W1 x + b1) + b2``), so the per-entity work is one
+        ``(n, D) x (D, 3E)`` product instead of six; gradients reach all twelve tensors."""
+        ws, bs = [], []
+        for pre, proj in ((pre_q, self.q_proj), (pre_k, self.k_proj), (pre_v, self.v_proj)):
+            ws.append(proj.weight @ pre.weight)
+            bs.append(proj.weight @ pre.bias + proj.bias)
+        return torch.nn.functional.linear(x, torch.cat(ws, 0), torch.cat(bs, 0))
+
+    def forward_packed_qkv(self, flat: torch.Tensor, packing) -> torch.Tensor:
+        """:meth:`forward_packed` from the projected ``(n, 3E)`` queries, keys and values."""
+        groups = packing.groups()
+        if len(groups) == 1:
+            return self.out_proj(self._attend_packed(flat, packing))
+        # rows grouped by entity count, each padded to its own width (Packing.groups)
+        out = None
+        for sub, ents in groups:
+            part = self._attend_packed(flat.index_select(0, ents), sub)
+            out = part.new_zeros(flat.shape[0], self.embed_dim) if out is None else out
+            out = out.index_copy(0, ents, part)
+        return self.out_proj(out)
+
+    def _attend_packed(self, flat: torch.Tensor, packing) -> torch.Tensor:
+        """Flat ``(n, 3E)`` projected q/k/v -> flat ``(n, E)`` attention outputs (before out_proj)."""
         e = self.embed_dim
-        qkv = packing.pad(torch.cat([self.q_proj(query), self.k_proj(key), self.v_proj(value)], -1))
+        qkv = packing.pad(flat)
         b, w, _ = qkv.shape
         # unbind, not indexing: the backward of three selects would fill three full-size zeros
         q, k, v = qkv.reshape(b, w, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4).unbind(0)
         out = masked_attention(q, k, v, packing.mask[:, None, :])
-        out = out.transpose(1, 2).reshape(b, w, e)  # (B, W, E)
-        return self.out_proj(packing.unpad(out))
+        return packing.unpad(out.transpose(1, 2).reshape(b, w, e))  # (n, E)
 
     @torch.no_grad()
     def load_from_torch(self, mha: nn.MultiheadAttention) -> MultiHeadAttention:

@@ -91,11 +91,11 @@ class AttnGraph(RecurrentGraphPolicy):
         pos = pk.pack(obs["humans"])  # (n, 2)
         dist = torch.sqrt((pos * pos).sum(-1, keepdim=True))
         e = self.human_mlp(torch.cat([pos, dist], dim=-1))  # (n, e_h)
-        if self.hh_q is not None:
-            q, k, v = self.hh_q(e), self.hh_k(e), self.hh_v(e)
+        if self.hh_q is not None and self.hh_attn.q_proj.bias is not None:
+            qkv = self.hh_attn.fused_qkv(self.hh_q, self.hh_k, self.hh_v, e)  # (n, 3 e_h)
+            s = self.hh_out(self.hh_attn.forward_packed_qkv(qkv, pk))  # (n, d_out)
         else:
-            q = k = v = e
-        s = self.hh_out(self.hh_attn.forward_packed(q, k, v, pk))  # (n, d_out)
+            s = self.hh_out(self.hh_attn.forward_packed(e, e, e, pk))  # (n, d_out)
         d_out = s.shape[-1]
         sk = pk.pad(torch.cat([s, self.rh_key(s)], dim=-1))  # (M, W, ...)
         r = self.robot_mlp(obs["ego"])  # (M, e_r)

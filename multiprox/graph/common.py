@@ -88,6 +88,7 @@ class Packing:
 
     def __init__(self, mask: torch.Tensor):
         mask = mask.to(torch.bool)
+        self._mask = mask
         self.shape = tuple(mask.shape)
         m, n = self.shape
         device = mask.device
@@ -100,6 +101,31 @@ class Packing:
         self.mask = torch.arange(self.width, device=device) < counts.unsqueeze(1)  # (M, W)
         self.counts = counts
         self.starts = counts.cumsum(0) - counts  # (M,) flat index of each row's first entity
+
+    def groups(self, min_saving: float = 0.3) -> list[tuple[Packing, torch.Tensor | None]]:
+        """The rows split in two by their entity count, when that saves at least ``min_saving``
+        of the self-attention work (proportional to rows x width^2): ``[(packing, entities)]``
+        with each group's own :class:`Packing` (its rows in their original order, its own width)
+        and the indices of its entities in this packing's flat list (``None``: all of them, in
+        order; a single group). Crowds are skewed (a third of 15 slots filled on average, but
+        some rows full), so most rows can attend over a much narrower padded width."""
+        m, w = self.shape[0], self.width
+        if m == 0 or w <= 2:
+            return [(self, None)]
+        hist = torch.bincount(self.counts, minlength=w + 1).cpu()
+        below = hist.cumsum(0)  # rows with count <= c
+        c = torch.arange(w + 1)
+        cost = below * c.clamp(min=1) ** 2 + (m - below) * w * w
+        best = int(cost[:w].argmin())
+        if float(cost[best]) > (1.0 - min_saving) * m * w * w:
+            return [(self, None)]
+        narrow = self.counts <= best
+        entity_narrow = narrow.repeat_interleave(self.counts)
+        out = []
+        for rows, ents in ((narrow, entity_narrow), (~narrow, ~entity_narrow)):
+            sub = Packing(self._mask.index_select(0, rows.nonzero().squeeze(1)))
+            out.append((sub, ents.nonzero().squeeze(1)))
+        return out
 
     def pack(self, x: torch.Tensor) -> torch.Tensor:
         """``(M, L, ...)`` -> the present entities ``(n, ...)``."""
@@ -287,8 +313,9 @@ class RecurrentGraphPolicy(nn.Module):
         x = self.encode(flatten_time(obs_seq)).reshape(t, n, -1)
         h = h0
         hs = []
-        for i in range(t):
-            h = self._gru_step(x[i], h, resets[i])
+        # unbind, not x[i]: each select's backward would fill a full (T, N, in) zero tensor
+        for x_t, reset_t in zip(x.unbind(0), resets.unbind(0)):
+            h = self._gru_step(x_t, h, reset_t)
             hs.append(h)
         hidden = torch.stack(hs, 0).reshape(t * n, -1)
         state = None if state_seq is None else state_seq.reshape(t * n, state_seq.shape[-1])

@@ -96,16 +96,24 @@ class AttnGraph(RecurrentGraphPolicy):
             s = self.hh_out(self.hh_attn.forward_packed_qkv(qkv, pk))  # (n, d_out)
         else:
             s = self.hh_out(self.hh_attn.forward_packed(e, e, e, pk))  # (n, d_out)
-        d_out = s.shape[-1]
-        sk = pk.pad(torch.cat([s, self.rh_key(s)], dim=-1))  # (M, W, ...)
         r = self.robot_mlp(obs["ego"])  # (M, e_r)
-        query = self.rh_query(r).unsqueeze(1)  # (M, 1, d_att)
-        ctx, w = masked_attention(
-            query, sk[..., d_out:], sk[..., :d_out], pk.mask, scale=self.rh_scale, return_weights=True
-        )  # (M, 1, d_out)
-        x = torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx.squeeze(1)))], dim=-1)
+        # robot-human attention (one query per row) as a softmax over each row's segment of the
+        # flat entity list: no padded (M, W, ·) layout at all
+        m = r.shape[0]
+        rows = pk.rows  # (n,) the row of each entity
+        query = self.rh_query(r)  # (M, d_att)
+        scores = (query.index_select(0, rows) * self.rh_key(s)).sum(-1) * self.rh_scale  # (n,)
+        # the row maximum only shifts the exponent (softmax is invariant to it): no gradient
+        top = scores.new_full((m,), float("-inf")).scatter_reduce(
+            0, rows, scores.detach(), "amax", include_self=True
+        )
+        ex = torch.exp(scores - top.index_select(0, rows))
+        w = ex / ex.new_zeros(m).index_add(0, rows, ex).index_select(0, rows)  # (n,)
+        ctx = s.new_zeros(m, s.shape[-1]).index_add(0, rows, w.unsqueeze(-1) * s)  # (M, d_out)
+        x = torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx))], dim=-1)
         if return_weights:
-            return x, pk.scatter(w.squeeze(1))
+            flat = w.new_zeros(m * pk.shape[1]).index_copy(0, pk.src, w)
+            return x, flat.reshape(m, pk.shape[1])
         return x
 
     def _encode_padded(self, obs: Mapping[str, torch.Tensor], return_weights: bool = False):

@@ -101,6 +101,7 @@ class Packing:
         self.mask = torch.arange(self.width, device=device) < counts.unsqueeze(1)  # (M, W)
         self.counts = counts
         self.starts = counts.cumsum(0) - counts  # (M,) flat index of each row's first entity
+        self.rows = torch.arange(m, device=device).repeat_interleave(counts)  # (n,) row of each
 
     def groups(self, min_saving: float = 0.3) -> list[tuple[Packing, torch.Tensor | None]]:
         """The rows split in two by their entity count, when that saves at least ``min_saving``

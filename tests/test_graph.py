@@ -531,7 +531,7 @@ def test_packing_layout_and_round_trip():
         ([15] * 3, False),
     ],
 )
-def test_packing_groups_and_grouped_attention_equal_the_padded_one(counts, split):
+def test_packing_groups_and_grouped_attention_equal_the_padded_one(counts, split, monkeypatch):
     from multiprox.graph.attention import MultiHeadAttention
     from multiprox.graph.common import Packing
 
@@ -540,6 +540,8 @@ def test_packing_groups_and_grouped_attention_equal_the_padded_one(counts, split
     for i, c in enumerate(counts):  # the present slots anywhere in the row
         mask[i, torch.randperm(15, generator=g)[:c]] = True
     pk = Packing(mask)
+    assert pk.groups() == [(pk, None)]  # below min_group_work: one group
+    monkeypatch.setattr(Packing, "min_group_work", 0)
     groups = pk.groups()
     rows_x_width2 = sum(sub.shape[0] * sub.width**2 for sub, _ in groups)
     if len(groups) == 2:  # a real saving, a partition of the rows and of the entities, order kept
@@ -582,7 +584,10 @@ def _packed_vs_padded(net, obs, state=None):
 @pytest.mark.parametrize("cls", NETS)
 @pytest.mark.parametrize("preset", ["small", "paper"])
 @pytest.mark.parametrize("r", [0, 3])
-def test_packed_encoder_equals_padded(cls, preset, r):
+def test_packed_encoder_equals_padded(cls, preset, r, monkeypatch):
+    from multiprox.graph.common import Packing
+
+    monkeypatch.setattr(Packing, "min_group_work", 0)  # group rows even in this small batch
     torch.manual_seed(0)
     net = cls(preset, critic_state_dim=4).train()
     obs = make_obs(n=24, h=15, r=max(r, 1), p_detect=0.3, seed=7)
@@ -594,8 +599,6 @@ def test_packed_encoder_equals_padded(cls, preset, r):
     obs["human_mask"][1] = True  # everybody detected
     obs["humans"][2][~obs["human_mask"][2]] = float("nan")  # padding may hold anything
     obs.update(net.draw_extras(obs))
-    from multiprox.graph.common import Packing
-
     assert len(Packing(obs["human_mask"]).groups()) == 2  # the grouped attention is exercised
     state = torch.randn(24, 4)
     (m0, v0, h0, g0), (m1, v1, h1, g1) = _packed_vs_padded(net, obs, state)

@@ -103,15 +103,20 @@ class Packing:
         self.starts = counts.cumsum(0) - counts  # (M,) flat index of each row's first entity
         self.rows = torch.arange(m, device=device).repeat_interleave(counts)  # (n,) row of each
 
+    #: :meth:`groups` leaves batches below this many rows x width^2 in one group
+    min_group_work: int = 16384
+
     def groups(self, min_saving: float = 0.3) -> list[tuple[Packing, torch.Tensor | None]]:
         """The rows split in two by their entity count, when that saves at least ``min_saving``
         of the self-attention work (proportional to rows x width^2): ``[(packing, entities)]``
         with each group's own :class:`Packing` (its rows in their original order, its own width)
         and the indices of its entities in this packing's flat list (``None``: all of them, in
         order; a single group). Crowds are skewed (a third of 15 slots filled on average, but
-        some rows full), so most rows can attend over a much narrower padded width."""
+        some rows full), so most rows can attend over a much narrower padded width. Batches
+        below :attr:`min_group_work` rows x width^2 (a rollout step's few rows) are not split:
+        building the groups would cost more than it saves."""
         m, w = self.shape[0], self.width
-        if m == 0 or w <= 2:
+        if m == 0 or w <= 2 or m * w * w < self.min_group_work:
             return [(self, None)]
         hist = torch.bincount(self.counts, minlength=w + 1).cpu()
         below = hist.cumsum(0)  # rows with count <= c

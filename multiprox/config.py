@@ -460,8 +460,10 @@ class TrainConfig:
     torch_threads: int = 1
     # torch threads during the PPO update (large matrices, nothing else running): 0 = every core
     # this process may use (capped by OMP_NUM_THREADS / MULTIPROX_MAX_THREADS when set, as Ray
-    # and `multiprox sweep --workers N` do); -1 = the same as torch_threads.
-    update_threads: int = -1
+    # and `multiprox sweep --workers N` do, so parallel runs share the cores); -1 = the same as
+    # torch_threads. Default 0: on a free 2-core machine the paper-preset AttnGraph trains 1.4x
+    # faster than with one update thread (docs/benchmarks.md).
+    update_threads: int = 0
     # numba threads of the simulator and the reward kernels; 0 = every core this process may
     # use (as update_threads). 1 by default: on a shared machine a numba kernel waits for its
     # slowest thread (measured under load: the env ran 3.5-4.3x slower with 2 threads than 1).

@@ -585,9 +585,17 @@ def main_zoo(argv=None) -> int:
     ex.add_argument("--command", required=True, help="the exact command that trained the run")
     ex.add_argument("--zoo-dir", default=str(zoo.ZOO_DIR), help="default: the package's zoo folder")
     ex.add_argument("--replace", action="store_true", help="overwrite an entry of the same name")
+    ex.add_argument(
+        "--reevaluate",
+        action="store_true",
+        help="evaluate with this code instead of reusing the run's cached sweep evaluation",
+    )
     args = ap.parse_args(argv)
     if args.action == "export":
-        e = zoo.export(args.run, args.name, args.description, args.command, args.zoo_dir, args.replace)
+        e = zoo.export(
+            args.run, args.name, args.description, args.command, args.zoo_dir, args.replace,
+            reevaluate=args.reevaluate,
+        )  # fmt: skip
         print(f"wrote {args.zoo_dir}/{e.file} ({e.sha256[:12]}) and {args.zoo_dir}/{zoo.INDEX}")
         return 0
     names = zoo.verify()

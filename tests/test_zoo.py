@@ -105,6 +105,14 @@ def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tm
     zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
     assert zoo.entries(zdir)["tiny-test"].description == "again"
     assert cache.stat().st_mtime_ns == stamp  # not re-evaluated
+    # --reevaluate: evaluated with this code (the same numbers here), the sweep's cache untouched
+    cached_json = cache.read_text()
+    cache.write_text(cached_json.replace('"SR": ', '"SR": 7.0, "_SR": '))  # a planted cached value
+    fresh = zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True,
+                       episodes=3, eval_seed=7, reevaluate=True)  # fmt: skip
+    assert fresh.evaluation["SR"] == e.evaluation["SR"] != 7.0
+    assert '"SR": 7.0' in cache.read_text()
+    cache.write_text(cached_json)
     with pytest.raises(zoo.ZooError, match="lower-case"):
         zoo.export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
     unfinished = tmp_path / "unfinished"

@@ -164,10 +164,17 @@ def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> d
 
 
 def evaluate_run(
-    run_dir: str | os.PathLike, cfg, episodes: int, seed: int, device: str = "cpu"
+    run_dir: str | os.PathLike,
+    cfg,
+    episodes: int,
+    seed: int,
+    device: str = "cpu",
+    fresh: bool = False,
 ) -> tuple[dict, bool]:
-    """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached)."""
-    hit = cached_evaluation(run_dir, episodes, seed)
+    """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached).
+    ``fresh``: evaluate with the current code even if a cache matches, and leave the cache as it
+    is (the numbers a sweep's tables were made from)."""
+    hit = None if fresh else cached_evaluation(run_dir, episodes, seed)
     if hit is not None:
         return hit, True
     final = Path(run_dir) / FINAL
@@ -184,7 +191,8 @@ def evaluate_run(
         "aggregate": jsonable(out["aggregate"]),
         "per_episode": jsonable(out["episodes"]),
     }
-    atomic_write_text(eval_cache_path(run_dir, episodes, seed), json.dumps(data, indent=1))
+    if not fresh:
+        atomic_write_text(eval_cache_path(run_dir, episodes, seed), json.dumps(data, indent=1))
     return data, False
 
 

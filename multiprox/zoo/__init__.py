@@ -97,13 +97,14 @@ def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
     return names
 
 
-def _run_evaluation(run_dir: Path, cfg, episodes: int, seed: int) -> dict[str, Any]:
+def _run_evaluation(run_dir: Path, cfg, episodes: int, seed: int, fresh: bool) -> dict[str, Any]:
     """The run's evaluation on the shared episode set (``episodes``, ``seed``) as metric -> value
     plus the episode count and seed: the sweep's cache when it matches ``final.pt``'s bytes,
-    otherwise evaluated now (and cached, as a sweep would)."""
+    otherwise evaluated now (and cached, as a sweep would); ``fresh``: evaluated now, with the
+    current code, the cache left alone."""
     from multiprox.experiments.sweep import evaluate_run
 
-    data, _ = evaluate_run(run_dir, cfg, episodes, seed)
+    data, _ = evaluate_run(run_dir, cfg, episodes, seed, fresh=fresh)
     agg = data["aggregate"]
     out = {k: agg[k] for k in _EVAL_KEYS if agg.get(k) is not None}
     out["episodes"] = data["episodes"]
@@ -120,12 +121,16 @@ def export(
     replace: bool = False,
     episodes: int | None = None,
     eval_seed: int | None = None,
+    reevaluate: bool = False,
 ) -> ZooEntry:
     """Write the final policy of a finished run folder as zoo entry ``name`` (model weights,
     network arguments and config only) and record it in the index. Refuses an unfinished run, a
     bad name, an existing name (unless ``replace``) and a file over :data:`MAX_BYTES`. The entry's
     evaluation is the run's on the shared ``episodes`` / ``eval_seed`` set (default: the run's
-    ``eval.episodes`` / ``eval.seed``, the set a sweep evaluates on)."""
+    ``eval.episodes`` / ``eval.seed``, the set a sweep evaluates on). ``reevaluate``: evaluate
+    with the current code rather than reuse the run's cached evaluation (closed-loop episodes
+    are chaotic, so a network change at float rounding level can flip an episode; the entry's
+    recorded row must be what the shipped code reproduces)."""
     from multiprox.config import load_config
     from multiprox.eval.runner import crowd_label
     from multiprox.mappo.checkpoint import FINAL, load_checkpoint, save_checkpoint
@@ -176,6 +181,7 @@ def export(
             cfg,
             cfg.eval.episodes if episodes is None else episodes,
             cfg.eval.seed if eval_seed is None else eval_seed,
+            reevaluate,
         ),
     )
     known[name] = entry

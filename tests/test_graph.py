@@ -600,6 +600,10 @@ def test_packed_encoder_equals_padded(cls, preset, r, monkeypatch):
     obs["humans"][2][~obs["human_mask"][2]] = float("nan")  # padding may hold anything
     obs.update(net.draw_extras(obs))
     assert len(Packing(obs["human_mask"]).groups()) == 2  # the grouped attention is exercised
+    if cls is MultiSoc:  # and MultiSoc's encoder on row groups
+        from multiprox.graph.multisoc import build_nodes
+
+        assert Packing(build_nodes(obs)[1]).row_split() is not None
     state = torch.randn(24, 4)
     (m0, v0, h0, g0), (m1, v1, h1, g1) = _packed_vs_padded(net, obs, state)
     assert torch.isfinite(m1).all() and torch.isfinite(v1).all()

@@ -106,31 +106,39 @@ class Packing:
     #: :meth:`groups` leaves batches below this many rows x width^2 in one group
     min_group_work: int = 16384
 
-    def groups(self, min_saving: float = 0.3) -> list[tuple[Packing, torch.Tensor | None]]:
-        """The rows split in two by their entity count, when that saves at least ``min_saving``
-        of the self-attention work (proportional to rows x width^2): ``[(packing, entities)]``
-        with each group's own :class:`Packing` (its rows in their original order, its own width)
-        and the indices of its entities in this packing's flat list (``None``: all of them, in
-        order; a single group). Crowds are skewed (a third of 15 slots filled on average, but
-        some rows full), so most rows can attend over a much narrower padded width. Batches
-        below :attr:`min_group_work` rows x width^2 (a rollout step's few rows) are not split:
-        building the groups would cost more than it saves."""
+    def row_split(self, min_saving: float = 0.3) -> list[torch.Tensor] | None:
+        """The row indices of two groups (narrow, wide) split at the entity count that minimises
+        rows x width^2 (the self-attention work with each group padded to its own width), or
+        None when that saves less than ``min_saving`` or the batch is below
+        :attr:`min_group_work`. Crowds are skewed (a third of 15 slots filled on average, but
+        some rows full), so most rows can attend over a much narrower padded width; a rollout
+        step's few rows are not worth splitting."""
         m, w = self.shape[0], self.width
         if m == 0 or w <= 2 or m * w * w < self.min_group_work:
-            return [(self, None)]
+            return None
         hist = torch.bincount(self.counts, minlength=w + 1).cpu()
         below = hist.cumsum(0)  # rows with count <= c
         c = torch.arange(w + 1)
         cost = below * c.clamp(min=1) ** 2 + (m - below) * w * w
         best = int(cost[:w].argmin())
         if float(cost[best]) > (1.0 - min_saving) * m * w * w:
-            return [(self, None)]
+            return None
         narrow = self.counts <= best
-        entity_narrow = narrow.repeat_interleave(self.counts)
+        return [narrow.nonzero().squeeze(1), (~narrow).nonzero().squeeze(1)]
+
+    def groups(self, min_saving: float = 0.3) -> list[tuple[Packing, torch.Tensor | None]]:
+        """:meth:`row_split` as ``[(packing, entities)]``: each group's own :class:`Packing` (its
+        rows in their original order, its own width) and the indices of its entities in this
+        packing's flat list; ``[(self, None)]`` when the rows are not split."""
+        split = self.row_split(min_saving)
+        if split is None:
+            return [(self, None)]
         out = []
-        for rows, ents in ((narrow, entity_narrow), (~narrow, ~entity_narrow)):
-            sub = Packing(self._mask.index_select(0, rows.nonzero().squeeze(1)))
-            out.append((sub, ents.nonzero().squeeze(1)))
+        for rows in split:
+            in_group = torch.zeros(self.shape[0], dtype=torch.bool, device=rows.device)
+            in_group[rows] = True
+            ents = in_group.repeat_interleave(self.counts).nonzero().squeeze(1)
+            out.append((Packing(self._mask.index_select(0, rows)), ents))
         return out
 
     def pack(self, x: torch.Tensor) -> torch.Tensor:

@@ -337,7 +337,19 @@ class MultiSoc(RecurrentGraphPolicy):
 
     def _encode(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None):
         if self.pack_entities:
-            return self._encode_packed(nodes, mask, robot_nodes, noise)
+            split = Packing(mask).row_split()
+            if split is None:
+                return self._encode_packed(nodes, mask, robot_nodes, noise)
+            # rows grouped by node count, each group packed to its own width (Packing.row_split)
+            ctx = s = None
+            for rows in split:
+                part_noise = None if noise is None else noise.index_select(0, rows)
+                c, sg = self._encode_packed(nodes[rows], mask[rows], robot_nodes, part_noise)
+                if ctx is None:
+                    ctx = c.new_zeros(mask.shape[0], c.shape[1])
+                    s = sg.new_zeros(mask.shape)
+                ctx, s = ctx.index_copy(0, rows, c), s.index_copy(0, rows, sg)
+            return ctx, s
         return self._encode_nodes(nodes, mask, robot_nodes, noise)
 
     def _sample_edges(self, p0: torch.Tensor, ego_ok: torch.Tensor, noise: torch.Tensor | None):

@@ -1,0 +1,99 @@
+"""World events with several robots, humans and worlds at once, by hand: robot-robot collisions
+(only between acting robots), a human reaching its goal mid-episode, and the per-term rewards of
+robots that did not collide or have left. (Mutation testing found these untested: every collision
+test had one robot, every goal-resampling check one human or an auto-reset that redraws goals.)"""
+
+import numpy as np
+
+from multiprox.config import load_config
+from multiprox.env.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, World
+
+
+def make_world(B=1, **ov):
+    w = World(load_config(None, {"env.num_humans": 0, "env.num_robots": 1, **ov}), B)
+    w.reset(seed=0)
+    return w
+
+
+def place(w, robot_pos, robot_goal, human_pos=None, human_goal=None):
+    s = w.state
+    s.robot_pos[:] = np.asarray(robot_pos, float)
+    s.robot_goal[:] = np.asarray(robot_goal, float)
+    s.robot_vel[:] = 0.0
+    s.robot_theta[:] = 0.0
+    if human_pos is not None:
+        s.human_pos[:] = np.asarray(human_pos, float)
+        s.human_goal[:] = np.asarray(human_goal, float)
+        s.human_vel[:] = 0.0
+    w.refresh()
+
+
+def test_two_robots_driving_into_each_other_both_collide():
+    # radius 0.3 each: centres 1.0 apart, each drives 0.25 m towards the other -> 0.5 < 0.6
+    w = make_world(**{"env.num_robots": 2})
+    place(w, [[[0.0, 0.0], [1.0, 0.0]]], [[[9.0, 0.0], [-9.0, 0.0]]])
+    res = w.step(np.array([[[1.0, 0.0], [-1.0, 0.0]]]))  # both drive towards their own goal
+    assert res.outcome[0].tolist() == [OUTCOME_COLLISION, OUTCOME_COLLISION]
+    np.testing.assert_array_equal(res.reward[0], [-10.0, -10.0])
+    assert res.terminated[0].all() and not w.state.robot_active[0].any()
+
+
+def test_three_robots_only_the_pair_that_meets_collides():
+    w = make_world(**{"env.num_robots": 3})
+    # robots 0 and 1 as above; robot 2 drives on, 5 m away
+    place(w, [[[0.0, 0.0], [1.0, 0.0], [0.0, 5.0]]], [[[9.0, 0.0], [-9.0, 0.0], [0.0, 9.0]]])
+    res = w.step(np.array([[[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]]]))
+    assert res.outcome[0].tolist() == [OUTCOME_COLLISION, OUTCOME_COLLISION, 0]
+    assert w.state.robot_active[0].tolist() == [False, False, True]
+    # and robots 0.61 m apart (surfaces 1 cm apart) standing still do not collide
+    w = make_world(**{"env.num_robots": 2})
+    place(w, [[[0.0, 0.0], [0.61, 0.0]]], [[[0.0, 9.0], [0.61, 9.0]]])
+    res = w.step(np.zeros((1, 2, 2)))
+    assert (res.outcome[0] == 0).all()
+
+
+def test_a_robot_that_left_is_no_obstacle():
+    # robot 1 reaches its goal in step 1 and stays parked there; robot 0 then drives through
+    # that spot: no collision with a robot that has left the world
+    w = make_world(**{"env.num_robots": 2})
+    place(w, [[[0.0, 0.0], [0.9, 0.1]]], [[[9.0, 0.0], [1.0, 0.0]]])
+    res = w.step(np.array([[[1.0, 0.0], [1.0, 0.0]]]))
+    assert res.outcome[0].tolist() == [0, OUTCOME_SUCCESS]
+    for _ in range(6):  # robot 0 passes x = 1.0 (the parked robot's centre) at step 4
+        res = w.step(np.array([[[1.0, 0.0], [1.0, 0.0]]]))
+        assert res.outcome[0, 0] == 0 and w.state.robot_active[0, 0]
+    assert w.state.robot_pos[0, 0, 0] > 1.6
+
+
+def test_a_human_at_its_goal_gets_a_new_one_mid_episode_and_no_one_else_does():
+    # two worlds, three humans each, far from the robot; world 1's human 0 stands on its goal
+    w = make_world(B=2, **{"env.num_humans": 3})
+    hp = np.array([[[-4.0, 0.0], [0.0, 4.0], [4.0, 0.0]]] * 2)
+    hg = np.array([[[-4.0, 3.0], [0.0, 1.0], [4.0, -3.0]]] * 2)
+    hg[1, 0] = hp[1, 0]
+    place(w, [[[0.0, -6.0]], [[0.0, -6.0]]], [[[0.0, -9.0]], [[0.0, -9.0]]], hp, hg)
+    w.step(np.zeros((2, 1, 2)))
+    g = w.state.human_goal
+    assert (w.state.t == 1).all()  # no reset happened
+    assert np.linalg.norm(g[1, 0] - hp[1, 0]) > 1.0  # a new goal, away from where it stands
+    np.testing.assert_array_equal(g[0], hg[0])
+    np.testing.assert_array_equal(g[1, 1:], hg[1, 1:])
+
+
+def test_reward_terms_are_zero_for_robots_without_the_event_and_for_robots_that_left():
+    w = make_world(**{"env.num_robots": 2, "env.num_humans": 1, "reward.social": "proxemic"})
+    # robot 1 arrives in step 1; the human stands 2 m from robot 0 (inside its cost map)
+    place(w, [[[0.0, 0.0], [5.0, 5.0]]], [[[0.0, 9.0], [5.25, 5.0]]], [[[2.0, 0.0]]], [[[2.0, 0.0]]])
+    res = w.step(np.array([[[0.0, 1.0], [1.0, 0.0]]]))
+    t = res.reward_terms
+    assert res.outcome[0].tolist() == [0, OUTCOME_SUCCESS]
+    np.testing.assert_array_equal(t["collision"][0], [0.0, 0.0])
+    np.testing.assert_array_equal(t["success"][0], [0.0, 10.0])
+    assert t["proxemic_cost"][0, 0] > 0.0  # robot 0 carries a cost
+    res = w.step(np.array([[[0.0, 1.0], [1.0, 0.0]]]))
+    t = res.reward_terms
+    assert not res.acting[0, 1]
+    for name in ("collision", "success", "potential", "social", "proxemic_cost"):
+        assert t[name][0, 1] == 0.0, name  # robot 1 has left: nothing at all
+    assert t["proxemic_cost"][0, 0] > 0.0 and t["collision"][0, 0] == 0.0
+    np.testing.assert_allclose(res.reward[0], [sum(t[k][0, 0] for k in w.reward_term_names[:4]), 0.0])

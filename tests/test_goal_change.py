@@ -96,3 +96,10 @@ def test_goal_changes_are_seeded():
     a = goal_changes(steps=60, **{ON: True})[0].state.human_goal
     b = goal_changes(steps=60, **{ON: True})[0].state.human_goal
     np.testing.assert_array_equal(a, b)
+
+
+def test_a_single_human_changes_goal_too():
+    _, changed, _ = goal_changes(
+        steps=40, **{ON: True, "env.num_humans": 1, "env.humans.random_goal_change.probability": 1.0}
+    )
+    assert [t for t, c in changed.items() if c.any()] == [20, 40]  # every period, p = 1

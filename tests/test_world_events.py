@@ -97,3 +97,24 @@ def test_reward_terms_are_zero_for_robots_without_the_event_and_for_robots_that_
         assert t[name][0, 1] == 0.0, name  # robot 1 has left: nothing at all
     assert t["proxemic_cost"][0, 0] > 0.0 and t["collision"][0, 0] == 0.0
     np.testing.assert_allclose(res.reward[0], [sum(t[k][0, 0] for k in w.reward_term_names[:4]), 0.0])
+
+
+def _snapshot(w):
+    s = w.state
+    return np.concatenate(
+        [s.robot_pos.ravel(), s.robot_goal.ravel(), s.human_pos.ravel(), s.human_goal.ravel()]
+    )
+
+
+def test_reset_with_a_seed_reseeds_and_without_one_continues_the_generators():
+    a, b = make_world(B=2, **{"env.num_humans": 4}), make_world(B=2, **{"env.num_humans": 4})
+    a.reset(seed=3)
+    first = _snapshot(a)
+    a.step(np.zeros((2, 1, 2)))
+    a.reset(seed=3)  # a seed reseeds: the same episodes again
+    np.testing.assert_array_equal(_snapshot(a), first)
+    a.reset()  # no seed: the generators go on, so new episodes ...
+    assert not np.array_equal(_snapshot(a), first)
+    b.reset(seed=3)
+    b.reset()  # ... and the same ones for any world that went the same way
+    np.testing.assert_array_equal(_snapshot(a), _snapshot(b))

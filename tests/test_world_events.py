@@ -6,6 +6,7 @@ test had one robot, every goal-resampling check one human or an auto-reset that 
 import numpy as np
 
 from multiprox.config import load_config
+from multiprox.contract import EGO_GXR, EGO_GYR, EGO_VXR, EGO_VYR
 from multiprox.env.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, World
 
 
@@ -118,3 +119,24 @@ def test_reset_with_a_seed_reseeds_and_without_one_continues_the_generators():
     b.reset(seed=3)
     b.reset()  # ... and the same ones for any world that went the same way
     np.testing.assert_array_equal(_snapshot(a), _snapshot(b))
+
+
+def test_a_reset_world_starts_still_facing_each_goal_and_leaves_the_other_worlds_alone():
+    w = make_world(B=3, **{"env.num_robots": 2, "env.num_humans": 3})
+    for _ in range(3):
+        w.step(np.full((3, 2, 2), 0.5))  # everybody moving
+    s = w.state
+    before = {k: getattr(s, k).copy() for k in ("robot_pos", "robot_vel", "robot_theta", "human_vel")}
+    w.reset_worlds(np.array([1]))
+    to_goal = s.robot_goal[1] - s.robot_pos[1]
+    np.testing.assert_allclose(s.robot_theta[1], np.arctan2(to_goal[:, 1], to_goal[:, 0]), atol=1e-12)
+    assert (s.robot_vel[1] == 0.0).all() and (s.human_vel[1] == 0.0).all()
+    assert s.t[1] == 0 and s.t[0] == s.t[2] == 3 and s.robot_active[1].all()
+    for k, v in before.items():  # worlds 0 and 2 untouched
+        np.testing.assert_array_equal(getattr(s, k)[[0, 2]], v[[0, 2]], err_msg=k)
+    assert (before["robot_vel"][[0, 2]] != 0.0).any()
+    # the goal lies straight ahead in the heading frame
+    ego = w.observations()["ego"].reshape(3, 2, -1)[1]
+    np.testing.assert_allclose(ego[:, EGO_GXR], np.linalg.norm(to_goal, axis=-1), atol=1e-5)
+    np.testing.assert_allclose(ego[:, EGO_GYR], 0.0, atol=1e-5)
+    assert (ego[:, [EGO_VXR, EGO_VYR]] == 0.0).all()

@@ -115,7 +115,7 @@ train:
   anneal_lr: false
   device: cpu
   torch_threads: 1
-  update_threads: -1
+  update_threads: 0
   numba_threads: 1
   checkpoint_every: 50
   log_every: 1

@@ -159,3 +159,45 @@ def test_other_robots_are_observed_in_the_ego_frame_within_the_surface_range():
         np.testing.assert_allclose(rob[1], [-far, 0.0, 0.0, 0.0] if seen else [0.0] * 4, atol=1e-6)
         # robot 1 (heading 0, world frame) sees robot 0 at (-1, -2)
         np.testing.assert_allclose(obs["robots"][0, 1, 0, :2], [-1.0, -2.0], atol=1e-6)
+
+
+def test_every_physics_and_reward_setting_reaches_the_component_that_uses_it():
+    # non-default values everywhere; each must arrive where it is used (a dropped keyword
+    # argument falls back to a default silently)
+    ov = {
+        "env.num_humans": 3,
+        "env.orca.neighbor_dist": 7.5,
+        "env.orca.max_neighbors": 4,
+        "env.orca.time_horizon": 3.5,
+        "env.orca.time_horizon_obst": 2.5,
+        "env.social_force.A": 3.0,
+        "env.social_force.B": 0.7,
+        "env.social_force.KI": 1.5,
+        "env.social_force.wall_A": 4.0,
+        "env.social_force.wall_B": 0.3,
+        "env.sensing.robot_range": 2.5,
+        "env.humans.random_goal_change.enabled": True,
+        "env.humans.random_goal_change.period": 2.0,
+    }
+    w = World(load_config(None, ov), 1)
+    o, sf = w.orca_params, w.sf_params
+    assert (o.neighbor_dist, o.max_neighbors, o.time_horizon, o.time_horizon_obst) == (7.5, 4, 3.5, 2.5)
+    assert (sf.A, sf.B, sf.KI, sf.wall_A, sf.wall_B) == (3.0, 0.7, 1.5, 4.0, 0.3)
+    assert w.robot_range == 2.5 and w._goal_change_steps == 8  # 2 s / 0.25 s
+    assert World(load_config(None, {"env.sensing.fov_range": 4.0}), 1).robot_range == 4.0
+    # max_neighbors -1: every other agent of the world (robots included only when visible)
+    assert World(load_config(None, {"env.num_humans": 5}), 1).orca_params.max_neighbors == 4
+    seen = {"env.num_humans": 5, "env.num_robots": 2, "env.robots.visible_to_humans": True}
+    assert World(load_config(None, seen), 1).orca_params.max_neighbors == 6
+    for social, keys, attrs in (
+        ("distance", {"reward.distance.d_disc": 0.4, "reward.distance.k_d": 3.0}, ("d_disc", "k_d")),
+        ("velocity", {"reward.velocity.d_p": 1.5, "reward.velocity.k_v": 0.8}, ("d_p", "k_v")),
+        ("proxemic", {"reward.proxemic.lam": 7.5, "reward.proxemic.resolution": 0.2}, ("lam", "resolution")),
+        (
+            "proxemic_anisotropic",
+            {"reward.proxemic.lam": 3.0, "reward.proxemic.resolution": 0.1},
+            ("lam", "resolution"),
+        ),
+    ):
+        p = World(load_config(None, {"reward.social": social, **keys}), 1).social.params
+        assert tuple(getattr(p, a) for a in attrs) == tuple(keys.values()), social

@@ -145,8 +145,9 @@ def test_a_reset_world_starts_still_facing_each_goal_and_leaves_the_other_worlds
 def test_other_robots_are_observed_in_the_ego_frame_within_the_surface_range():
     # robot 0 heads +y; robot 1 at (1, 2) moving (0.5, 0); robot 2 straight behind robot 0 with
     # centres 5.55 m apart: surfaces 4.95 m apart, inside the 5 m range (5.65 m: outside)
-    for far, seen in ((5.55, True), (5.65, False)):
-        w = make_world(**{"env.num_robots": 3})
+    for far, seen, fov in ((5.55, True, 360.0), (5.65, False, 360.0), (5.55, False, 90.0)):
+        # (a 90 deg aperture around the heading: robot 1, 27 deg right of it, seen; robot 2 behind not)
+        w = make_world(**{"env.num_robots": 3, "env.sensing.fov_angle": fov})
         place(w, [[[0.0, 0.0], [1.0, 2.0], [0.0, -far]]], [[[0.0, 9.0], [9.0, 9.0], [-9.0, -9.0]]])
         s = w.state
         s.robot_theta[0, 0] = s.robot_frame[0, 0] = np.pi / 2
@@ -157,8 +158,8 @@ def test_other_robots_are_observed_in_the_ego_frame_within_the_surface_range():
         assert mask.tolist() == [True, seen]
         np.testing.assert_allclose(rob[0], [2.0, -1.0, 0.0, -0.5], atol=1e-6)  # x ahead, y left
         np.testing.assert_allclose(rob[1], [-far, 0.0, 0.0, 0.0] if seen else [0.0] * 4, atol=1e-6)
-        # robot 1 (heading 0, world frame) sees robot 0 at (-1, -2)
-        np.testing.assert_allclose(obs["robots"][0, 1, 0, :2], [-1.0, -2.0], atol=1e-6)
+        if fov == 360.0:  # robot 1 (heading 0, world frame) sees robot 0 at (-1, -2)
+            np.testing.assert_allclose(obs["robots"][0, 1, 0, :2], [-1.0, -2.0], atol=1e-6)
 
 
 def test_every_physics_and_reward_setting_reaches_the_component_that_uses_it():

@@ -191,6 +191,9 @@ def test_every_physics_and_reward_setting_reaches_the_component_that_uses_it():
     seen = {"env.num_humans": 5, "env.num_robots": 2, "env.robots.visible_to_humans": True}
     assert World(load_config(None, seen), 1).orca_params.max_neighbors == 6
     assert World(load_config(None, {"env.orca.max_neighbors": 0}), 1).orca_params.max_neighbors == 0
+    # a goal-change period of one step is one step; one world unless told otherwise
+    one = {"env.humans.random_goal_change.enabled": True, "env.humans.random_goal_change.period": 0.25}
+    assert World(load_config(None, one))._goal_change_steps == 1 and World(load_config(None)).B == 1
     for social, keys, attrs in (
         ("distance", {"reward.distance.d_disc": 0.4, "reward.distance.k_d": 3.0}, ("d_disc", "k_d")),
         ("velocity", {"reward.velocity.d_p": 1.5, "reward.velocity.k_v": 0.8}, ("d_p", "k_v")),

@@ -107,7 +107,6 @@ class World:
         self.B = check_num_worlds(num_worlds)
         e = cfg.env
         self.K, self.H = e.num_robots, e.num_humans
-        self.R = self.K - 1
         self.dt = e.dt
         self.scenario = make_scenario(e)
         self.walls = self.scenario.walls()

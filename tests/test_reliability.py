@@ -47,8 +47,17 @@ def test_fresh_run_into_a_folder_with_run_output_is_refused_and_resume_restarts_
     with pytest.raises(FileExistsError, match="already holds a run.*--resume"):
         train(cfg, run)
     assert updates_logged(run) == [1, 2]  # the refused run wrote nothing
-    with pytest.warns(UserWarning, match="never reached a checkpoint"):
+    # a resume with another config is refused against the run's config.yaml, nothing touched
+    with pytest.raises(ConfigError, match=r"config differs from its config\.yaml \(train\.lr\)"):
+        train(tiny(**{"train.checkpoint_every": 10, "train.lr": 5e-4}), run, resume=True)
+    assert updates_logged(run) == [1, 2]
+    (run / "tb").mkdir()  # a TensorBoard folder is part of the discarded log
+    (run / "tb" / "events").write_text("x")
+    with pytest.warns(
+        UserWarning, match=r"never reached a checkpoint.*\(its log progress\.csv, tb discarded\)"
+    ):
         s = train(cfg, run, resume=True)
+    assert not (run / "tb").exists()
     assert s["completed"] and updates_logged(run) == [1, 2, 3, 4]
     assert same_params(tmp_path / "full" / "final.pt", run / "final.pt")
 

@@ -146,7 +146,7 @@ def test_errors_name_the_problem(tmp_path):
     train(cfg, run)
     with pytest.raises(FileExistsError, match="already holds a run"):
         train(cfg, run)
-    with pytest.raises(CheckpointError, match="architecture mismatch.*hidden_size"):
+    with pytest.raises(CheckpointError, match=r"checkpoint\.pt: architecture mismatch.*hidden_size"):
         train(
             tiny(**{"train.total_steps": 32, "policy.sizes": {"hidden_size": 8, "head_hidden": 16}}),
             run,
@@ -154,7 +154,7 @@ def test_errors_name_the_problem(tmp_path):
         )
     with pytest.raises(CheckpointError, match="network mismatch"):
         train(tiny(**{"train.total_steps": 32, "policy.network": "multisoc"}), run, resume=True)
-    with pytest.raises(ConfigError, match="env.num_humans"):
+    with pytest.raises(ConfigError, match=r"env\.num_humans: run 3 vs now 4"):  # both values named
         train(tiny(**{"train.total_steps": 32, "env.num_humans": 4}), run, resume=True)
 
     data = (run / "checkpoint.pt").read_bytes()

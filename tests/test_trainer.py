@@ -397,3 +397,27 @@ def test_tensorboard_scalars_tags_steps_and_resume_purge(tmp_path, monkeypatch):
     train(tiny(**{"train.tensorboard": True}), part, resume=True)
     (w2,) = made
     assert w2.purge_step == 2 * 2 * 16 + 1
+
+
+def test_lr_annealing_temperature_progress_and_log_every_by_hand(tmp_path, monkeypatch):
+    # 4 updates of 32 env steps: update u trains with lr0 (1 - u/4) and MultiSoc's progress
+    # u/4 (env steps before it / total); progress.csv gets every 2nd update and the last
+    from multiprox.mappo import trainer as trainer_mod
+
+    seen = []
+    real = trainer_mod.Trainer.update_policy
+
+    def spy(self):
+        seen.append((self.optimizer.param_groups[0]["lr"], float(self.net.progress)))
+        return real(self)
+
+    monkeypatch.setattr(trainer_mod.Trainer, "update_policy", spy)
+    cfg = tiny(**{"train.anneal_lr": True, "train.log_every": 3, "policy.network": "multisoc"})
+    train(cfg, tmp_path / "run")
+    lr0 = cfg.train.lr
+    assert [lr for lr, _ in seen] == pytest.approx([lr0, 0.75 * lr0, 0.5 * lr0, 0.25 * lr0])
+    assert [p for _, p in seen] == pytest.approx([0.0, 0.25, 0.5, 0.75])
+    with open(tmp_path / "run" / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["update"]) for r in rows] == [3, 4]  # every 3rd update, and the last
+    assert [float(r["lr"]) for r in rows] == pytest.approx([0.5 * lr0, 0.25 * lr0])

@@ -421,3 +421,31 @@ def test_lr_annealing_temperature_progress_and_log_every_by_hand(tmp_path, monke
         rows = list(csv.DictReader(f))
     assert [int(r["update"]) for r in rows] == [3, 4]  # every 3rd update, and the last
     assert [float(r["lr"]) for r in rows] == pytest.approx([0.5 * lr0, 0.25 * lr0])
+
+
+def test_progress_robot_steps_and_per_term_reward_means_match_the_rollout(tmp_path, monkeypatch):
+    # one log row per update: r_<term> are the means over the rollout's acting robot-steps, so
+    # the reward terms (all but proxemic_cost) sum to the mean reward the buffer holds
+    from multiprox.mappo import trainer as trainer_mod
+
+    means = []
+    real = trainer_mod.Trainer.update_policy
+
+    def spy(self):
+        b = self.buffer
+        acting = b.acting.to(torch.bool)
+        means.append(float(b.rewards[acting].double().mean()))
+        return real(self)
+
+    monkeypatch.setattr(trainer_mod.Trainer, "update_policy", spy)
+    train(tiny(**{"reward.social": "proxemic"}), tmp_path / "run")
+    with open(tmp_path / "run" / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    terms = ("r_collision", "r_potential", "r_social", "r_success")
+    assert set(terms) | {"r_proxemic_cost", "robot_steps"} <= set(rows[0])
+    for row, m in zip(rows, means, strict=True):
+        assert sum(float(row[t]) for t in terms) == pytest.approx(m, rel=1e-5, abs=1e-7)
+        assert int(row["robot_steps"]) == int(row["env_steps"])  # one robot, always acting
+    assert any(float(r["r_social"]) != 0.0 for r in rows) and all(
+        float(r["r_proxemic_cost"]) >= 0 for r in rows
+    )

@@ -44,7 +44,7 @@ from multiprox.experiments.grid import (
     Run,
     format_value,
 )
-from multiprox.utils import file_sha256, atomic_write_text
+from multiprox.utils import atomic_write_text, file_sha256
 
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
@@ -131,11 +131,12 @@ def _stamp(path: Path) -> dict:
 def _stamp_matches(recorded, path: Path) -> bool:
     """True when ``recorded`` (a cache's ``checkpoint`` field) names the bytes of ``path``. Caches
     written before content hashes (size + mtime) are accepted while the file is untouched."""
-    if not isinstance(recorded, dict) or recorded.get("size") != path.stat().st_size:
+    st = path.stat()
+    if not isinstance(recorded, dict) or recorded.get("size") != st.st_size:
         return False
     if "sha256" in recorded:
         return recorded["sha256"] == file_sha256(path)
-    return recorded.get("mtime_ns") == path.stat().st_mtime_ns
+    return recorded.get("mtime_ns") == st.st_mtime_ns
 
 
 def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:

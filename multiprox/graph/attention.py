@@ -177,11 +177,9 @@ class MultiHeadAttention(nn.Module):
         if len(groups) == 1:
             return self.out_proj(self._attend_packed(flat, packing))
         # rows grouped by entity count, each padded to its own width (Packing.groups)
-        out = None
+        out = flat.new_zeros(flat.shape[0], self.embed_dim)
         for sub, ents in groups:
-            part = self._attend_packed(flat.index_select(0, ents), sub)
-            out = part.new_zeros(flat.shape[0], self.embed_dim) if out is None else out
-            out = out.index_copy(0, ents, part)
+            out = out.index_copy(0, ents, self._attend_packed(flat.index_select(0, ents), sub))
         return self.out_proj(out)
 
     def _attend_packed(self, flat: torch.Tensor, packing) -> torch.Tensor:

@@ -137,7 +137,7 @@ class Packing:
         for rows in split:
             in_group = torch.zeros(self.shape[0], dtype=torch.bool, device=rows.device)
             in_group[rows] = True
-            ents = in_group.repeat_interleave(self.counts).nonzero().squeeze(1)
+            ents = in_group[self.rows].nonzero().squeeze(1)  # entities whose row is in the group
             out.append((Packing(self._mask.index_select(0, rows)), ents))
         return out
 

@@ -337,9 +337,10 @@ class MultiSoc(RecurrentGraphPolicy):
 
     def _encode(self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None):
         if self.pack_entities:
-            split = Packing(mask).row_split()
+            pk = Packing(mask)
+            split = pk.row_split()
             if split is None:
-                return self._encode_packed(nodes, mask, robot_nodes, noise)
+                return self._encode_packed(nodes, mask, robot_nodes, noise, pk)
             # rows grouped by node count, each group packed to its own width (Packing.row_split)
             ctx = s = None
             for rows in split:
@@ -362,11 +363,17 @@ class MultiSoc(RecurrentGraphPolicy):
         return samples.sum(dim=1)
 
     def _encode_packed(
-        self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None
+        self,
+        nodes: torch.Tensor,
+        mask: torch.Tensor,
+        robot_nodes: int,
+        noise: torch.Tensor | None,
+        pk: Packing | None = None,
     ):
-        """:meth:`_encode_nodes` on the present nodes only (:class:`Packing`): the ego stays in
-        slot 0, the present robots follow it, then the present humans."""
-        pk = Packing(mask)
+        """:meth:`_encode_nodes` on the present nodes only (:class:`Packing`, ``pk`` if the
+        caller already built it for ``mask``): the ego stays in slot 0, the present robots follow
+        it, then the present humans."""
+        pk = Packing(mask) if pk is None else pk
         w = pk.width
         robots_c = 1 + mask[:, 1:robot_nodes].sum(1)  # present robot nodes (with ego)
         slot = torch.arange(w, device=nodes.device)

@@ -449,3 +449,40 @@ def test_progress_robot_steps_and_per_term_reward_means_match_the_rollout(tmp_pa
     assert any(float(r["r_social"]) != 0.0 for r in rows) and all(
         float(r["r_proxemic_cost"]) >= 0 for r in rows
     )
+
+
+def test_progress_episode_returns_and_lengths_match_the_rollout(tmp_path, monkeypatch):
+    # mean_return / episode_length / episodes of each log row, recomputed from the buffer's own
+    # rewards and episode ends (episodes run across updates: their sums carry over)
+    from multiprox.mappo import trainer as trainer_mod
+
+    expected = []
+    run_ret, run_len = None, None
+    real = trainer_mod.Trainer.update_policy
+
+    def spy(self):
+        nonlocal run_ret, run_len
+        b = self.buffer
+        if run_ret is None:
+            run_ret, run_len = torch.zeros(b.N, dtype=torch.float64), torch.zeros(b.N)
+        rets, lens = [], []
+        for t in range(b.T):
+            run_ret += b.rewards[t].double() * b.acting[t]
+            run_len += b.acting[t].float()
+            for n in torch.nonzero(b.terminated[t] | b.truncated[t]).flatten().tolist():
+                rets.append(float(run_ret[n]))
+                lens.append(float(run_len[n]))
+                run_ret[n], run_len[n] = 0.0, 0.0
+        expected.append((len(rets), rets, lens))
+        return real(self)
+
+    monkeypatch.setattr(trainer_mod.Trainer, "update_policy", spy)
+    # time limit 3 s = 12 steps against 16-step rollouts: episodes straddle updates
+    train(tiny(**{"env.time_limit": 3, "train.total_steps": 2 * 16 * 3}), tmp_path / "run")
+    rows = csv_rows(tmp_path / "run")
+    assert len(rows) == len(expected) == 3
+    for row, (n, rets, lens) in zip(rows, expected, strict=True):
+        assert n > 0 and int(row["episodes"]) == n
+        assert float(row["mean_return"]) == pytest.approx(sum(rets) / n, rel=1e-5, abs=1e-6)
+        assert float(row["episode_length"]) == pytest.approx(sum(lens) / n)
+    assert len({round(float(r["mean_return"]), 6) for r in rows}) > 1

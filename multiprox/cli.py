@@ -524,6 +524,8 @@ def main_sweep(argv: list[str] | None = None) -> int:
                 f"MD={_f(a.get('MD'))} SC_0.45={_f(a.get('SC_0.45'))}",
                 flush=True,
             )
+        elif res["status"] == "busy":
+            print(f"{head}: left to another process: {res['error']}", flush=True)
         else:
             print(f"{head}: FAILED in {res['stage']}: {res['error']}", file=sys.stderr, flush=True)
 
@@ -551,12 +553,19 @@ def main_sweep(argv: list[str] | None = None) -> int:
     out = write_outputs(exp, runs, results, out_dir, episodes, eseed)
     if out["markdown"]:
         print("\n" + out["markdown"])
-    failed = [n for n in (r.name for r in selected) if results.get(n, {}).get("status") != "done"]
+    status = {n: results.get(n, {}).get("status") for n in (r.name for r in selected)}
+    failed = [n for n, st in status.items() if st not in ("done", "busy")]
+    busy = [n for n, st in status.items() if st == "busy"]
     print(
         f"wrote {out_dir}/results.json, table.{{csv,md,tex}}"
         + (f", {', '.join(out['figures'])}" if out["figures"] else "")
         + ", sweep.json"
     )
+    if busy:
+        print(
+            f"multiprox sweep: {len(busy)} of {len(selected)} runs are being trained by another "
+            f"process ({', '.join(busy)}): rerun this command when it is done to tabulate them"
+        )
     if failed:
         print(f"multiprox sweep: {len(failed)} of {len(selected)} runs FAILED:", file=sys.stderr)
         for n in failed:

@@ -1,10 +1,11 @@
-"""Small shared helpers: atomic file writes, stale temporary files, torch devices."""
+"""Small shared helpers: atomic file writes, stale temporary files, folder locks, torch devices."""
 
 from __future__ import annotations
 
 import hashlib
 import os
 import re
+import socket
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -75,6 +76,68 @@ def remove_stale_temp_files(folder: str | os.PathLike, names) -> list[Path]:
             p.unlink(missing_ok=True)
             removed.append(p)
     return removed
+
+
+LOCK_NAME = ".multiprox.lock"
+
+
+class FolderBusyError(RuntimeError):
+    """Another process holds the folder's lock (it is training or resuming there)."""
+
+
+class FolderLock:
+    """An exclusive advisory lock on a folder, held by one process at a time.
+
+    ``FolderLock(folder)`` takes ``fcntl.flock`` on ``folder/.multiprox.lock`` without waiting
+    and records ``pid host`` in it; a second process (or a second lock in this one) raises
+    :class:`FolderBusyError` naming the folder and the holder. The kernel drops the lock when its
+    process dies, so a killed run never leaves a stale lock; the file itself stays (removing it
+    would let two processes lock two different files). Where ``fcntl`` is missing (Windows) the
+    lock is a no-op. ``wait=True`` blocks until the lock is free (for short critical sections,
+    such as a read-modify-write of a shared file); ``name`` picks another lock file."""
+
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_NAME, wait: bool = False):
+        self.folder = Path(folder)
+        self.path = self.folder / name
+        self._fd: int | None = None
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover -- not on POSIX
+            return
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 200).decode("utf-8", "replace").strip() or "unknown"
+            os.close(fd)
+            pid, _, host = holder.partition(" ")
+            raise FolderBusyError(
+                f"{self.folder} is in use by another process (pid {pid}"
+                + (f" on {host}" if host else "")
+                + "); wait for it to finish or stop it first"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+        self._fd = fd
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def release(self) -> None:
+        """Drop the lock (idempotent)."""
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)  # closing the descriptor releases the flock
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        self.release()
 
 
 def resolve_torch_device(name: str, what: str = "device"):

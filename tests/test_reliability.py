@@ -566,3 +566,65 @@ def test_dt_limit_keeps_observations_in_their_box():
             if v.size:
                 biggest = max(biggest, float(np.abs(v.astype(np.float64)).max()))
     assert biggest <= OBS_BOUND and biggest > 0.4 * OBS_BOUND
+
+
+# ----------------------------------------------------------------------------------------------
+# one process per run folder (FolderLock): a second trainer is refused before it touches a file
+# ----------------------------------------------------------------------------------------------
+
+HOLD_LOCK = (
+    "import sys, time; from multiprox.utils import FolderLock; "
+    "lock = FolderLock(sys.argv[1]); print('locked', flush=True); time.sleep(60)"
+)
+
+
+def _snapshot(d: Path) -> dict:
+    return {p.name: p.read_bytes() for p in d.iterdir() if p.is_file() and p.name != ".multiprox.lock"}
+
+
+def test_a_run_folder_in_use_refuses_a_second_trainer_and_frees_when_its_holder_dies(tmp_path):
+    from multiprox.utils import FolderBusyError, FolderLock
+
+    run = tmp_path / "run"
+    train(tiny(), run, max_updates=3)  # killed after update 3 (checkpoint at 2)
+    before = _snapshot(run)
+    assert {"checkpoint.pt", "progress.csv", "config.yaml"} <= set(before)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        for resume in (True, False):
+            with pytest.raises(
+                FolderBusyError, match=rf"{run} is in use by another process \(pid {holder.pid} on "
+            ):
+                train(tiny(), run, resume=resume)
+        assert _snapshot(run) == before  # nothing written, nothing removed
+        with pytest.raises(FolderBusyError):
+            FolderLock(run)
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel dropped the dead holder's lock: the run resumes and completes
+    summary = train(tiny(), run, resume=True)
+    assert summary["completed"] and (run / "final.pt").is_file()
+    with FolderLock(run) as lock:  # and the trainer released its own lock at the end
+        assert lock.held
+        with pytest.raises(FolderBusyError, match="is in use by another process"):
+            FolderLock(run)  # a second lock in the same process is refused too
+    assert not lock.held
+    FolderLock(run).release()
+
+
+def test_a_trainer_holds_its_folder_while_it_runs(tmp_path):
+    from multiprox.mappo.trainer import Trainer
+    from multiprox.utils import FolderBusyError
+
+    run = tmp_path / "run"
+    t = Trainer(tiny(), run)
+    with pytest.raises(FolderBusyError):
+        Trainer(tiny(), run, resume=True)
+    t.run(max_updates=2)  # returns as a kill would: the lock is released
+    t2 = Trainer(tiny(), run, resume=True)
+    with pytest.raises(FolderBusyError):
+        t.run()  # the first trainer may not take the folder back while the second holds it
+    t2.run()
+    assert (run / "final.pt").is_file()

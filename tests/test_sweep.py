@@ -17,6 +17,7 @@ from multiprox.config import ConfigError
 from multiprox.experiments import sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment
 from multiprox.cli import main_sweep
+from multiprox.utils import FolderLock
 
 ROOT = Path(__file__).resolve().parents[1]
 EXP = ROOT / "configs" / "experiments"
@@ -208,6 +209,8 @@ class Fake:
         from multiprox.config import save_config
 
         out = Path(out_dir)
+        if out.is_dir():  # the trainer's contract: a folder in use by another process is refused
+            FolderLock(out).release()
         self.train_calls.append((out.name, resume))
         if resume:  # the trainer's contract: a checkpoint, or the output of a run killed before one
             assert (out / "checkpoint.pt").is_file() or (out / "config.yaml").is_file()
@@ -310,6 +313,57 @@ def test_fake_failure_is_reported_and_the_sweep_goes_on(tmp_path, fake, capsys):
     # restarts a run that never reached a checkpoint)
     assert fake.train_calls == [("base-s0", True)]
     assert not (out / "runs" / "base-s0" / "error.txt").exists()
+
+
+def test_fake_run_in_use_by_another_process_is_left_to_it(tmp_path, fake, capsys):
+    # two sweep commands on one folder: a run the other one is training is skipped, untouched
+    p = write_exp(tmp_path)
+    out = tmp_path / "sweep"
+    busy_dir = out / "runs" / "base-s0"
+    busy_dir.mkdir(parents=True)
+    with FolderLock(busy_dir):
+        assert main_sweep([str(p)]) == 0
+        cap = capsys.readouterr()
+        assert "base-s0: left to another process:" in cap.out and "is in use by another process" in cap.out
+        assert "1 of 2 runs are being trained by another process (base-s0)" in cap.out
+        assert "FAILED" not in cap.err
+        man = _manifest(out)
+        assert man["runs"]["base-s0"]["status"] == "busy" and man["runs"]["proxemic-s0"]["status"] == "done"
+        assert sorted(f.name for f in busy_dir.iterdir()) == [".multiprox.lock"]  # no error.txt
+        assert [r["group"] for r in json.loads((out / "results.json").read_text())["rows"]] == ["proxemic"]
+    fake.train_calls.clear()
+    assert main_sweep([str(p)]) == 0  # the other process is gone: the run is trained now
+    assert fake.train_calls == [("base-s0", False)]
+    assert _manifest(out)["counts"] == {"done": 2}
+
+
+def test_manifests_of_two_sweep_processes_merge(tmp_path):
+    # each process writes the entries of the runs it works on; the other process's are kept
+    exp = load_experiment(write_exp(tmp_path, seeds=[0, 1]))
+    runs = expand(exp)
+    dirs = {r.name: tmp_path / "runs" / r.name for r in runs}
+    path = tmp_path / "sweep.json"
+    a = sweep.Manifest(path, exp, runs, dirs, {})
+    b = sweep.Manifest(path, exp, runs, dirs, {})
+    a.write()
+    b.write()
+    a.update("base-s0", status="running")
+    b.update("proxemic-s1", status="running")
+    a.update("base-s0", status="done")
+    b.write()  # b holds a's earlier "running" (merged): the newer "done" on disk wins
+    assert _manifest(tmp_path)["runs"]["base-s0"]["status"] == "done"
+    b.data["runs"]["base-s1"]["status"] = "not_selected"  # outside b's --only
+    b.update("base-s0", status="busy")  # b found a's run in use: a's entry stays
+    b.write()
+    runs_on_disk = _manifest(tmp_path)["runs"]
+    assert {n: r["status"] for n, r in runs_on_disk.items()} == {
+        "base-s0": "done",
+        "base-s1": "not_selected",
+        "proxemic-s0": "pending",
+        "proxemic-s1": "running",
+    }
+    assert _manifest(tmp_path)["counts"] == {"done": 1, "not_selected": 1, "pending": 1, "running": 1}
+    assert not list(tmp_path.glob("*.tmp"))
 
 
 def test_fake_interrupted_run_is_resumed(tmp_path, fake):

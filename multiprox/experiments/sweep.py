@@ -44,7 +44,7 @@ from multiprox.experiments.grid import (
     Run,
     format_value,
 )
-from multiprox.utils import atomic_write_text, file_sha256
+from multiprox.utils import FolderBusyError, FolderLock, atomic_write_text, file_sha256
 
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
@@ -264,7 +264,9 @@ def execute_run(task: dict) -> dict:
     """Train (or resume, or skip) and evaluate one run; never raises for a failure of the run
     itself: the returned dict has ``status`` "done" or "failed" with ``stage``, ``error`` and
     ``traceback``; ``run_dir/error.txt`` holds the traceback of the last failure (except for a
-    refused config, which leaves the folder untouched)."""
+    refused config, which leaves the folder untouched). A run another process is training (its
+    folder locked, :class:`~multiprox.utils.FolderLock`) is left to it: status "busy", and its
+    folder is not touched."""
     run_dir = Path(task["run_dir"])
     stage = "config"
     t_train = None
@@ -307,6 +309,8 @@ def execute_run(task: dict) -> dict:
             aggregate=data["aggregate"],
             summary=jsonable(summary) if trained != "skipped" else None,
         )
+    except FolderBusyError as e:  # another process (a second sweep) is training this run
+        return _result(task, status="busy", stage=stage, error=str(e))
     except Exception as e:  # noqa: BLE001 -- one run's failure must not stop the sweep
         tb = traceback.format_exc()
         if stage != "config":  # a refused run's folder (maybe a finished run) is left untouched
@@ -384,6 +388,10 @@ def run_local(
 # ----------------------------------------------------------------------------------------------
 
 
+# manifest entries of runs this process is not working on ("busy": another process is)
+IDLE_STATUSES = ("pending", "not_selected", "busy")
+
+
 class Manifest:
     """``sweep.json``: the runs of the sweep and their status, rewritten atomically on every
     change (a reader never sees a half-written file)."""
@@ -408,18 +416,42 @@ class Manifest:
                 "dir": str(run_dirs[r.name]),
                 "status": "pending",
             }
+        self.owned: set[str] = set()  # runs this process works on (entries it wrote via update)
 
     def update(self, run_name: str, /, **kw) -> None:
         self.data["runs"][run_name].update(jsonable(kw))
+        if self.data["runs"][run_name]["status"] not in IDLE_STATUSES:
+            self.owned.add(run_name)
         self.write()
 
+    def _merge_from_disk(self) -> None:
+        """Take the entries another sweep process wrote for runs this one has not touched."""
+        try:
+            disk = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return
+        if disk.get("experiment") != self.data["experiment"] or not isinstance(disk.get("runs"), dict):
+            return
+        for name, theirs in disk["runs"].items():
+            ours = self.data["runs"].get(name)
+            if ours is None or name in self.owned or not isinstance(theirs, dict):
+                continue
+            st = theirs.get("status")
+            if st not in IDLE_STATUSES and not (ours["status"] == "done" and st != "done"):
+                self.data["runs"][name] = theirs
+
     def write(self) -> None:
-        self.data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-        counts: dict[str, int] = {}
-        for r in self.data["runs"].values():
-            counts[r["status"]] = counts.get(r["status"], 0) + 1
-        self.data["counts"] = counts
-        atomic_write_text(self.path, json.dumps(self.data, indent=1))
+        """Rewrite the manifest; under a lock on the sweep folder, merged with what other sweep
+        processes on the same folder wrote (each run's entry comes from the process that ran
+        it), so two ``multiprox sweep`` commands can share one folder."""
+        with FolderLock(self.path.parent, name=f".{self.path.name}.lock", wait=True):
+            self._merge_from_disk()
+            self.data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+            counts: dict[str, int] = {}
+            for r in self.data["runs"].values():
+                counts[r["status"]] = counts.get(r["status"], 0) + 1
+            self.data["counts"] = counts
+            atomic_write_text(self.path, json.dumps(self.data, indent=1))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -75,6 +75,7 @@ from multiprox.utils import (
     available_cores,
     remove_stale_temp_files,
     resolve_torch_device,
+    FolderLock,
     set_numba_threads,
 )
 
@@ -146,7 +147,6 @@ class Trainer:
     """Holds the env, the policy and the rollout state; ``run()`` trains until total_steps."""
 
     def __init__(self, cfg: Config, out_dir: str | os.PathLike, resume: bool = False):
-        from multiprox.env.vector_env import VectorEnv
 
         self.cfg, self.tc = cfg, cfg.train
         self.out = Path(out_dir)
@@ -163,6 +163,28 @@ class Trainer:
         self.numba_threads = set_numba_threads(tc.numba_threads)
         self.device = resolve_device(tc.device)
 
+        # one process per run folder: the lock is held from here to the end of run() (a second
+        # trainer, e.g. a second sweep process, gets FolderBusyError before it touches a file)
+        self._lock = None
+        if not resume:
+            self.out.mkdir(parents=True, exist_ok=True)
+        if self.out.is_dir():
+            self._lock = FolderLock(self.out)
+        try:
+            self._setup(resume)
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        """Drop the run folder's lock (``run`` does at its end; idempotent)."""
+        if self._lock is not None:
+            self._lock.release()
+
+    def _setup(self, resume: bool) -> None:
+        from multiprox.env.vector_env import VectorEnv
+
+        cfg, tc = self.cfg, self.tc
         ckpt = None
         if resume:
             ckpt = self._load_for_resume()
@@ -174,7 +196,6 @@ class Trainer:
                     f"`multiprox train --resume {self.out}` (train(..., resume=True)), choose another "
                     f"--out folder, or delete {self.out} to start over"
                 )
-            self.out.mkdir(parents=True, exist_ok=True)
         remove_stale_temp_files(self.out, RUN_OUTPUTS)
 
         # seeding: numpy's and torch's global generators, then the network's initialisation
@@ -229,6 +250,8 @@ class Trainer:
         """Train until ``num_updates``; ``max_updates`` stops this call earlier *without* the
         final save, exactly as if the process were killed there (used by the resume tests)."""
         tc = self.tc
+        if self._lock is not None and not self._lock.held:  # run() again after it returned
+            self._lock = FolderLock(self.out)
         bar = self._progress_bar()
         writer = self._tensorboard()
         t_log = time.perf_counter()
@@ -280,6 +303,7 @@ class Trainer:
             bar.close()
             if writer is not None:
                 writer.close()
+            self.release()
 
     def update_policy(self) -> dict[str, float]:
         """The PPO update on the collected rollout, with ``update_threads`` torch threads."""

@@ -349,7 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="multiprox sweep",
         description="Train, evaluate and tabulate every run of an experiment grid "
         "(configs/experiments/*.yaml). Re-running the same command resumes: complete "
-        "runs are skipped, interrupted ones resumed, cached evaluations reused.",
+        "runs are skipped, interrupted ones resumed, cached evaluations reused; runs another "
+        "process is training are left to it. Exit code 0: all selected runs done; 1: a run "
+        "failed; 2: bad input; 3: some runs were busy in another process.",
     )
     ap.add_argument("experiment", help="experiment YAML (or the name of one in configs/experiments/)")
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
@@ -481,7 +483,7 @@ def main_sweep(argv: list[str] | None = None) -> int:
         hit = cached_result(t)
         if hit is not None:
             results[r.name] = hit
-            manifest.data["runs"][r.name].update(status="done", trained="skipped", evaluated="cached")
+            manifest.set(r.name, status="done", trained="skipped", evaluated="cached")
         else:
             pending.append(t)
     selected_names = {r.name for r in selected}
@@ -492,7 +494,10 @@ def main_sweep(argv: list[str] | None = None) -> int:
         hit = cached_result(t)
         if hit is not None:
             results[r.name] = hit
-        manifest.data["runs"][r.name]["status"] = "done" if hit else "not_selected"
+        if hit is not None:
+            manifest.set(r.name, status="done", trained="skipped", evaluated="cached")
+        else:
+            manifest.data["runs"][r.name]["status"] = "not_selected"
     manifest.write()
     print(
         f"multiprox sweep {exp.name}: {len(runs)} runs, {len(selected)} selected, "
@@ -550,6 +555,11 @@ def main_sweep(argv: list[str] | None = None) -> int:
         else:
             run_local(pending, on_result, workers=args.workers, on_start=on_start)
 
+    for t in tasks:  # runs another process was training: tabulate those it has finished since
+        if results.get(t["name"], {}).get("status") == "busy":
+            hit = cached_result(t)
+            if hit is not None:
+                results[t["name"]] = hit
     out = write_outputs(exp, runs, results, out_dir, episodes, eseed)
     if out["markdown"]:
         print("\n" + out["markdown"])
@@ -564,7 +574,8 @@ def main_sweep(argv: list[str] | None = None) -> int:
     if busy:
         print(
             f"multiprox sweep: {len(busy)} of {len(selected)} runs are being trained by another "
-            f"process ({', '.join(busy)}): rerun this command when it is done to tabulate them"
+            f"process ({', '.join(busy)}): rerun this command when it is done to tabulate them",
+            file=sys.stderr,
         )
     if failed:
         print(f"multiprox sweep: {len(failed)} of {len(selected)} runs FAILED:", file=sys.stderr)
@@ -574,7 +585,7 @@ def main_sweep(argv: list[str] | None = None) -> int:
             hint = f" (see {where})" if where.is_file() else ""
             print(f"  {n}: {res.get('stage')}: {res.get('error')}{hint}", file=sys.stderr)
         return 1
-    return 0
+    return 3 if busy else 0
 
 
 def main_zoo(argv=None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
@@ -81,8 +82,11 @@ def remove_stale_temp_files(folder: str | os.PathLike, names) -> list[Path]:
 LOCK_NAME = ".multiprox.lock"
 
 
-class FolderBusyError(RuntimeError):
+class FolderBusyError(OSError):
     """Another process holds the folder's lock (it is training or resuming there)."""
+
+
+_UNLOCKABLE_WARNED: set[str] = set()
 
 
 class FolderLock:
@@ -92,33 +96,66 @@ class FolderLock:
     and records ``pid host`` in it; a second process (or a second lock in this one) raises
     :class:`FolderBusyError` naming the folder and the holder. The kernel drops the lock when its
     process dies, so a killed run never leaves a stale lock; the file itself stays (removing it
-    would let two processes lock two different files). Where ``fcntl`` is missing (Windows) the
-    lock is a no-op. ``wait=True`` blocks until the lock is free (for short critical sections,
-    such as a read-modify-write of a shared file); ``name`` picks another lock file."""
+    would let two processes lock two different files). ``wait=True`` blocks until the lock is
+    free (for short critical sections, such as a read-modify-write of a shared file); ``name``
+    picks another lock file. Where locks cannot be taken at all (no ``fcntl`` on Windows, a file
+    system without ``flock``: ENOLCK, EOPNOTSUPP) the lock is a no-op, with one warning per file
+    system error, rather than refusing every run."""
 
     def __init__(self, folder: str | os.PathLike, name: str = LOCK_NAME, wait: bool = False):
+        self._fd: int | None = None
         self.folder = Path(folder)
         self.path = self.folder / name
-        self._fd: int | None = None
         try:
             import fcntl
         except ImportError:  # pragma: no cover -- not on POSIX
             return
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = os.read(fd, 200).decode("utf-8", "replace").strip() or "unknown"
-            os.close(fd)
-            pid, _, host = holder.partition(" ")
-            raise FolderBusyError(
-                f"{self.folder} is in use by another process (pid {pid}"
-                + (f" on {host}" if host else "")
-                + "); wait for it to finish or stop it first"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
+        except OSError as e:
+            if isinstance(e, FileNotFoundError) or not (
+                isinstance(e, PermissionError) or e.errno == errno.EROFS
+            ):
+                raise
+            self._unlockable(e)  # a read-only folder: nobody can write there either
+            return
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(fd, 200).decode("utf-8", "replace").strip() or "unknown"
+                pid, _, host = holder.partition(" ")
+                raise FolderBusyError(
+                    f"{self.folder} is in use by another process (pid {pid}"
+                    + (f" on {host}" if host else "")
+                    + "); wait for it to finish or stop it first"
+                ) from None
+            except OSError as e:  # the file system cannot lock (ENOLCK, EOPNOTSUPP, ...)
+                os.close(fd)
+                self._unlockable(e)
+                return
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+        except BaseException:
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            raise
         self._fd = fd
+
+    def _unlockable(self, e: OSError) -> None:
+        """Go on unlocked; warn once per kind of error."""
+        key = f"{type(e).__name__}: {e.strerror or e}"
+        if key not in _UNLOCKABLE_WARNED:
+            _UNLOCKABLE_WARNED.add(key)
+            import warnings
+
+            warnings.warn(
+                f"cannot lock {self.path} ({key}); going on without the one-process-per-folder guard there",
+                stacklevel=3,
+            )
 
     @property
     def held(self) -> bool:
@@ -126,9 +163,16 @@ class FolderLock:
 
     def release(self) -> None:
         """Drop the lock (idempotent)."""
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
-            os.close(fd)  # closing the descriptor releases the flock
+        fd = getattr(self, "_fd", None)
+        if fd is not None:
+            self._fd = None
+            try:
+                import fcntl
+
+                fcntl.flock(fd, fcntl.LOCK_UN)  # also for a forked child holding a copy of fd
+            except (ImportError, OSError):  # pragma: no cover
+                pass
+            os.close(fd)
 
     def __enter__(self) -> FolderLock:
         return self
@@ -137,7 +181,10 @@ class FolderLock:
         self.release()
 
     def __del__(self) -> None:
-        self.release()
+        try:
+            self.release()
+        except Exception:  # noqa: BLE001 -- interpreter shutdown: modules may be gone
+            pass
 
 
 def resolve_torch_device(name: str, what: str = "device"):

@@ -587,8 +587,9 @@ def test_a_run_folder_in_use_refuses_a_second_trainer_and_frees_when_its_holder_
 
     run = tmp_path / "run"
     train(tiny(), run, max_updates=3)  # killed after update 3 (checkpoint at 2)
+    (run / ".checkpoint.pt.abcd1234.tmp").write_bytes(b"the holder's write in flight")
     before = _snapshot(run)
-    assert {"checkpoint.pt", "progress.csv", "config.yaml"} <= set(before)
+    assert {"checkpoint.pt", "progress.csv", "config.yaml", ".checkpoint.pt.abcd1234.tmp"} <= set(before)
     holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(run)], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
@@ -597,7 +598,8 @@ def test_a_run_folder_in_use_refuses_a_second_trainer_and_frees_when_its_holder_
                 FolderBusyError, match=rf"{run} is in use by another process \(pid {holder.pid} on "
             ):
                 train(tiny(), run, resume=resume)
-        assert _snapshot(run) == before  # nothing written, nothing removed
+        assert _snapshot(run) == before  # nothing written, nothing removed (not the temp file)
+        assert main_train(["--resume", str(run)]) == 2
         with pytest.raises(FolderBusyError):
             FolderLock(run)
     finally:
@@ -628,3 +630,30 @@ def test_a_trainer_holds_its_folder_while_it_runs(tmp_path):
         t.run()  # the first trainer may not take the folder back while the second holds it
     t2.run()
     assert (run / "final.pt").is_file()
+    final = (run / "final.pt").read_bytes()
+    with pytest.raises(
+        FolderBusyError, match="was changed by another process since this trainer stopped at update 2"
+    ):
+        t.run()  # nor after the second one trained on: its older state would overwrite the run
+    assert (run / "final.pt").read_bytes() == final
+    t3 = Trainer(tiny(**{"train.total_steps": 2 * 16 * 6}), run, resume=True)
+    t3.run(max_updates=1)
+    t3.run()  # run() again on the same trainer, nobody else in between: it continues
+    assert load_checkpoint(run / "final.pt")["update"] == 6
+
+
+def test_a_file_system_without_locks_trains_unguarded_with_one_warning(tmp_path, monkeypatch):
+    import errno
+    import fcntl
+
+    from multiprox import utils
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    monkeypatch.setattr(utils, "_UNLOCKABLE_WARNED", set())
+    with pytest.warns(UserWarning, match=r"cannot lock .*\.multiprox\.lock \(OSError: No locks available\)"):
+        train(tiny(), tmp_path / "run")
+    assert (tmp_path / "run" / "final.pt").is_file()
+    assert not utils.FolderLock(tmp_path / "run").held  # a no-op lock, warned about once only

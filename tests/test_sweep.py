@@ -322,10 +322,10 @@ def test_fake_run_in_use_by_another_process_is_left_to_it(tmp_path, fake, capsys
     busy_dir = out / "runs" / "base-s0"
     busy_dir.mkdir(parents=True)
     with FolderLock(busy_dir):
-        assert main_sweep([str(p)]) == 0
+        assert main_sweep([str(p)]) == 3  # not a failure, but not all done: its own exit code
         cap = capsys.readouterr()
         assert "base-s0: left to another process:" in cap.out and "is in use by another process" in cap.out
-        assert "1 of 2 runs are being trained by another process (base-s0)" in cap.out
+        assert "1 of 2 runs are being trained by another process (base-s0)" in cap.err
         assert "FAILED" not in cap.err
         man = _manifest(out)
         assert man["runs"]["base-s0"]["status"] == "busy" and man["runs"]["proxemic-s0"]["status"] == "done"
@@ -337,32 +337,58 @@ def test_fake_run_in_use_by_another_process_is_left_to_it(tmp_path, fake, capsys
     assert _manifest(out)["counts"] == {"done": 2}
 
 
-def test_manifests_of_two_sweep_processes_merge(tmp_path):
-    # each process writes the entries of the runs it works on; the other process's are kept
+def test_manifests_of_two_sweep_processes_merge(tmp_path, monkeypatch):
+    # two `multiprox sweep` commands on one folder, as the CLI drives its manifest: on_start marks
+    # a run "running" before the worker meets the other process's lock and reports "busy"
     exp = load_experiment(write_exp(tmp_path, seeds=[0, 1]))
     runs = expand(exp)
     dirs = {r.name: tmp_path / "runs" / r.name for r in runs}
     path = tmp_path / "sweep.json"
+    clock = iter(range(1000, 2000))
+    monkeypatch.setattr(sweep.time, "time", lambda: float(next(clock)))
+
+    def status():
+        return {n: r["status"] for n, r in _manifest(tmp_path)["runs"].items()}
+
+    # a process killed long ago left base-s1 "running"
+    dead = sweep.Manifest(path, exp, runs, dirs, {})
+    dead.update("base-s1", status="running")
     a = sweep.Manifest(path, exp, runs, dirs, {})
     b = sweep.Manifest(path, exp, runs, dirs, {})
     a.write()
-    b.write()
-    a.update("base-s0", status="running")
-    b.update("proxemic-s1", status="running")
-    a.update("base-s0", status="done")
-    b.write()  # b holds a's earlier "running" (merged): the newer "done" on disk wins
-    assert _manifest(tmp_path)["runs"]["base-s0"]["status"] == "done"
     b.data["runs"]["base-s1"]["status"] = "not_selected"  # outside b's --only
-    b.update("base-s0", status="busy")  # b found a's run in use: a's entry stays
     b.write()
-    runs_on_disk = _manifest(tmp_path)["runs"]
-    assert {n: r["status"] for n, r in runs_on_disk.items()} == {
-        "base-s0": "done",
-        "base-s1": "not_selected",
-        "proxemic-s0": "pending",
-        "proxemic-s1": "running",
+    assert status()["base-s1"] == "running"  # an idle entry never replaces a non-idle one
+    a.update("base-s0", status="running")
+    b.update("base-s0", status="running")  # b's on_start ...
+    b.update("base-s0", status="busy")  # ... then a's lock
+    assert status()["base-s0"] == "busy"  # b replaced its own "running"
+    a.write()
+    assert status()["base-s0"] == "running"  # a's entry comes back with a's next write
+    b.update("proxemic-s0", status="running")
+    assert status()["base-s0"] == "running"  # b's later "busy" does not replace a's "running"
+    a.update("proxemic-s0", status="running")
+    a.update("proxemic-s0", status="busy")
+    a.update("base-s0", status="failed", error="boom")
+    assert status()["base-s0"] == "failed" and status()["proxemic-s0"] == "busy"
+    b.update("proxemic-s0", status="done")
+    b.update("base-s1", status="running")  # b is asked again and works on base-s1 now
+    b.update("base-s1", status="done")
+    a.write()
+    assert status() == {
+        "base-s0": "failed",
+        "base-s1": "done",
+        "proxemic-s0": "done",
+        "proxemic-s1": "pending",
     }
-    assert _manifest(tmp_path)["counts"] == {"done": 1, "not_selected": 1, "pending": 1, "running": 1}
+    c = sweep.Manifest(path, exp, runs, dirs, {})  # a rerun trains base-s0 again
+    c.update("base-s0", status="running")
+    c.update("base-s0", status="done")
+    a.write()  # a's older "failed" does not come back
+    b.write()
+    assert status() == {"base-s0": "done", "base-s1": "done", "proxemic-s0": "done", "proxemic-s1": "pending"}
+    assert _manifest(tmp_path)["counts"] == {"done": 3, "pending": 1}
+    assert "error" not in _manifest(tmp_path)["runs"]["base-s0"]
     assert not list(tmp_path.glob("*.tmp"))
 
 

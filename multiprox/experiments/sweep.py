@@ -388,13 +388,22 @@ def run_local(
 # ----------------------------------------------------------------------------------------------
 
 
-# manifest entries of runs this process is not working on ("busy": another process is)
+# statuses of runs a process is not working on ("busy": another process is): they never replace
+# another process's entry in sweep.json
 IDLE_STATUSES = ("pending", "not_selected", "busy")
 
 
 class Manifest:
     """``sweep.json``: the runs of the sweep and their status, rewritten atomically on every
-    change (a reader never sees a half-written file)."""
+    change (a reader never sees a half-written file).
+
+    Several sweep processes may share a folder: every write happens under a lock on the folder
+    and merges the file on disk entry by entry. Every changed entry carries the time ``t`` of
+    its change and its writer ``w``; for each run the non-idle entry (any status but
+    ``IDLE_STATUSES``) with the latest ``t`` wins, and an idle entry never replaces another
+    writer's non-idle one. So each run's
+    entry comes from the process that last worked on it; a ``running`` entry left by a killed
+    process stays until a process works on that run again (the run folders are the truth)."""
 
     def __init__(self, path: Path, exp: Experiment, runs: list[Run], run_dirs: dict[str, Path], info: dict):
         self.path = path
@@ -416,16 +425,21 @@ class Manifest:
                 "dir": str(run_dirs[r.name]),
                 "status": "pending",
             }
-        self.owned: set[str] = set()  # runs this process works on (entries it wrote via update)
+        self.writer = f"{os.uname().nodename}:{os.getpid()}:{id(self):x}"
+
+    def set(self, run_name: str, /, **kw) -> None:
+        """Change a run's entry without writing the file (stamped with the time of the change
+        and this manifest's writer id ``w``)."""
+        entry = self.data["runs"][run_name]
+        entry.update(jsonable(kw))
+        entry["t"] = time.time()
+        entry["w"] = self.writer
 
     def update(self, run_name: str, /, **kw) -> None:
-        self.data["runs"][run_name].update(jsonable(kw))
-        if self.data["runs"][run_name]["status"] not in IDLE_STATUSES:
-            self.owned.add(run_name)
+        self.set(run_name, **kw)
         self.write()
 
     def _merge_from_disk(self) -> None:
-        """Take the entries another sweep process wrote for runs this one has not touched."""
         try:
             disk = json.loads(self.path.read_text())
         except (OSError, ValueError):
@@ -434,16 +448,15 @@ class Manifest:
             return
         for name, theirs in disk["runs"].items():
             ours = self.data["runs"].get(name)
-            if ours is None or name in self.owned or not isinstance(theirs, dict):
+            if ours is None or not isinstance(theirs, dict) or theirs.get("status") in IDLE_STATUSES:
                 continue
-            st = theirs.get("status")
-            if st not in IDLE_STATUSES and not (ours["status"] == "done" and st != "done"):
+            if theirs.get("w") == self.writer:  # our own earlier write: memory is newer
+                continue
+            if ours["status"] in IDLE_STATUSES or theirs.get("t", 0.0) > ours.get("t", 0.0):
                 self.data["runs"][name] = theirs
 
     def write(self) -> None:
-        """Rewrite the manifest; under a lock on the sweep folder, merged with what other sweep
-        processes on the same folder wrote (each run's entry comes from the process that ran
-        it), so two ``multiprox sweep`` commands can share one folder."""
+        """Rewrite the manifest, merged with what other sweep processes on the same folder wrote."""
         with FolderLock(self.path.parent, name=f".{self.path.name}.lock", wait=True):
             self._merge_from_disk()
             self.data["updated"] = time.strftime("%Y-%m-%dT%H:%M:%S")

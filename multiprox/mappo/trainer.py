@@ -75,6 +75,7 @@ from multiprox.utils import (
     available_cores,
     remove_stale_temp_files,
     resolve_torch_device,
+    FolderBusyError,
     FolderLock,
     set_numba_threads,
 )
@@ -166,6 +167,7 @@ class Trainer:
         # one process per run folder: the lock is held from here to the end of run() (a second
         # trainer, e.g. a second sweep process, gets FolderBusyError before it touches a file)
         self._lock = None
+        self._released_stamp: tuple | None = None  # set when run() gave the lock back
         if not resume:
             self.out.mkdir(parents=True, exist_ok=True)
         if self.out.is_dir():
@@ -178,8 +180,33 @@ class Trainer:
 
     def release(self) -> None:
         """Drop the run folder's lock (``run`` does at its end; idempotent)."""
-        if self._lock is not None:
+        if self._lock is not None and self._lock.held:
             self._lock.release()
+            self._released_stamp = self._folder_stamp()
+
+    def _folder_stamp(self) -> tuple:
+        """Size and mtime of the files a trainer writes: another process resuming the run in
+        the meantime changes them."""
+        out = []
+        for name in (LATEST, FINAL, "progress.csv"):
+            try:
+                st = (self.out / name).stat()
+                out.append((name, st.st_size, st.st_mtime_ns))
+            except OSError:
+                out.append((name, None, None))
+        return tuple(out)
+
+    def _retake_lock(self) -> None:
+        """run() again after it returned: take the folder back, unless another process has
+        trained there meanwhile (continuing from this trainer's older state would overwrite it)."""
+        lock = FolderLock(self.out)
+        if self._folder_stamp() != self._released_stamp:
+            lock.release()
+            raise FolderBusyError(
+                f"{self.out} was changed by another process since this trainer stopped at update "
+                f"{self.update}; continue it with a new Trainer(cfg, {str(self.out)!r}, resume=True)"
+            )
+        self._lock, self._released_stamp = lock, None
 
     def _setup(self, resume: bool) -> None:
         from multiprox.env.vector_env import VectorEnv
@@ -250,14 +277,15 @@ class Trainer:
         """Train until ``num_updates``; ``max_updates`` stops this call earlier *without* the
         final save, exactly as if the process were killed there (used by the resume tests)."""
         tc = self.tc
-        if self._lock is not None and not self._lock.held:  # run() again after it returned
-            self._lock = FolderLock(self.out)
-        bar = self._progress_bar()
-        writer = self._tensorboard()
+        if self._released_stamp is not None:  # run() again after it returned
+            self._retake_lock()
+        bar = writer = None
         t_log = time.perf_counter()
         steps_log = self.env_steps
         done_here = 0
         try:
+            bar = self._progress_bar()
+            writer = self._tensorboard()
             while self.update < self.num_updates:
                 if max_updates is not None and done_here >= max_updates:
                     return self.summary(completed=False)
@@ -300,7 +328,8 @@ class Trainer:
             atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2))
             return summary
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
             if writer is not None:
                 writer.close()
             self.release()

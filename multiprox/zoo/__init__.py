@@ -131,10 +131,8 @@ def export(
     with the current code rather than reuse the run's cached evaluation (closed-loop episodes
     are chaotic, so a network change at float rounding level can flip an episode; the entry's
     recorded row must be what the shipped code reproduces)."""
-    from multiprox.config import load_config
-    from multiprox.eval.runner import crowd_label
-    from multiprox.mappo.checkpoint import FINAL, load_checkpoint, save_checkpoint
-    from multiprox.utils import atomic_write_text
+    from multiprox.mappo.checkpoint import FINAL
+    from multiprox.utils import FolderLock
 
     if not _NAME.match(name):
         raise ZooError(f"zoo name {name!r} must be lower-case letters, digits, '.', '+' and '-'")
@@ -145,6 +143,20 @@ def export(
     final = run_dir / FINAL
     if not final.is_file():
         raise ZooError(f"{run_dir} has no {FINAL}: only a finished run can join the zoo")
+    with FolderLock(run_dir):  # no trainer may extend the run while its weights and evaluation are read
+        return _export_locked(
+            run_dir, final, name, description, command, zoo_dir, known, episodes, eval_seed, reevaluate
+        )
+
+
+def _export_locked(
+    run_dir, final, name, description, command, zoo_dir, known, episodes, eval_seed, reevaluate
+):
+    from multiprox.config import load_config
+    from multiprox.eval.runner import crowd_label
+    from multiprox.mappo.checkpoint import load_checkpoint, save_checkpoint
+    from multiprox.utils import atomic_write_text
+
     ckpt = load_checkpoint(final)
     cfg = load_config(ckpt["config"])
     payload = {

@@ -629,6 +629,50 @@ def test_tiny_sweep_ray(tmp_path):
         assert (out / "runs" / name / "final.pt").is_file()
 
 
+@pytest.mark.slow
+def test_two_sweep_commands_share_one_folder(tmp_path):
+    # two real `multiprox sweep` processes started together on one folder: every run is trained
+    # exactly once (by one of them), the other leaves it (busy); the one that ends last tabulates
+    # everything and exits 0, the other 0 or 3
+    import subprocess
+    import sys
+    import time
+
+    p = write_exp(
+        tmp_path, seeds=[0, 1], base={**TINY_BASE, "train": {**TINY_BASE["train"], "total_steps": 256}}
+    )
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "multiprox.cli", "sweep", str(p)]
+    procs = []
+    for _ in range(2):
+        procs.append(
+            subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        )
+        time.sleep(0.2)
+    outs, ends = [], []
+    for pr in procs:
+        outs.append(pr.communicate(timeout=600)[0])
+        ends.append((time.monotonic(), pr.returncode))
+    codes = [c for _, c in ends]
+    assert set(codes) <= {0, 3}, outs
+    assert 0 in codes, outs
+    trained = [
+        line.split("]")[1].split(":")[0].strip()
+        for o in outs
+        for line in o.splitlines()
+        if ": trained new" in line
+    ]
+    assert sorted(trained) == ["base-s0", "base-s1", "proxemic-s0", "proxemic-s1"], outs  # once each
+    out = tmp_path / "sweep"
+    man = _manifest(out)
+    assert man["counts"] == {"done": 4}, man["runs"]
+    for name in trained:
+        rows = (out / "runs" / name / "progress.csv").read_text().splitlines()[1:]
+        assert [int(r.split(",")[0]) for r in rows] == list(range(1, 9))  # one writer: 8 updates, no repeats
+    res = json.loads((out / "results.json").read_text())
+    assert [r["n_seeds"] for r in res["rows"]] == [2, 2]
+
+
 def test_one_override_parser_for_train_eval_and_sweep():
     # the same --set text means the same value in every command (3e-4 is a number everywhere)
     from multiprox.config import parse_overrides

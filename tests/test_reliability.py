@@ -323,6 +323,22 @@ def test_corrupt_latest_checkpoint_falls_back_to_the_previous_one(tmp_path):
     assert same_params(tmp_path / "full" / "final.pt", run / "final.pt")
 
 
+def test_both_checkpoints_corrupt_is_one_error_naming_both(tmp_path):
+    cfg = tiny(**{"train.checkpoint_every": 1})
+    run = tmp_path / "run"
+    part = train(cfg, run, max_updates=3)
+    assert part["completed"] is False
+    _flip_weights(run / "checkpoint.pt")
+    _flip_weights(run / "checkpoint.prev.pt")
+    with pytest.raises(
+        CheckpointError,
+        match=r"checksum mismatch in \S*/checkpoint\.pt: .*; the previous checkpoint is no better: "
+        r"checksum mismatch in \S*/checkpoint\.prev\.pt",
+    ):
+        train(cfg, run, resume=True)
+    assert (run / "checkpoint.pt").is_file()  # nothing renamed or removed when both are bad
+
+
 # ----------------------------------------------------------------------------------------------
 # 5. huge finite actions
 # ----------------------------------------------------------------------------------------------

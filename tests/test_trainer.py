@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import pytest
 import torch
@@ -486,3 +487,19 @@ def test_progress_episode_returns_and_lengths_match_the_rollout(tmp_path, monkey
         assert float(row["mean_return"]) == pytest.approx(sum(rets) / n, rel=1e-5, abs=1e-6)
         assert float(row["episode_length"]) == pytest.approx(sum(lens) / n)
     assert len({round(float(r["mean_return"]), 6) for r in rows}) > 1
+
+
+def test_progress_bar_shows_the_run_from_its_resume_point_and_only_when_asked(tmp_path, capfd):
+    train(tiny(), tmp_path / "quiet")  # train.progress_bar False in TINY
+    assert "step" not in capfd.readouterr().err
+    cfg = tiny(**{"train.progress_bar": True})
+    train(cfg, tmp_path / "run", max_updates=2)  # killed at 64 of 128 steps
+    first = capfd.readouterr().err
+    assert re.search(r"\b64(\.0)?/128\b", first) and not re.search(r"\b128(\.0)?/128\b", first)
+    s = train(cfg, tmp_path / "run", resume=True)  # the bar starts at 64 and ends at 128
+    second = capfd.readouterr().err
+    states = re.findall(r"\| *([0-9.]+)/128 ", second)  # every drawn state of the bar
+    assert float(states[0]) == 64 and float(states[-1]) == 128, states
+    # the summary: the run's own counts
+    assert (s["updates"], s["num_updates"], s["env_steps"], s["robot_steps"]) == (4, 4, 128, 128)
+    assert s["checkpoint"] == str(tmp_path / "run" / "final.pt")

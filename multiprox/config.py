@@ -452,6 +452,10 @@ class TrainConfig:
     critic: str = "local"  # "local" | "centralised"
     value_norm: bool = False
     anneal_lr: bool = False
+    # early stop of an update's epochs (SB3 / CleanRL style): before each gradient step, if that
+    # minibatch's approximate KL to the rollout policy exceeds 1.5 x target_kl, the update stops
+    # there. None: off (every epoch x minibatch step is taken).
+    target_kl: float | None = None
     device: str = "cpu"  # "cpu" | "cuda" | "auto"
     # torch intra-op threads during the rollout (and evaluation). 1 by default: the policy works
     # on small matrices there, where OpenMP threads cost more than they give (measured: a 16x64
@@ -501,6 +505,8 @@ class TrainConfig:
         _nonneg(self.value_coef, f"{p}.value_coef")
         _nonneg(self.entropy_coef, f"{p}.entropy_coef")
         _positive(self.max_grad_norm, f"{p}.max_grad_norm")
+        if self.target_kl is not None:
+            _positive(self.target_kl, f"{p}.target_kl")
         if self.critic not in ("local", "centralised"):
             raise ConfigError(f"{p}.critic must be 'local' or 'centralised', got {self.critic!r}")
         if self.device not in ("cpu", "cuda", "auto"):

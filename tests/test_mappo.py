@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from multiprox.config import load_config
+from multiprox.config import ConfigError, load_config
 from multiprox.mappo.buffer import RolloutBuffer, compute_gae
 from multiprox.mappo.policy import Policy, build_network
 from multiprox.mappo.ppo import (
@@ -406,3 +406,57 @@ def test_prepare_batch_normalises_advantages_over_acting_entries():
     torch.testing.assert_close(data["targets"], vn.normalize(data["returns"]))
     prepare_batch(buf, vn, update_normalizer=False)
     assert float(vn.count) == 3.0
+
+
+def test_target_kl_stops_the_update_before_the_step_that_would_exceed_it(monkeypatch):
+    import multiprox.mappo.ppo as ppo_mod
+
+    base = {
+        "train.epochs": 3,
+        "train.minibatches": 3,
+        "train.chunk_len": 4,
+        "train.rollout_steps": 8,
+        "train.lr": 1e-2,
+    }
+    kls, steps = [], []
+    real_loss = ppo_mod.minibatch_loss
+
+    def loss_fn(*a, **k):
+        loss, stats = real_loss(*a, **k)
+        kls.append(float(stats["approx_kl"]))
+        return loss, stats
+
+    monkeypatch.setattr(ppo_mod, "minibatch_loss", loss_fn)
+
+    def run(target):
+        torch.manual_seed(0)
+        policy = Policy(build_network(load_config(None, base), 0))
+        buf = _filled_buffer(policy, T=8, N=6, L=4)
+        opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
+        real_step = opt.step
+        monkeypatch.setattr(opt, "step", lambda *a, **k: (steps.append(1), real_step(*a, **k))[1])
+        kls.clear(), steps.clear()
+        tc = load_config(None, {**base, "train.target_kl": target}).train
+        return ppo_update(policy, opt, buf, tc)
+
+    full = run(None)
+    assert full["ppo_steps"] == 9 and len(steps) == 9 and len(kls) == 9
+    all_kls = list(kls)
+    assert all_kls[0] == pytest.approx(0.0, abs=1e-12) and max(all_kls[1:]) > 0
+    # up to its stop, an early-stopped update takes the same steps as the full one, so the full
+    # run's KLs predict where each target stops: at the first minibatch (after the first) whose
+    # KL exceeds 1.5 x target, evaluated but not stepped
+    factor_matters = False
+    for i in range(1, 9):
+        target = all_kls[i] / 1.2
+        expected = next((j for j in range(1, 9) if all_kls[j] > 1.5 * target), 9)
+        factor_matters |= any(target < all_kls[j] <= 1.5 * target for j in range(1, expected))
+        out = run(target)
+        assert out["ppo_steps"] == len(steps) == expected, (i, target)
+        assert kls == pytest.approx(all_kls[: min(expected + 1, 9)], rel=1e-9, abs=1e-15)
+    assert factor_matters  # some target had a KL above it but within 1.5 x: it did not stop there
+    # a tiny target: only the first step (its KL is 0: the policy has not moved yet)
+    out = run(1e-12)
+    assert out["ppo_steps"] == 1 and len(steps) == 1 and len(kls) == 2
+    with pytest.raises(ConfigError, match="train.target_kl"):
+        load_config(None, {"train.target_kl": 0.0})

@@ -503,3 +503,28 @@ def test_progress_bar_shows_the_run_from_its_resume_point_and_only_when_asked(tm
     # the summary: the run's own counts
     assert (s["updates"], s["num_updates"], s["env_steps"], s["robot_steps"]) == (4, 4, 128, 128)
     assert s["checkpoint"] == str(tmp_path / "run" / "final.pt")
+
+
+def test_a_run_resumed_by_a_newer_version_keeps_its_log_columns(tmp_path):
+    # a progress.csv written before a column existed (here: without ppo_steps and lr) gets rows
+    # in its own header's layout on resume, not misaligned ones
+    run = tmp_path / "run"
+    train(tiny(), run, max_updates=2)
+    rows = csv_rows(run)
+    old_cols = [c for c in rows[0] if c not in ("ppo_steps", "lr")]
+    with open(run / "progress.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old_cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    train(tiny(), run, resume=True)
+    with open(run / "progress.csv", newline="") as f:
+        raw = list(csv.reader(f))
+    assert raw[0] == old_cols and all(len(r) == len(old_cols) for r in raw[1:])
+    rows = csv_rows(run)
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    assert all(float(r["action_std"]) > 0 and 0 <= float(r["clip_frac"]) <= 1 for r in rows)
+    train(tiny(), tmp_path / "fresh")  # a new run logs every column
+    fresh = csv_rows(tmp_path / "fresh")
+    tc = tiny().train
+    assert {"ppo_steps", "lr"} <= set(fresh[0])
+    assert all(float(r["ppo_steps"]) == tc.epochs * tc.minibatches for r in fresh)

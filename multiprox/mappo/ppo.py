@@ -163,18 +163,28 @@ def ppo_update(
     value_normalizer: ValueNormalizer | None = None,
     clip_value_loss: bool = False,
 ) -> dict[str, float]:
-    """``tc.epochs`` x ``tc.minibatches`` gradient steps on the rollout; returns mean stats."""
+    """``tc.epochs`` x ``tc.minibatches`` gradient steps on the rollout; returns mean stats
+    (over the minibatches stepped) and ``ppo_steps``, the number of gradient steps taken: fewer
+    when ``tc.target_kl`` stops the update early (a minibatch whose approximate KL exceeds
+    1.5 x target_kl is not stepped, and the update ends there)."""
     data = prepare_batch(buffer, value_normalizer)
     n_chunks = data["hidden"].shape[0]
     mb_size = math.ceil(n_chunks / tc.minibatches)
     params = [p for p in policy.parameters() if p.requires_grad]
     sums: dict[str, torch.Tensor] = {}
     n = 0
+    kl_limit = None if tc.target_kl is None else 1.5 * tc.target_kl
+    stopped = False
     for _epoch in range(tc.epochs):
+        if stopped:
+            break
         perm = torch.randperm(n_chunks, device=data["hidden"].device)
         for start in range(0, n_chunks, mb_size):
             mb = select_chunks(data, perm[start : start + mb_size])
             loss, stats = minibatch_loss(policy, mb, tc, clip_value_loss)
+            if kl_limit is not None and n > 0 and float(stats["approx_kl"]) > kl_limit:
+                stopped = True  # one host sync per minibatch, only with target_kl set
+                break
             optimizer.zero_grad()
             loss.backward()
             grad_norm = nn.utils.clip_grad_norm_(params, tc.max_grad_norm)
@@ -185,6 +195,7 @@ def ppo_update(
                 sums[k] = sums[k] + v if k in sums else v
             n += 1
     out = {k: float(v) / max(n, 1) for k, v in sums.items()}
+    out["ppo_steps"] = float(n)
     out["explained_variance"] = explained_variance(buffer)
     return out
 

@@ -104,6 +104,7 @@ CSV_BASE = [
     "clip_frac",
     "grad_norm",
     "explained_variance",
+    "ppo_steps",
     "lr",
     "action_std",
 ]
@@ -254,6 +255,7 @@ class Trainer:
         self.window = collections.deque(maxlen=WINDOW)  # (return, success) of recent episodes
         self._reset_log_stats()
         self.term_names: list[str] | None = None
+        self._csv_header: list[str] | None = None  # progress.csv's columns once known
 
         obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype) for k, v in self.obs.items()}
         obs_spec.update(self.net.extra_obs_spec(self.env.num_humans, self.K - 1))
@@ -510,8 +512,15 @@ class Trainer:
 
     def _write_csv(self, row: dict) -> None:
         path = self.out / "progress.csv"
-        cols = self._csv_columns()
         new = not path.exists()
+        if new:
+            cols = self._csv_columns()
+        else:  # the file's own header: a run resumed by a newer version keeps its columns
+            cols = self._csv_header
+            if cols is None:
+                with open(path, newline="") as f:
+                    cols = next(csv.reader(f), None) or self._csv_columns()
+        self._csv_header = cols
         with open(path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
             if new:

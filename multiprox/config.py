@@ -38,6 +38,7 @@ RUNTIME_KEYS = (
     "train.torch_threads",
     "train.update_threads",
     "train.numba_threads",
+    "train.snapshot_every",
 )
 
 
@@ -473,6 +474,11 @@ class TrainConfig:
     # slowest thread (measured under load: the env ran 3.5-4.3x slower with 2 threads than 1).
     numba_threads: int = 1
     checkpoint_every: int = 10  # updates
+    # model-only snapshots (weights, network, config: what load_policy / `multiprox eval` read)
+    # every N updates, kept in RUN/snapshots/update_NNNNNN.pt, for evaluating a run along its
+    # training (a learning curve on the shared episode set, a collapse's before and after).
+    # 0: off. A runtime key (it does not change the computation: a resumed run may turn it on).
+    snapshot_every: int = 0
     log_every: int = 1  # updates
     tensorboard: bool = True
     progress_bar: bool = True
@@ -511,6 +517,8 @@ class TrainConfig:
             raise ConfigError(f"{p}.critic must be 'local' or 'centralised', got {self.critic!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {self.device!r}")
+        if not isinstance(self.snapshot_every, int) or self.snapshot_every < 0:
+            raise ConfigError(f"{p}.snapshot_every must be an int >= 0 (0: off), got {self.snapshot_every!r}")
         if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
             raise ConfigError(f"{p}.torch_threads must be an int >= 0")
         if not isinstance(self.update_threads, int) or self.update_threads < -1:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
-from multiprox.config import ConfigError
+from multiprox.config import RUNTIME_KEYS, ConfigError
+from multiprox.mappo.trainer import config_differences
 from multiprox.experiments import sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment
 from multiprox.cli import main_sweep
@@ -729,8 +730,9 @@ def test_shared_runs_have_identical_configs():
         r for r in expand(load_experiment(EXP / "lambda_small.yaml")) if r.config.reward.proxemic.lam == 15.0
     ]
     assert len(hm) == 6 and len(lam) == 6
-    for r in hm + lam:
-        assert r.config.to_dict() == pw[(r.config.reward.social, r.config.seed)].to_dict(), r.name
+    for r in hm + lam:  # the same run: equal but for runtime keys (logging, threads, snapshots)
+        other = pw[(r.config.reward.social, r.config.seed)]
+        assert config_differences(r.config.to_dict(), other.to_dict(), ignore=RUNTIME_KEYS) == [], r.name
 
 
 def test_paper_budget_reproduction_is_cpu_repro_at_1e7_steps_and_weight_2():
@@ -741,4 +743,5 @@ def test_paper_budget_reproduction_is_cpu_repro_at_1e7_steps_and_weight_2():
         d, ref = r.config.to_dict(), cpu[r.name].to_dict()
         assert d["train"].pop("total_steps") == 10_000_000 and ref["train"].pop("total_steps") == 1_000_000
         assert d["reward"].pop("potential_weight") == 2.0 and ref["reward"].pop("potential_weight") == 1.0
+        assert d["train"].pop("snapshot_every") == 500 and ref["train"].pop("snapshot_every") == 0
         assert d == ref, r.name

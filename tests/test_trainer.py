@@ -528,3 +528,38 @@ def test_a_run_resumed_by_a_newer_version_keeps_its_log_columns(tmp_path):
     tc = tiny().train
     assert {"ppo_steps", "lr"} <= set(fresh[0])
     assert all(float(r["ppo_steps"]) == tc.epochs * tc.minibatches for r in fresh)
+
+
+def test_snapshots_are_the_models_of_their_updates_and_survive_a_kill_exactly(tmp_path):
+    cfg = tiny(**{"train.snapshot_every": 1})
+    train(cfg, tmp_path / "full")
+    snaps = sorted((tmp_path / "full" / "snapshots").iterdir())
+    assert [p.name for p in snaps] == [f"update_{u:06d}.pt" for u in (1, 2, 3, 4)]
+    for u, p in enumerate(snaps, 1):
+        ck = load_checkpoint(p)
+        assert ck["update"] == u and ck["env_steps"] == 32 * u
+        assert {"optimizer", "rng", "env", "rollout"}.isdisjoint(ck) and {
+            "config",
+            "network",
+            "model",
+        } <= set(ck)
+    assert_same_params(params(snaps[1]), params(tmp_path / "full" / "checkpoint.prev.pt"))  # update 2
+    assert_same_params(params(snaps[3]), params(tmp_path / "full" / "final.pt"))
+    policy, got = load_policy(snaps[0])  # what `multiprox eval RUN/snapshots/update_000001.pt` reads
+    assert got.train.snapshot_every == 1 and not policy.training
+    # killed after update 3 (checkpoint at 2): snapshot 3 is dropped on resume and rewritten
+    run = tmp_path / "run"
+    train(cfg, run, max_updates=3)
+    (run / "snapshots" / ".update_000004.pt.k1ll3d.tmp").write_bytes(b"a kill mid-write")
+    train(cfg, run, resume=True)
+    assert sorted(p.name for p in (run / "snapshots").iterdir()) == [p.name for p in snaps]
+    for p in snaps:
+        assert_same_params(params(p), params(run / "snapshots" / p.name))
+    # a runtime key: a run resumed with snapshots turned on is the same run
+    plain = tmp_path / "plain"
+    train(tiny(), plain, max_updates=2)
+    train(cfg, plain, resume=True)
+    assert sorted(p.name for p in (plain / "snapshots").iterdir()) == ["update_000003.pt", "update_000004.pt"]
+    assert_same_params(params(plain / "final.pt"), params(tmp_path / "full" / "final.pt"))
+    with pytest.raises(ConfigError, match="train.snapshot_every"):
+        tiny(**{"train.snapshot_every": -1})

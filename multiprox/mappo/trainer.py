@@ -43,6 +43,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import time
 import warnings
@@ -110,8 +111,10 @@ CSV_BASE = [
 ]
 WINDOW = 100  # episodes in the progress bar's running means
 # What a run writes into its folder; a fresh run refuses a folder that holds any of them.
-RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "summary.json")
-LOG_OUTPUTS = ("progress.csv", "tb", "summary.json")  # removed when a run restarts from update 0
+SNAPSHOTS = "snapshots"  # RUN/snapshots/update_NNNNNN.pt (train.snapshot_every)
+RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "summary.json", SNAPSHOTS)
+# removed when a run restarts from update 0
+LOG_OUTPUTS = ("progress.csv", "tb", "summary.json", SNAPSHOTS)
 CORRUPT_SUFFIX = ".corrupt"
 
 
@@ -322,6 +325,8 @@ class Trainer:
                         ret=f"{np.mean(rets):.2f}" if rets else "-",
                         succ=f"{np.mean([s for _, s in self.window]):.2f}" if rets else "-",
                     )
+                if tc.snapshot_every and self.update % tc.snapshot_every == 0:
+                    self.save_snapshot()
                 if self.update % tc.checkpoint_every == 0 and self.update < self.num_updates:
                     self.save(self.out / LATEST)
             self.save(self.out / LATEST)
@@ -586,6 +591,25 @@ class Trainer:
     # ------------------------------------------------------------------------------------------
     # checkpoints
     # ------------------------------------------------------------------------------------------
+    def snapshot_path(self, update: int) -> Path:
+        return self.out / SNAPSHOTS / f"update_{update:06d}.pt"
+
+    def save_snapshot(self) -> Path:
+        """The model-only snapshot of the current update (atomic, checksummed)."""
+        path = self.snapshot_path(self.update)
+        path.parent.mkdir(exist_ok=True)
+        save_checkpoint(
+            path,
+            {
+                "config": self.cfg.to_dict(),
+                "network": {"name": self.net.name, "config": self.net.config()},
+                "model": {k: v.detach().cpu() for k, v in self.net.state_dict().items()},
+                "update": self.update,
+                "env_steps": self.env_steps,
+            },
+        )
+        return path
+
     def save(self, path: Path) -> None:
         w = self.env.world
         payload = {
@@ -728,6 +752,18 @@ class Trainer:
                 f"{path}: incomplete or inconsistent checkpoint ({type(e).__name__}: {e})"
             ) from e
         self._truncate_csv(self.update)
+        self._truncate_snapshots(self.update)
+
+    def _truncate_snapshots(self, update: int) -> None:
+        """Drop snapshots written after the checkpoint (by a run that was killed later; the
+        resumed run writes its own), and temporary files a kill left in the folder."""
+        snap = self.out / SNAPSHOTS
+        if not snap.is_dir():
+            return
+        for p in snap.iterdir():
+            m = re.fullmatch(r"update_(\d+)\.pt", p.name)
+            if (m and int(m.group(1)) > update) or re.fullmatch(r"\.update_\d+\.pt\.\w+\.tmp", p.name):
+                p.unlink(missing_ok=True)
 
 
 def train(

@@ -31,6 +31,7 @@ base:
     entropy_coef: 0.0
     value_norm: true
     checkpoint_every: 50
+    snapshot_every: 250  # model-only snapshots, about every 5e5 steps (a runtime key: runs already done are unchanged)
     progress_bar: false
     tensorboard: false
 grid:

@@ -36,6 +36,7 @@ base:
     entropy_coef: 0.0
     value_norm: true
     checkpoint_every: 50
+    snapshot_every: 500  # model-only snapshots, about every 1e6 steps (a runtime key: runs already done are unchanged)
     progress_bar: false
     tensorboard: false
 grid:

@@ -72,12 +72,12 @@ from multiprox.mappo.policy import Policy, build_network
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
 from multiprox.mappo.transfer import DeviceBatch, rows
 from multiprox.utils import (
+    FolderBusyError,
+    FolderLock,
     atomic_write_text,
     available_cores,
     remove_stale_temp_files,
     resolve_torch_device,
-    FolderBusyError,
-    FolderLock,
     set_numba_threads,
 )
 
@@ -152,7 +152,6 @@ class Trainer:
     """Holds the env, the policy and the rollout state; ``run()`` trains until total_steps."""
 
     def __init__(self, cfg: Config, out_dir: str | os.PathLike, resume: bool = False):
-
         self.cfg, self.tc = cfg, cfg.train
         self.out = Path(out_dir)
         tc = self.tc

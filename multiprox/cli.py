@@ -1,4 +1,4 @@
-"""Command line: ``multiprox {train,eval,render,sweep,zoo,curves,quickstart} ...``.
+"""Command line: ``multiprox {train,eval,render,sweep,zoo,curves,snapshots,quickstart} ...``.
 
 Each subcommand is a thin shell over a library function; ``multiprox SUBCOMMAND --help`` lists
 its options.
@@ -16,13 +16,14 @@ import sys
 
 def _usage() -> str:
     return (
-        "usage: multiprox [--debug] {train,eval,render,sweep,zoo,curves,quickstart} ...\n"
+        "usage: multiprox [--debug] {train,eval,render,sweep,zoo,curves,snapshots,quickstart} ...\n"
         "  train CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME\n"
         "  eval RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--out DIR]\n"
         "  render [CONFIG] [--costmap] [--gif PATH] [--out PATH]\n"
         "  sweep EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]\n"
         "  zoo [list] | zoo export RUN_DIR NAME --description TEXT --command TEXT\n"
         "  curves RUN_DIR... [--metric success_rate ...] [--out curves.png]\n"
+        "  snapshots RUN_DIR... [--episodes 100] [--metric SR ...] [--out snapshots.png]\n"
         "  quickstart [--steps N] [--out runs/quickstart]\n"
         "  --debug: show the traceback of an error\n"
     )
@@ -650,6 +651,53 @@ def main_curves(argv=None) -> int:
     return 0
 
 
+def main_snapshots(argv=None) -> int:
+    """``multiprox snapshots RUN_DIR... --out snapshots.png``: every snapshot of the runs
+    evaluated on the shared episode set (cached), as curves of the paper's metrics."""
+    import json
+    from pathlib import Path
+
+    from multiprox.eval.plots import plot_snapshot_curves
+    from multiprox.experiments.snapshots import snapshot_curves
+    from multiprox.utils import atomic_write_text
+
+    ap = ArgParser(
+        prog="multiprox snapshots",
+        description="Evaluate every snapshot of run folders (train.snapshot_every; final.pt last) on "
+        "the shared episode set and plot the metrics against environment steps, one curve per run "
+        "name without its -s<seed> suffix (mean ± std over the seeds). Evaluations are cached next "
+        "to each snapshot.",
+    )
+    ap.add_argument("runs", nargs="+", help="run folders")
+    ap.add_argument("--episodes", type=positive_int, default=100)
+    ap.add_argument("--eval-seed", type=int, default=10_000, help="the shared episode set's seed")
+    ap.add_argument(
+        "--metric",
+        action="append",
+        default=[],
+        help="an aggregate metric (repeatable; default: SR, CR, TO, MD, SC_0.45)",
+    )
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--title", default=None)
+    ap.add_argument("--out", default="snapshots.png", help="the figure (the data go to OUT with .json)")
+    args = ap.parse_args(argv)
+    metrics = args.metric or ["SR", "CR", "TO", "MD", "SC_0.45"]
+
+    def progress(p):
+        state = "cached" if p["cached"] else "evaluated"
+        a = p["aggregate"]
+        print(f"{p['file']}: {state}, update {p['update']}, SR={a.get('SR')}", flush=True)
+
+    data = snapshot_curves(args.runs, args.episodes, args.eval_seed, metrics, args.device, progress)
+    plot_snapshot_curves(data, args.out, metrics, args.title)
+    out_json = str(Path(args.out).with_suffix(".json"))
+    atomic_write_text(
+        out_json, json.dumps({"episodes": args.episodes, "seed": args.eval_seed, "groups": data}, indent=1)
+    )
+    print(f"wrote {args.out} and {out_json}")
+    return 0
+
+
 def _dispatch(cmd: str, rest: list[str]) -> int | None:
     if cmd == "train":
         return main_train(rest)
@@ -663,12 +711,14 @@ def _dispatch(cmd: str, rest: list[str]) -> int | None:
         return main_zoo(rest)
     if cmd == "curves":
         return main_curves(rest)
+    if cmd == "snapshots":
+        return main_snapshots(rest)
     if cmd == "quickstart":
         return main_quickstart(rest)
     raise KeyError(cmd)
 
 
-COMMANDS = ("train", "eval", "render", "sweep", "zoo", "curves", "quickstart")
+COMMANDS = ("train", "eval", "render", "sweep", "zoo", "curves", "snapshots", "quickstart")
 
 
 def main(argv: list[str] | None = None) -> int:

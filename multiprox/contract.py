@@ -80,3 +80,11 @@ class Outcome(IntEnum):
 
 
 OUTCOME_NAMES = {int(o): o.name.lower() for o in Outcome if o is not Outcome.NONE}
+
+
+def run_group(run_name: str) -> str:
+    """The group of a run folder name: the name without its trailing ``-s<seed>`` (the seeds of
+    one configuration, which curves and tables average over)."""
+    import re
+
+    return re.sub(r"-s\d+$", "", run_name)

@@ -745,3 +745,80 @@ def test_paper_budget_reproduction_is_cpu_repro_at_1e7_steps_and_weight_2():
         assert d["reward"].pop("potential_weight") == 2.0 and ref["reward"].pop("potential_weight") == 1.0
         assert d["train"].pop("snapshot_every") == 500 and ref["train"].pop("snapshot_every") == 0
         assert d == ref, r.name
+
+
+def test_snapshot_curves_evaluate_every_snapshot_once_and_match_direct_evaluation(
+    tmp_path, monkeypatch, capsys
+):
+    from multiprox.cli import main
+    from multiprox.config import load_config
+    from multiprox.eval.runner import LearnedPolicy, run_suite
+    from multiprox.experiments.snapshots import snapshot_curves, snapshot_files
+    from multiprox.mappo.trainer import train
+
+    _real_stack()
+    base = {"env.num_humans": 6, "env.time_limit": 20, "train.num_worlds": 2, "train.rollout_steps": 16}
+    base.update({"train.chunk_len": 8, "train.total_steps": 160, "train.snapshot_every": 2})
+    base.update(
+        {"train.tensorboard": False, "train.progress_bar": False, "policy.sizes": {"hidden_size": 16}}
+    )
+    runs = []
+    for seed in (0, 1):
+        cfg = load_config(None, {**base, "seed": seed})
+        runs.append(tmp_path / f"cc-base-s{seed}")
+        train(cfg, runs[-1])  # 5 updates: snapshots at 2 and 4, final.pt at 5
+    assert [u for u, _ in snapshot_files(runs[0])] == [2, 4, 5]
+    assert (
+        main(
+            [
+                "snapshots",
+                *map(str, runs),
+                "--episodes",
+                "6",
+                "--eval-seed",
+                "7",
+                "--out",
+                str(tmp_path / "s.png"),
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "s.png").stat().st_size > 1000
+    data = json.loads((tmp_path / "s.json").read_text())["groups"]
+    assert list(data) == ["cc-base"] and data["cc-base"]["n_seeds"] == 2
+    assert data["cc-base"]["env_steps"] == [64, 128, 160]
+    # every point is the evaluation of that file, computed directly (per-episode returns, which
+    # differ between the snapshots of a run, pin which file each cache and point belongs to)
+    for i, run in enumerate(runs):
+        returns = []
+        for j, (_, path) in enumerate(snapshot_files(run)):
+            direct = run_suite(
+                load_config(run / "config.yaml"), LearnedPolicy(path), episodes=6, seed=7, record=False
+            )
+            cache = (
+                sweep.eval_cache_path(run, 6, 7)
+                if path.name == "final.pt"
+                else run / "snapshots" / "eval" / f"{path.stem}-e6-s7.json"
+            )
+            cached = json.loads(cache.read_text())
+            want = [e["return"] for e in direct["episodes"]]
+            assert [e["return"] for e in cached["per_episode"]] == pytest.approx(want)
+            returns.append(tuple(round(r, 9) for r in want))
+            point = data["cc-base"]["runs"][run.name][j]
+            assert point["file"] == str(path) and point["update"] == (2, 4, 5)[j]
+            for m in ("SR", "CR", "TO", "MD", "SC_0.45"):  # NaN (no success) is stored as null
+                got, want_m = point["aggregate"][m], direct["aggregate"][m]
+                assert (got is None and np.isnan(want_m)) or got == pytest.approx(want_m), (run, j, m)
+            assert data["cc-base"]["metrics"]["TO"]["per_seed"][i][j] == pytest.approx(
+                direct["aggregate"]["TO"]
+            )
+        assert len(set(returns)) == 3  # three different policies
+    sr = np.array(data["cc-base"]["metrics"]["SR"]["per_seed"])
+    assert data["cc-base"]["metrics"]["SR"]["mean"] == pytest.approx(sr.mean(0).tolist())
+    # a second call evaluates nothing (caches keyed by the files' bytes)
+    monkeypatch.setattr(sweep, "_suite", lambda *a, **k: pytest.fail("re-evaluated a cached snapshot"))
+    capsys.readouterr()
+    again = snapshot_curves(runs, 6, 7, ("SR",))
+    assert again["cc-base"]["metrics"]["SR"]["per_seed"] == data["cc-base"]["metrics"]["SR"]["per_seed"]
+    with pytest.raises(FileNotFoundError, match="no snapshots"):
+        snapshot_curves([tmp_path / "empty"], 3, 7)

@@ -643,10 +643,9 @@ def plot_heatmaps(
 
 # ----------------------------------------------------------------------------- learning curves
 def _run_group(name: str) -> str:
-    """A run folder's group: its name without the trailing ``-s<seed>``."""
-    import re
+    from multiprox.contract import run_group
 
-    return re.sub(r"-s\d+$", "", name)
+    return run_group(name)
 
 
 def _trailing_mean(y: np.ndarray, w: int) -> np.ndarray:
@@ -731,6 +730,42 @@ def plot_learning_curves(
                 ax.fill_between(
                     d["env_steps"], mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0
                 )
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(m)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=6, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, path, dpi)
+    return fig
+
+
+def plot_snapshot_curves(
+    data: Mapping[str, Mapping],
+    path: str | None = None,
+    metrics: Sequence[str] | None = None,
+    title: str | None = None,
+    dpi: int = 110,
+) -> Figure:
+    """One panel per metric, one curve per group (mean over seeds at each snapshot, ±std band)
+    against environment steps, from :func:`multiprox.experiments.snapshots.snapshot_curves`."""
+    import warnings
+
+    if metrics is None:
+        metrics = list(next(iter(data.values()))["metrics"]) if data else []
+    fig = _new_figure((4.2 * max(len(metrics), 1), 3.2), layout="constrained")
+    for i, m in enumerate(metrics):
+        ax = fig.add_subplot(1, len(metrics), i + 1)
+        for g, d in sorted(data.items()):
+            x = np.asarray(d["env_steps"], dtype=float)
+            mean = np.asarray(d["metrics"][m]["mean"], dtype=float)
+            std = np.asarray(d["metrics"][m]["std"], dtype=float)
+            (ln,) = ax.plot(x, mean, marker="o", ms=3, lw=1.4, label=f"{g} (n={d['n_seeds']})")
+            if d["n_seeds"] > 1:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    ax.fill_between(x, mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0)
         ax.set_xlabel("environment steps")
         ax.set_ylabel(m)
         ax.grid(alpha=0.3)

@@ -143,12 +143,13 @@ def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Pat
     return Path(run_dir) / "eval" / f"sweep-e{episodes}-s{seed}.json"
 
 
-def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> dict | None:
-    """The cached evaluation of ``run_dir/final.pt`` on (episodes, seed), or None when missing or
-    stale (final.pt rewritten since)."""
-    p = eval_cache_path(run_dir, episodes, seed)
-    final = Path(run_dir) / FINAL
-    if not p.is_file() or not final.is_file():
+def cached_checkpoint_evaluation(
+    ckpt: str | os.PathLike, cache: str | os.PathLike, episodes: int, seed: int
+) -> dict | None:
+    """The evaluation of checkpoint file ``ckpt`` on (episodes, seed) cached in ``cache``, or None
+    when missing or stale (``ckpt`` rewritten since)."""
+    p, ckpt = Path(cache), Path(ckpt)
+    if not p.is_file() or not ckpt.is_file():
         return None
     try:
         data = json.loads(p.read_text())
@@ -158,10 +159,52 @@ def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> d
         data.get("format") != EVAL_FORMAT
         or data.get("episodes") != episodes
         or data.get("seed") != seed
-        or not _stamp_matches(data.get("checkpoint"), final)
+        or not _stamp_matches(data.get("checkpoint"), ckpt)
     ):
         return None
     return data
+
+
+def evaluate_checkpoint(
+    ckpt: str | os.PathLike,
+    cache: str | os.PathLike | None,
+    cfg,
+    episodes: int,
+    seed: int,
+    device: str = "cpu",
+    fresh: bool = False,
+) -> tuple[dict, bool]:
+    """Evaluate checkpoint file ``ckpt`` (a run's final.pt, a snapshot) on the seeded episode set,
+    through the cache file ``cache`` (None: no cache); returns (data, was_cached). ``fresh``:
+    evaluate with the current code even if the cache matches, and leave the cache as it is."""
+    hit = None if fresh or cache is None else cached_checkpoint_evaluation(ckpt, cache, episodes, seed)
+    if hit is not None:
+        return hit, True
+    ckpt = Path(ckpt)
+    stamp = _stamp(ckpt)
+    policy = _policy_for(str(ckpt), device)
+    t0 = time.perf_counter()
+    out = _suite(cfg, policy, episodes, seed)
+    data = {
+        "format": EVAL_FORMAT,
+        "episodes": episodes,
+        "seed": seed,
+        "checkpoint": stamp,
+        "seconds": round(time.perf_counter() - t0, 2),
+        "aggregate": jsonable(out["aggregate"]),
+        "per_episode": jsonable(out["episodes"]),
+    }
+    if not fresh and cache is not None:
+        atomic_write_text(cache, json.dumps(data, indent=1))
+    return data, False
+
+
+def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> dict | None:
+    """The cached evaluation of ``run_dir/final.pt`` on (episodes, seed), or None when missing or
+    stale (final.pt rewritten since)."""
+    return cached_checkpoint_evaluation(
+        Path(run_dir) / FINAL, eval_cache_path(run_dir, episodes, seed), episodes, seed
+    )
 
 
 def evaluate_run(
@@ -175,26 +218,9 @@ def evaluate_run(
     """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached).
     ``fresh``: evaluate with the current code even if a cache matches, and leave the cache as it
     is (the numbers a sweep's tables were made from)."""
-    hit = None if fresh else cached_evaluation(run_dir, episodes, seed)
-    if hit is not None:
-        return hit, True
-    final = Path(run_dir) / FINAL
-    stamp = _stamp(final)
-    policy = _policy_for(str(run_dir), device)
-    t0 = time.perf_counter()
-    out = _suite(cfg, policy, episodes, seed)
-    data = {
-        "format": EVAL_FORMAT,
-        "episodes": episodes,
-        "seed": seed,
-        "checkpoint": stamp,
-        "seconds": round(time.perf_counter() - t0, 2),
-        "aggregate": jsonable(out["aggregate"]),
-        "per_episode": jsonable(out["episodes"]),
-    }
-    if not fresh:
-        atomic_write_text(eval_cache_path(run_dir, episodes, seed), json.dumps(data, indent=1))
-    return data, False
+    return evaluate_checkpoint(
+        Path(run_dir) / FINAL, eval_cache_path(run_dir, episodes, seed), cfg, episodes, seed, device, fresh
+    )
 
 
 def jsonable(x):

@@ -1,0 +1,127 @@
+"""Evaluation along training: every snapshot of a run (``train.snapshot_every``) on the shared
+episode set, as a learning curve of the paper's metrics (``multiprox snapshots``).
+
+A run folder's snapshots are ``RUN/snapshots/update_NNNNNN.pt`` (model only); its ``final.pt``
+is the last point when it is newer than the last snapshot. Each evaluation is cached next to the
+file it evaluated (``RUN/snapshots/eval/update_NNNNNN-e{EPISODES}-s{SEED}.json``; final.pt uses
+the sweep's cache, ``RUN/eval/sweep-e{EPISODES}-s{SEED}.json``), keyed by the file's sha256, so
+reruns, sweeps and fresh clones reuse them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from multiprox.contract import run_group
+from multiprox.experiments.sweep import FINAL, eval_cache_path, evaluate_checkpoint
+from multiprox.mappo.trainer import SNAPSHOTS
+
+_SNAP = re.compile(r"update_(\d+)\.pt")
+
+
+def snapshot_files(run_dir: str | os.PathLike) -> list[tuple[int, Path]]:
+    """``(update, path)`` of a run's snapshots in update order, then final.pt when it is newer
+    than the last snapshot (its update read from the checkpoint)."""
+    from multiprox.mappo.checkpoint import load_checkpoint
+
+    run = Path(run_dir)
+    snaps = []
+    folder = run / SNAPSHOTS
+    if folder.is_dir():
+        for p in folder.iterdir():
+            m = _SNAP.fullmatch(p.name)
+            if m:
+                snaps.append((int(m.group(1)), p))
+    snaps.sort()
+    final = run / FINAL
+    if final.is_file():
+        u = int(load_checkpoint(final)["update"])
+        if not snaps or u > snaps[-1][0]:
+            snaps.append((u, final))
+    return snaps
+
+
+def evaluate_snapshots(
+    run_dir: str | os.PathLike, episodes: int, seed: int, device: str = "cpu", progress=None
+) -> list[dict]:
+    """Per snapshot of ``run_dir`` (:func:`snapshot_files`): ``update``, ``env_steps``, ``file``,
+    ``cached`` and the ``aggregate`` of its evaluation on (episodes, seed)."""
+    from multiprox.config import load_config
+
+    run = Path(run_dir)
+    files = snapshot_files(run)
+    if not files:
+        raise FileNotFoundError(
+            f"{run} has no snapshots (train.snapshot_every) and no {FINAL}: nothing to evaluate"
+        )
+    cfg = load_config(run / "config.yaml") if (run / "config.yaml").is_file() else None
+    out = []
+    for update, path in files:
+        if path.name == FINAL:
+            cache = eval_cache_path(run, episodes, seed)
+        else:
+            cache = path.parent / "eval" / f"{path.stem}-e{episodes}-s{seed}.json"
+        if cfg is None:
+            from multiprox.mappo.checkpoint import load_checkpoint
+
+            cfg = load_config(load_checkpoint(path)["config"])
+        data, cached = evaluate_checkpoint(path, cache, cfg, episodes, seed, device)
+        steps = update * cfg.train.num_worlds * cfg.train.rollout_steps
+        out.append(
+            {
+                "update": update,
+                "env_steps": steps,
+                "file": str(path),
+                "cached": cached,
+                "aggregate": data["aggregate"],
+            }
+        )
+        if progress is not None:
+            progress(out[-1])
+    return out
+
+
+def snapshot_curves(
+    run_dirs: Sequence[str | os.PathLike],
+    episodes: int,
+    seed: int,
+    metrics: Sequence[str] = ("SR", "CR", "TO", "MD", "SC_0.45"),
+    device: str = "cpu",
+    progress=None,
+) -> dict[str, dict]:
+    """Group the runs by name without the seed; per group the env steps every seed has a
+    snapshot at (``env_steps``), ``n_seeds``, per metric the per-seed values ``(n_seeds, len)``
+    and their ``mean`` / ``std`` (population std, as the sweep tables), and the per-run points."""
+    groups: dict[str, list] = {}
+    for d in run_dirs:
+        name = Path(os.path.normpath(os.fspath(d))).name
+        groups.setdefault(run_group(name), []).append(
+            (name, evaluate_snapshots(d, episodes, seed, device, progress))
+        )
+    out = {}
+    for g, runs in groups.items():
+        common = sorted(set.intersection(*(set(p["env_steps"] for p in pts) for _, pts in runs)))
+        per_metric = {}
+        for m in metrics:
+            rows = []
+            for _, pts in runs:
+                by_x = {p["env_steps"]: p["aggregate"].get(m) for p in pts}
+                rows.append([np.nan if by_x[x] is None else float(by_x[x]) for x in common])
+            a = np.array(rows, dtype=float).reshape(len(runs), len(common))
+            with warnings.catch_warnings():  # a metric undefined for every seed at a point: NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
+            per_metric[m] = {"per_seed": a.tolist(), "mean": mean.tolist(), "std": std.tolist()}
+        out[g] = {
+            "env_steps": common,
+            "n_seeds": len(runs),
+            "runs": {name: pts for name, pts in runs},
+            "metrics": per_metric,
+        }
+    return out

@@ -822,3 +822,21 @@ def test_snapshot_curves_evaluate_every_snapshot_once_and_match_direct_evaluatio
     assert again["cc-base"]["metrics"]["SR"]["per_seed"] == data["cc-base"]["metrics"]["SR"]["per_seed"]
     with pytest.raises(FileNotFoundError, match="no snapshots"):
         snapshot_curves([tmp_path / "empty"], 3, 7)
+
+
+def test_stability_experiment_is_repro_1e7_with_one_stabiliser_each():
+    repro = {
+        (r.config.reward.social, r.config.seed): r.config
+        for r in expand(load_experiment(EXP / "repro_1e7.yaml"))
+    }
+    runs = expand(load_experiment(EXP / "stability_1e7.yaml"))
+    assert len(runs) == 4
+    seen = set()
+    for r in runs:
+        d, ref = r.config.to_dict(), repro[(r.config.reward.social, r.config.seed)].to_dict()
+        knobs = (d["train"].pop("anneal_lr"), d["train"].pop("target_kl"))
+        assert (ref["train"].pop("anneal_lr"), ref["train"].pop("target_kl")) == (False, None)
+        assert knobs in {(True, None), (False, 0.02)}, r.name
+        seen.add((r.config.reward.social, knobs))
+        assert d == ref, r.name
+    assert len(seen) == 4

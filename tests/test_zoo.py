@@ -115,6 +115,12 @@ def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tm
     cache.write_text(cached_json)
     with pytest.raises(zoo.ZooError, match="lower-case"):
         zoo.export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
+    from multiprox.utils import FolderBusyError, FolderLock
+
+    with FolderLock(finished_run):  # a trainer extending the run: the export waits for it
+        with pytest.raises(FolderBusyError, match="is in use by another process"):
+            zoo.export(finished_run, "tiny-busy", "d", "x", zoo_dir=zdir, episodes=3, eval_seed=7)
+    assert "tiny-busy" not in zoo.entries(zdir) and not (zdir / "tiny-busy.pt").exists()
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     with pytest.raises(zoo.ZooError, match="no final.pt"):

@@ -113,11 +113,13 @@ train:
   critic: local
   value_norm: true
   anneal_lr: false
+  target_kl: null
   device: cpu
   torch_threads: 1
   update_threads: 0
   numba_threads: 1
   checkpoint_every: 50
+  snapshot_every: 500
   log_every: 1
   tensorboard: false
   progress_bar: false

@@ -113,10 +113,8 @@ class FolderLock:
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
         except OSError as e:
-            if isinstance(e, FileNotFoundError) or not (
-                isinstance(e, PermissionError) or e.errno == errno.EROFS
-            ):
-                raise
+            if not (isinstance(e, PermissionError) or e.errno == errno.EROFS):
+                raise  # e.g. a missing folder
             self._unlockable(e)  # a read-only folder: nobody can write there either
             return
         try:
@@ -137,11 +135,10 @@ class FolderLock:
             os.ftruncate(fd, 0)
             os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
         except BaseException:
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+            try:
+                os.close(fd)
+            except OSError:
+                pass
             raise
         self._fd = fd
 

@@ -714,22 +714,33 @@ def plot_learning_curves(
 ) -> Figure:
     """One panel per metric, one curve per group of runs (mean over seeds, ±std band) against
     environment steps; see :func:`learning_curves`."""
-    data = learning_curves(run_dirs, metrics, smooth)
-    fig = _new_figure((4.2 * len(metrics), 3.2), layout="constrained")
+    import warnings
+
+    series = {}
+    for g, d in learning_curves(run_dirs, metrics, smooth).items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            stats = {m: (np.nanmean(a, axis=0), np.nanstd(a, axis=0)) for m, a in d["curves"].items()}
+        series[g] = (d["env_steps"], d["n_seeds"], stats)
+    return _mean_std_panels(series, metrics, path, title, dpi, marker=None)
+
+
+def _mean_std_panels(series, metrics, path, title, dpi, marker) -> Figure:
+    """One panel per metric, one line per group (its mean, a ±std band when it has several
+    seeds) against environment steps. ``series``: group -> (x, n_seeds, {metric: (mean, std)})."""
+    import warnings
+
+    fig = _new_figure((4.2 * max(len(metrics), 1), 3.2), layout="constrained")
     for i, m in enumerate(metrics):
         ax = fig.add_subplot(1, len(metrics), i + 1)
-        for g, d in sorted(data.items()):
-            a = d["curves"][m]
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean, std = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
-            (ln,) = ax.plot(d["env_steps"], mean, lw=1.4, label=f"{g} (n={d['n_seeds']})")
-            if d["n_seeds"] > 1:
-                ax.fill_between(
-                    d["env_steps"], mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0
-                )
+        for g, (x, n, stats) in sorted(series.items()):
+            mean, std = (np.asarray(v, dtype=float) for v in stats[m])
+            style = {"marker": marker, "ms": 3} if marker else {}
+            (ln,) = ax.plot(x, mean, lw=1.4, label=f"{g} (n={n})", **style)
+            if n > 1:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    ax.fill_between(x, mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0)
         ax.set_xlabel("environment steps")
         ax.set_ylabel(m)
         ax.grid(alpha=0.3)
@@ -750,28 +761,11 @@ def plot_snapshot_curves(
 ) -> Figure:
     """One panel per metric, one curve per group (mean over seeds at each snapshot, ±std band)
     against environment steps, from :func:`multiprox.experiments.snapshots.snapshot_curves`."""
-    import warnings
-
     if metrics is None:
         metrics = list(next(iter(data.values()))["metrics"]) if data else []
-    fig = _new_figure((4.2 * max(len(metrics), 1), 3.2), layout="constrained")
-    for i, m in enumerate(metrics):
-        ax = fig.add_subplot(1, len(metrics), i + 1)
-        for g, d in sorted(data.items()):
-            x = np.asarray(d["env_steps"], dtype=float)
-            mean = np.asarray(d["metrics"][m]["mean"], dtype=float)
-            std = np.asarray(d["metrics"][m]["std"], dtype=float)
-            (ln,) = ax.plot(x, mean, marker="o", ms=3, lw=1.4, label=f"{g} (n={d['n_seeds']})")
-            if d["n_seeds"] > 1:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    ax.fill_between(x, mean - std, mean + std, color=ln.get_color(), alpha=0.15, lw=0)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel(m)
-        ax.grid(alpha=0.3)
-        if i == 0:
-            ax.legend(fontsize=6, frameon=False)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    _save(fig, path, dpi)
-    return fig
+    series = {
+        g: (np.asarray(d["env_steps"], dtype=float), d["n_seeds"],
+            {m: (d["metrics"][m]["mean"], d["metrics"][m]["std"]) for m in metrics})
+        for g, d in data.items()
+    }  # fmt: skip
+    return _mean_std_panels(series, metrics, path, title, dpi, marker="o")

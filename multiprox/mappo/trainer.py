@@ -597,24 +597,21 @@ class Trainer:
         """The model-only snapshot of the current update (atomic, checksummed)."""
         path = self.snapshot_path(self.update)
         path.parent.mkdir(exist_ok=True)
-        save_checkpoint(
-            path,
-            {
-                "config": self.cfg.to_dict(),
-                "network": {"name": self.net.name, "config": self.net.config()},
-                "model": {k: v.detach().cpu() for k, v in self.net.state_dict().items()},
-                "update": self.update,
-                "env_steps": self.env_steps,
-            },
-        )
+        save_checkpoint(path, {**self._model_payload(), "update": self.update, "env_steps": self.env_steps})
         return path
+
+    def _model_payload(self) -> dict:
+        """What load_policy needs: the resolved config, the network and its weights."""
+        return {
+            "config": self.cfg.to_dict(),
+            "network": {"name": self.net.name, "config": self.net.config()},
+            "model": self.net.state_dict(),
+        }
 
     def save(self, path: Path) -> None:
         w = self.env.world
         payload = {
-            "config": self.cfg.to_dict(),
-            "network": {"name": self.net.name, "config": self.net.config()},
-            "model": self.net.state_dict(),
+            **self._model_payload(),
             "optimizer": self.optimizer.state_dict(),
             "value_normalizer": None if self.value_norm is None else self.value_norm.state_dict(),
             "update": self.update,

@@ -75,8 +75,12 @@ def test_eval_command_writes_tables(tmp_path, capsys):
     assert {(r["scenario"], r["method"]) for r in res["runs"]} == {
         (sc, m) for sc in ("circle_crossing", "corridor") for m in ("straight", "orca")
     }
+    for r in res["runs"]:
+        assert r["collision_summary"]["n"] == r["aggregate"]["n_collision"] == len(r["collisions"])
     printed = capsys.readouterr().out
     assert "Corridor" in printed and "orca" in printed
+    n_straight = sum(r["collision_summary"]["n"] for r in res["runs"] if r["method"] == "straight")
+    assert n_straight > 0 and "Collisions (the last step" in printed
 
 
 def test_eval_of_a_trained_checkpoint(tmp_path):
@@ -208,3 +212,38 @@ def test_crowd_label_names_model_visibility_and_goal_changes():
     cfg = load_config(None, {"env.humans.random_goal_change.enabled": True,
                              "env.humans.random_goal_change.period": 2.5})  # fmt: skip
     assert crowd_label(cfg) == "orca, blind to robots, goal changes p0.5/2.5s"
+
+
+def test_suite_collision_anatomy_matches_the_worlds_collisions():
+    # the straight policy heads for its goal at full speed: every collision is with a human
+    # (one robot, no walls), found along the world's last step, and the robot's recorded heading
+    # is the direction to its goal
+    from multiprox.eval.metrics import collision_anatomy
+
+    cfg = load_config(None, {"env.num_humans": 15})
+    out = run_suite(cfg, StraightPolicy(), episodes=30, seed=5)
+    cols = out["collisions"]
+    assert len(cols) == out["aggregate"]["n_collision"] >= 5
+    by_ep = {e["episode"]: e for e in out["episodes"]}
+    for c in cols:
+        assert by_ep[c["episode"]]["outcome"] == "collision"
+        assert c["human"] >= 0 and c["detected"] is True  # 360 degrees, 5 m
+        tr = out["trajectories"][c["episode"]]
+        start, goal = tr["robot_xy"][0], tr["goal"]
+        th = np.arctan2(goal[1] - start[1], goal[0] - start[0])
+        n = len(tr["robot_xy"])
+        ref = collision_anatomy(
+            tr["robot_xy"],
+            tr["human_xy"],
+            np.full(n, th),
+            tr["detected"],
+            dt=tr["dt"],
+            human_radius=tr["human_radius"],
+        )
+        assert ref["human"] == c["human"]
+        assert c["bearing"] == pytest.approx(ref["bearing"], abs=1e-6)
+        assert abs(c["robot_closing"]) <= c["robot_speed"] + 1e-9 <= cfg.env.robots.v_pref + 2e-9
+    assert {e["outcome"] for e in out["episodes"] if e["episode"] not in {c["episode"] for c in cols}} <= {
+        "success",
+        "timeout",
+    }

@@ -7,7 +7,9 @@ import pytest
 from multiprox.eval.metrics import (
     METRIC_KEYS,
     aggregate,
+    collision_anatomy,
     episode_metrics,
+    summarise_collisions,
     surface_distances,
     time_to_collision,
 )
@@ -374,3 +376,104 @@ def test_aggregate_counts_and_non_numeric_values():
     assert (a["n_episodes"], a["n_success"], a["n_collision"], a["n_timeout"]) == (5, 2, 1, 2)
     assert math.isnan(a["TL"]) and a["n_TL"] == 0 and a["MD"] == 0.5
     assert al["TL"] == 1.5 and al["n_TL"] == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# collision anatomy: hand-computed last steps
+# ----------------------------------------------------------------------------------------------
+
+
+def test_head_on_collision_anatomy():
+    # robot (0,0) -> (0.25,0) at 1 m/s, heading 0; human (0.9,0) -> (0.775,0) at 0.5 m/s:
+    # centres 0.525 m apart at the end < 0.6, straight ahead, the robot closing twice as fast
+    robot = [[-0.25, 0.0], [0.0, 0.0], [0.25, 0.0]]
+    human = [[[1.025, 0.0]], [[0.9, 0.0]], [[0.775, 0.0]]]
+    det = [[True], [False], [True]]
+    a = collision_anatomy(robot, human, [0.0, 0.0, 0.0], det)
+    assert a["human"] == 0 and a["sector"] == "front"
+    assert a["bearing"] == pytest.approx(0.0, abs=1e-12)
+    assert a["robot_closing"] == pytest.approx(1.0) and a["human_closing"] == pytest.approx(0.5)
+    assert a["robot_speed"] == pytest.approx(1.0)
+    assert a["detected"] is False  # the observation at T-1 (index 1), not at T
+
+
+def test_struck_from_behind_while_standing():
+    # robot stands at the origin facing +y; a human walks up its back along +y at 1 m/s
+    robot = [[0.0, 0.0], [0.0, 0.0]]
+    human = [[[0.0, -0.7]], [[0.0, -0.45]]]
+    a = collision_anatomy(robot, human, [math.pi / 2, math.pi / 2], [[True], [True]])
+    assert a["sector"] == "back" and a["bearing"] == pytest.approx(180.0)
+    assert a["robot_closing"] == pytest.approx(0.0, abs=1e-12)
+    assert a["human_closing"] == pytest.approx(1.0)
+    assert a["robot_speed"] == 0.0
+    assert a["detected"] is True
+
+
+def test_bearing_sign_and_side_sector():
+    # heading 0, human on the left (+y) stepping in sideways: +90 degrees; on the right: -90
+    robot = [[0.0, 0.0], [0.0, 0.0]]
+    left = collision_anatomy(robot, [[[0.0, 0.7]], [[0.0, 0.5]]], [0.0, 0.0])
+    right = collision_anatomy(robot, [[[0.0, -0.7]], [[0.0, -0.5]]], [0.0, 0.0])
+    assert left["bearing"] == pytest.approx(90.0) and left["sector"] == "side"
+    assert right["bearing"] == pytest.approx(-90.0) and right["sector"] == "side"
+    assert math.isnan(left["detected"])  # no sensing given
+    # 45 degrees exactly is still front, 135 still side
+    r = 0.7 / math.sqrt(2.0)
+    edge = collision_anatomy(robot, [[[r, r]], [[0.4, 0.4]]], [0.0, 0.0])
+    assert edge["bearing"] == pytest.approx(45.0) and edge["sector"] == "front"
+    edge = collision_anatomy(robot, [[[-r, r]], [[-0.4, 0.4]]], [0.0, 0.0])
+    assert edge["bearing"] == pytest.approx(135.0) and edge["sector"] == "side"
+
+
+def test_contact_swept_along_the_step_picks_the_human_touched():
+    # human 0 crosses in front of the standing robot within the step: 0.5 m at mid-step (< 0.6),
+    # 0.86 m at both ends; human 1 stands 0.65 m away (closer at the end, never touching)
+    robot = [[0.0, 0.0], [0.0, 0.0]]
+    human = [[[-0.7, 0.5], [0.65, 0.0]], [[0.7, 0.5], [0.65, 0.0]]]
+    a = collision_anatomy(robot, human, [0.0, 0.0])
+    assert a["human"] == 0
+    assert a["bearing"] == pytest.approx(math.degrees(math.atan2(0.5, -0.7)))
+    assert a["sector"] == "back"
+    # its closing speed along the line at T-1: velocity (5.6, 0) m/s onto the unit vector
+    # human -> robot (0.7, -0.5) / |.|
+    assert a["human_closing"] == pytest.approx(5.6 * 0.7 / math.hypot(0.7, 0.5))
+
+
+def test_collision_without_a_human_and_validation():
+    robot = [[0.0, 0.0], [0.25, 0.0]]
+    a = collision_anatomy(robot, [[[3.0, 0.0]], [[3.0, 0.0]]], [0.0, 0.0])
+    assert a["human"] == -1 and a["sector"] == "other" and math.isnan(a["bearing"])
+    assert a["robot_speed"] == pytest.approx(1.0)
+    assert collision_anatomy(robot, None, [0.0, 0.0])["human"] == -1
+    with pytest.raises(ValueError, match="robot_theta"):
+        collision_anatomy(robot, None, [0.0])
+    with pytest.raises(ValueError, match="at least one step"):
+        collision_anatomy([[0.0, 0.0]], None, [0.0])
+    with pytest.raises(ValueError, match="detected"):
+        collision_anatomy(robot, [[[0.5, 0.0]], [[0.5, 0.0]]], [0.0, 0.0], [[True, False]])
+
+
+def test_summarise_collisions_shares_and_means():
+    def c(human, sector, det, rc, hc, sp):
+        keys = ("human", "sector", "detected", "robot_closing", "human_closing", "robot_speed")
+        return dict(zip(keys, (human, sector, det, rc, hc, sp)))
+
+    nan = float("nan")
+    s = summarise_collisions(
+        [
+            c(0, "front", True, 1.0, 0.5, 1.0),
+            c(2, "back", False, 0.0, 1.0, 0.0),
+            c(1, "front", True, 0.2, 0.8, 0.4),
+            c(-1, "other", nan, nan, nan, 0.9),
+        ]
+    )
+    assert s["n"] == 4 and s["with_human"] == 0.75
+    assert s["detected"] == pytest.approx(2 / 3)
+    assert s["front"] == pytest.approx(2 / 3) and s["back"] == pytest.approx(1 / 3) and s["side"] == 0.0
+    assert s["robot_closing"] == pytest.approx(0.4) and s["human_closing"] == pytest.approx(2.3 / 3)
+    assert s["robot_led"] == pytest.approx(1 / 3)
+    assert s["robot_speed"] == pytest.approx(1.4 / 3)
+    # a tie is not robot-led
+    assert summarise_collisions([c(0, "front", True, 0.5, 0.5, 0.5)])["robot_led"] == 0.0
+    empty = summarise_collisions([])
+    assert empty["n"] == 0 and math.isnan(empty["front"]) and math.isnan(empty["with_human"])

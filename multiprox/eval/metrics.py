@@ -30,8 +30,11 @@ __all__ = [
     "OUTCOMES",
     "STANDING_SPEED",
     "VALUE_KEYS",
+    "COLLISION_SECTORS",
     "aggregate",
+    "collision_anatomy",
     "episode_metrics",
+    "summarise_collisions",
     "surface_distances",
     "time_to_collision",
 ]
@@ -257,6 +260,123 @@ def episode_metrics(
         if ttc.size:
             out["TTC"] = float(np.mean(ttc))
     return {k: out[k] for k in METRIC_KEYS}
+
+
+#: Sectors of the colliding human's bearing in the robot's heading frame (degrees, |bearing|):
+#: front up to 45, back from 135, side in between.
+COLLISION_SECTORS = (("front", 0.0, 45.0), ("side", 45.0, 135.0), ("back", 135.0, 180.0))
+
+
+def collision_anatomy(
+    robot_xy,
+    human_xy,
+    robot_theta,
+    detected=None,
+    dt: float = 0.25,
+    robot_radius: float = 0.3,
+    human_radius=0.3,
+) -> dict:
+    """How a collision episode of one robot ended: with whom, from where, and who closed in.
+
+    Looks at the last step ``T-1 -> T`` (the one the world found the contact in, swept along the
+    step as the world does). Args as :func:`episode_metrics`, plus ``robot_theta`` ``(T+1,)``
+    (the robot's heading at each step) and optional ``detected`` ``(T+1, H)`` (whether each
+    human was in the robot's sensing at each step).
+
+    Returns a dict:
+
+    * ``human``: index of the human touched along the last step (the smallest swept surface
+      gap), ``-1`` when no human was touched (a robot or a wall; then the other keys are NaN /
+      ``"other"``);
+    * ``bearing``: that human's direction from the robot at step ``T-1``, in degrees in the
+      robot's heading frame at ``T-1`` ((-180, 180], 0 straight ahead, positive to the left);
+    * ``sector``: ``"front"`` / ``"side"`` / ``"back"`` (:data:`COLLISION_SECTORS`);
+    * ``detected``: whether the robot sensed that human at ``T-1``, i.e. in the observation
+      it chose the colliding action from (NaN without ``detected``);
+    * ``robot_closing`` / ``human_closing``: the speed (m/s) at which the robot moved towards the
+      human and the human towards the robot along the line between them at ``T-1`` (their sum
+      is the closing speed; a negative value moves away);
+    * ``robot_speed``: the robot's speed over the last step (m/s).
+    """
+    robot, humans = _as_positions(robot_xy, human_xy)
+    n_steps = robot.shape[0] - 1
+    if n_steps < 1:
+        raise ValueError("a collision needs at least one step (robot_xy of shape (T+1, 2), T >= 1)")
+    theta = np.asarray(robot_theta, dtype=float)
+    if theta.shape != (n_steps + 1,):
+        raise ValueError(f"robot_theta must have shape ({n_steps + 1},), got {theta.shape}")
+    h = humans.shape[1]
+    r_h = _human_radii(human_radius, h)
+    nan = float("nan")
+    p0, p1 = robot[-2], robot[-1]
+    out = {
+        "human": -1,
+        "bearing": nan,
+        "sector": "other",
+        "detected": nan,
+        "robot_closing": nan,
+        "human_closing": nan,
+        "robot_speed": float(np.linalg.norm(p1 - p0) / dt),
+    }
+    if h == 0:
+        return out
+    h0, h1 = humans[-2], humans[-1]
+    d0 = h0 - p0  # robot -> human at T-1
+    dd = (h1 - h0) - (p1 - p0)  # change of the relative position over the step
+    a = np.sum(dd * dd, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.clip(np.where(a > 0.0, -np.sum(d0 * dd, axis=-1) / a, 0.0), 0.0, 1.0)
+    gap = np.linalg.norm(d0 + s[:, None] * dd, axis=-1) - float(robot_radius) - r_h
+    gap = np.where(np.isfinite(gap), gap, np.inf)
+    j = int(np.argmin(gap))
+    if not gap[j] < BOUNDARY_TOL:
+        return out
+    dist = float(np.linalg.norm(d0[j]))
+    u = d0[j] / dist if dist > 0.0 else np.array([math.cos(theta[-2]), math.sin(theta[-2])])
+    bearing = math.degrees(math.atan2(u[1], u[0]) - theta[-2])
+    bearing = (bearing + 180.0) % 360.0 - 180.0
+    if bearing == -180.0:
+        bearing = 180.0
+    sector = next(name for name, lo, hi in COLLISION_SECTORS if abs(bearing) <= hi)
+    out.update(
+        human=j,
+        bearing=bearing,
+        sector=sector,
+        robot_closing=float(np.dot((p1 - p0) / dt, u)),
+        human_closing=float(-np.dot((h1[j] - h0[j]) / dt, u)),
+    )
+    if detected is not None:
+        det = np.asarray(detected, dtype=bool)
+        if det.shape != (n_steps + 1, h):
+            raise ValueError(f"detected must have shape ({n_steps + 1}, {h}), got {det.shape}")
+        out["detected"] = bool(det[-2, j])
+    return out
+
+
+def summarise_collisions(anatomies: Iterable[Mapping]) -> dict:
+    """Shares and means over :func:`collision_anatomy` results (the collisions of one model).
+
+    ``n``; ``with_human`` (share that touched a human); over those: ``detected`` (share sensed in
+    the last observation, NaN when unknown), ``front`` / ``side`` / ``back`` (shares),
+    ``robot_closing`` and ``human_closing`` (means, m/s), ``robot_led`` (share in which the
+    robot closed faster than the human) and ``robot_speed`` (mean, m/s). NaN where nothing
+    counts."""
+    eps = list(anatomies)
+    nan = float("nan")
+    hum = [a for a in eps if a["human"] >= 0]
+
+    def share(xs):
+        return float(np.mean(xs)) if len(xs) else nan
+
+    det = [float(a["detected"]) for a in hum if _finite(a["detected"])]
+    out = {"n": len(eps), "with_human": share([a["human"] >= 0 for a in eps]), "detected": share(det)}
+    for name, _, _ in COLLISION_SECTORS:
+        out[name] = share([a["sector"] == name for a in hum])
+    out["robot_closing"] = share([a["robot_closing"] for a in hum])
+    out["human_closing"] = share([a["human_closing"] for a in hum])
+    out["robot_led"] = share([a["robot_closing"] > a["human_closing"] for a in hum])
+    out["robot_speed"] = share([a["robot_speed"] for a in hum])
+    return out
 
 
 def _finite(x) -> bool:

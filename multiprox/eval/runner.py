@@ -27,7 +27,7 @@ from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
-from multiprox.eval.metrics import aggregate, episode_metrics
+from multiprox.eval.metrics import aggregate, collision_anatomy, episode_metrics, summarise_collisions
 from multiprox.utils import atomic_write_text
 
 # ----------------------------------------------------------------------------------------------
@@ -129,7 +129,9 @@ REFERENCE_POLICIES = {"straight": StraightPolicy, "orca": OrcaPolicy}
 
 def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, record: bool = True) -> dict:
     """Run the seeded episode set with ``policy``. Returns per-robot-episode metrics (plus the
-    episode's undiscounted ``return``) and, when ``record``, the trajectories (for figures)."""
+    episode's undiscounted ``return``), the anatomy of every collision
+    (:func:`~multiprox.eval.metrics.collision_anatomy`, with its ``episode`` and ``robot``) and,
+    when ``record``, the trajectories (for figures)."""
     world = World(cfg, episodes)
     world.reset(seed)
     B, K, H, T = world.B, world.K, world.H, cfg.env.time_limit
@@ -138,7 +140,9 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
     human_xy = np.full((T + 1, B, H, 2), np.nan)
     human_vel = np.zeros((T + 1, B, H, 2))
     detected = np.zeros((T + 1, B, K, H), dtype=bool)
+    robot_theta = np.zeros((T + 1, B, K))
     robot_xy[0], human_xy[0], detected[0] = s.robot_pos, s.human_pos, world.sensed.human_detected
+    robot_theta[0] = s.robot_theta
     end = np.full((B, K), T)
     outcome = np.zeros((B, K), dtype=np.int64)
     first = np.ones((B, K), dtype=bool)
@@ -154,6 +158,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
         first[:] = False
         s = world.state
         robot_xy[t], human_xy[t], human_vel[t] = s.robot_pos, s.human_pos, s.human_vel
+        robot_theta[t] = s.robot_theta
         detected[t] = world.sensed.human_detected
         fin = res.outcome > 0
         end[fin] = t
@@ -161,6 +166,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
         if world.episode_done().all():
             break
     per_episode = []
+    collisions = []
     trajs = []
     for b in range(B):
         for k in range(K):
@@ -178,6 +184,17 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
             )
             m.update(episode=b, robot=k, **{"return": float(ret[b, k])})
             per_episode.append(m)
+            if name == "collision":
+                c = collision_anatomy(
+                    robot_xy[: te + 1, b, k],
+                    human_xy[: te + 1, b],
+                    robot_theta[: te + 1, b, k],
+                    detected[: te + 1, b, k],
+                    dt=world.dt,
+                    robot_radius=float(s.robot_radius[b, k]),
+                    human_radius=s.human_radius[b],
+                )
+                collisions.append({"episode": b, "robot": k, **c})
             if record:
                 trajs.append(
                     {
@@ -195,7 +212,12 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
                         "fov_angle": world.fov_angle,
                     }
                 )
-    return {"episodes": per_episode, "aggregate": aggregate(per_episode), "trajectories": trajs}
+    return {
+        "episodes": per_episode,
+        "aggregate": aggregate(per_episode),
+        "collisions": collisions,
+        "trajectories": trajs,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -259,7 +281,15 @@ def evaluate(
             method = f"{method} [trained: {trained}]"
         key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained)
         groups[key].append(out["aggregate"])
-        results.append({**ident, "aggregate": out["aggregate"], "episodes": out["episodes"]})
+        results.append(
+            {
+                **ident,
+                "aggregate": out["aggregate"],
+                "collision_summary": summarise_collisions(out["collisions"]),
+                "episodes": out["episodes"],
+                "collisions": out["collisions"],
+            }
+        )
         if figures and key[:3] not in samples and out["trajectories"]:
             samples[key[:3]] = out["trajectories"]
     rows = [
@@ -291,7 +321,39 @@ def evaluate(
         from multiprox.eval.tables import format_markdown
 
         md = format_markdown(rows, title=title)
-    return rows, md
+    return rows, md + collisions_markdown(results)
+
+
+def collisions_markdown(results: list[dict]) -> str:
+    """A table of how each model's evaluation collisions happened (``collision_summary``), one
+    row per model; empty when no model collided."""
+    rows = [r for r in results if r["collision_summary"]["n"]]
+    if not rows:
+        return ""
+
+    def pct(x):
+        return "–" if not math.isfinite(x) else f"{100 * x:.0f}"
+
+    def ms(x):
+        return "–" if not math.isfinite(x) else f"{x:.2f}"
+
+    out = [
+        "",
+        "Collisions (the last step of each collision episode; shares in %, speeds in m/s):",
+        "",
+        "| model | n | with human | sensed | front | side | back "
+        "| robot closing | human closing | robot led | robot speed |",
+        "|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
+    ]
+    for r in rows:
+        c = r["collision_summary"]
+        name = Path(r["run"]).name if r.get("run") else r.get("method", "?")
+        out.append(
+            f"| {name} | {c['n']} | {pct(c['with_human'])} | {pct(c['detected'])} | {pct(c['front'])} "
+            f"| {pct(c['side'])} | {pct(c['back'])} | {ms(c['robot_closing'])} | {ms(c['human_closing'])} "
+            f"| {pct(c['robot_led'])} | {ms(c['robot_speed'])} |"
+        )
+    return "\n".join(out) + "\n"
 
 
 def _figures(samples: dict, out_dir: str) -> None:

@@ -393,8 +393,26 @@ def test_head_on_collision_anatomy():
     assert a["human"] == 0 and a["sector"] == "front"
     assert a["bearing"] == pytest.approx(0.0, abs=1e-12)
     assert a["robot_closing"] == pytest.approx(1.0) and a["human_closing"] == pytest.approx(0.5)
-    assert a["robot_speed"] == pytest.approx(1.0)
+    assert a["robot_speed"] == pytest.approx(1.0) and a["turn"] == 0.0
     assert a["detected"] is False  # the observation at T-1 (index 1), not at T
+
+
+def test_bearing_is_taken_from_the_last_steps_motion_and_the_swerve_is_measured():
+    # the robot moved along +x (heading 0 at T-1), then swerves left onto +y in the last step
+    # (heading pi/2 at T) and drives into a human standing ahead of that motion: front, turn +90;
+    # in the old heading frame the human was abeam (+90)
+    robot = [[-0.25, 0.0], [0.0, 0.0], [0.0, 0.25]]
+    human = [[[0.0, 0.7]]] * 3
+    a = collision_anatomy(robot, human, [0.0, 0.0, math.pi / 2])
+    assert a["sector"] == "front" and a["bearing"] == pytest.approx(0.0, abs=1e-12)
+    assert a["turn"] == pytest.approx(90.0)
+    assert a["robot_closing"] == pytest.approx(1.0) and a["human_closing"] == 0.0
+    # a reversal to the right wraps into (-180, 180]: heading 3 rad -> -3 rad is a turn of
+    # 2 pi - 6 rad to the left, not -6 rad
+    b = collision_anatomy(robot, human, [0.0, 3.0, -3.0])
+    assert b["turn"] == pytest.approx(math.degrees(2 * math.pi - 6.0))
+    c = collision_anatomy(robot, human, [0.0, -3.0, 3.0])
+    assert c["turn"] == pytest.approx(-math.degrees(2 * math.pi - 6.0))
 
 
 def test_struck_from_behind_while_standing():
@@ -454,17 +472,17 @@ def test_collision_without_a_human_and_validation():
 
 
 def test_summarise_collisions_shares_and_means():
-    def c(human, sector, det, rc, hc, sp):
-        keys = ("human", "sector", "detected", "robot_closing", "human_closing", "robot_speed")
-        return dict(zip(keys, (human, sector, det, rc, hc, sp)))
+    def c(human, sector, det, rc, hc, sp, turn=0.0):
+        keys = ("human", "sector", "detected", "robot_closing", "human_closing", "robot_speed", "turn")
+        return dict(zip(keys, (human, sector, det, rc, hc, sp, turn)))
 
     nan = float("nan")
     s = summarise_collisions(
         [
-            c(0, "front", True, 1.0, 0.5, 1.0),
-            c(2, "back", False, 0.0, 1.0, 0.0),
-            c(1, "front", True, 0.2, 0.8, 0.4),
-            c(-1, "other", nan, nan, nan, 0.9),
+            c(0, "front", True, 1.0, 0.5, 1.0, -120.0),
+            c(2, "back", False, 0.0, 1.0, 0.0, 45.0),
+            c(1, "front", True, 0.2, 0.8, 0.4, 15.0),
+            c(-1, "other", nan, nan, nan, 0.9, 170.0),
         ]
     )
     assert s["n"] == 4 and s["with_human"] == 0.75
@@ -473,6 +491,7 @@ def test_summarise_collisions_shares_and_means():
     assert s["robot_closing"] == pytest.approx(0.4) and s["human_closing"] == pytest.approx(2.3 / 3)
     assert s["robot_led"] == pytest.approx(1 / 3)
     assert s["robot_speed"] == pytest.approx(1.4 / 3)
+    assert s["turn"] == pytest.approx(60.0) and s["swerved"] == pytest.approx(1 / 3)  # 45 is not > 45
     # a tie is not robot-led
     assert summarise_collisions([c(0, "front", True, 0.5, 0.5, 0.5)])["robot_led"] == 0.0
     empty = summarise_collisions([])

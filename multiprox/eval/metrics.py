@@ -288,9 +288,13 @@ def collision_anatomy(
     * ``human``: index of the human touched along the last step (the smallest swept surface
       gap), ``-1`` when no human was touched (a robot or a wall; then the other keys are NaN /
       ``"other"``);
-    * ``bearing``: that human's direction from the robot at step ``T-1``, in degrees in the
-      robot's heading frame at ``T-1`` ((-180, 180], 0 straight ahead, positive to the left);
+    * ``bearing``: that human's direction from the robot at step ``T-1``, in degrees relative to
+      the robot's heading at ``T`` ((-180, 180], 0 straight ahead, positive to the left). The
+      heading at ``T`` is the direction the robot moved in along the last step (the world's
+      convention: its last non-negligible velocity), so ``front`` means it drove at the human;
     * ``sector``: ``"front"`` / ``"side"`` / ``"back"`` (:data:`COLLISION_SECTORS`);
+    * ``turn``: the change of heading over the last step, ``T-1 -> T``, in degrees ((-180, 180],
+      positive to the left): a holonomic robot can swerve or reverse within one step;
     * ``detected``: whether the robot sensed that human at ``T-1``, i.e. in the observation
       it chose the colliding action from (NaN without ``detected``);
     * ``robot_closing`` / ``human_closing``: the speed (m/s) at which the robot moved towards the
@@ -313,6 +317,7 @@ def collision_anatomy(
         "human": -1,
         "bearing": nan,
         "sector": "other",
+        "turn": _wrap_degrees(math.degrees(theta[-1] - theta[-2])),
         "detected": nan,
         "robot_closing": nan,
         "human_closing": nan,
@@ -332,11 +337,8 @@ def collision_anatomy(
     if not gap[j] < BOUNDARY_TOL:
         return out
     dist = float(np.linalg.norm(d0[j]))
-    u = d0[j] / dist if dist > 0.0 else np.array([math.cos(theta[-2]), math.sin(theta[-2])])
-    bearing = math.degrees(math.atan2(u[1], u[0]) - theta[-2])
-    bearing = (bearing + 180.0) % 360.0 - 180.0
-    if bearing == -180.0:
-        bearing = 180.0
+    u = d0[j] / dist if dist > 0.0 else np.array([math.cos(theta[-1]), math.sin(theta[-1])])
+    bearing = _wrap_degrees(math.degrees(math.atan2(u[1], u[0]) - theta[-1]))
     sector = next(name for name, lo, hi in COLLISION_SECTORS if abs(bearing) <= hi)
     out.update(
         human=j,
@@ -353,14 +355,21 @@ def collision_anatomy(
     return out
 
 
+def _wrap_degrees(a: float) -> float:
+    """An angle in degrees wrapped to (-180, 180]."""
+    a = (float(a) + 180.0) % 360.0 - 180.0
+    return 180.0 if a == -180.0 else a
+
+
 def summarise_collisions(anatomies: Iterable[Mapping]) -> dict:
     """Shares and means over :func:`collision_anatomy` results (the collisions of one model).
 
     ``n``; ``with_human`` (share that touched a human); over those: ``detected`` (share sensed in
     the last observation, NaN when unknown), ``front`` / ``side`` / ``back`` (shares),
     ``robot_closing`` and ``human_closing`` (means, m/s), ``robot_led`` (share in which the
-    robot closed faster than the human) and ``robot_speed`` (mean, m/s). NaN where nothing
-    counts."""
+    robot closed faster than the human), ``robot_speed`` (mean, m/s), ``turn`` (mean absolute
+    heading change over the last step, degrees) and ``swerved`` (share that turned by more than
+    45 degrees in it). NaN where nothing counts."""
     eps = list(anatomies)
     nan = float("nan")
     hum = [a for a in eps if a["human"] >= 0]
@@ -376,6 +385,8 @@ def summarise_collisions(anatomies: Iterable[Mapping]) -> dict:
     out["human_closing"] = share([a["human_closing"] for a in hum])
     out["robot_led"] = share([a["robot_closing"] > a["human_closing"] for a in hum])
     out["robot_speed"] = share([a["robot_speed"] for a in hum])
+    out["turn"] = share([abs(a["turn"]) for a in hum])
+    out["swerved"] = share([abs(a["turn"]) > 45.0 for a in hum])
     return out
 
 

@@ -337,13 +337,16 @@ def collisions_markdown(results: list[dict]) -> str:
     def ms(x):
         return "–" if not math.isfinite(x) else f"{x:.2f}"
 
+    def deg(x):
+        return "–" if not math.isfinite(x) else f"{x:.0f}"
+
     out = [
         "",
         "Collisions (the last step of each collision episode; shares in %, speeds in m/s):",
         "",
         "| model | n | with human | sensed | front | side | back "
-        "| robot closing | human closing | robot led | robot speed |",
-        "|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
+        "| robot closing | human closing | robot led | robot speed | turn (deg) | swerved |",
+        "|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         c = r["collision_summary"]
@@ -351,7 +354,8 @@ def collisions_markdown(results: list[dict]) -> str:
         out.append(
             f"| {name} | {c['n']} | {pct(c['with_human'])} | {pct(c['detected'])} | {pct(c['front'])} "
             f"| {pct(c['side'])} | {pct(c['back'])} | {ms(c['robot_closing'])} | {ms(c['human_closing'])} "
-            f"| {pct(c['robot_led'])} | {ms(c['robot_speed'])} |"
+            f"| {pct(c['robot_led'])} | {ms(c['robot_speed'])} | {deg(c['turn'])} "
+            f"| {pct(c['swerved'])} |"
         )
     return "\n".join(out) + "\n"
 

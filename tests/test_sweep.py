@@ -840,3 +840,52 @@ def test_stability_experiment_is_repro_1e7_with_one_stabiliser_each():
         seen.add((r.config.reward.social, knobs))
         assert d == ref, r.name
     assert len(seen) == 4
+
+
+def test_fake_curves_against_a_reference_band_over_a_key_inside_a_zip_group(tmp_path, fake):
+    # the lambda-sweep layout: a zip group pairs the reward with its parameter, the base runs are
+    # the reference band and the curve runs' parameter (here env.num_humans) is the x axis; the
+    # base shares its parameter value with a curve point (as lambda 15 does) and stays out of it
+    p = write_exp(
+        tmp_path,
+        grid={"reward": {"reward.social": ["base", "proxemic", "proxemic"], "env.num_humans": [2, 2, 6]}},
+        seeds=[0, 1],
+        output={"dir": str(tmp_path / "sweep"), "name": "{reward.social}-h{env.num_humans}"},
+        figure={
+            "kind": "curves",
+            "x": "env.num_humans",
+            "reference": {"reward.social": "base"},
+            "metrics": ["SR", "MD"],
+        },
+    )
+    assert main_sweep([str(p)]) == 0
+    res = json.loads((tmp_path / "sweep" / "results.json").read_text())
+    fig = res["figures"]["figures/curves.png"]
+    assert fig["x"] == [2, 6]
+    assert set(fig["metrics"]["SR"]) == {"R_p", "Base"}
+    assert fig["metrics"]["SR"]["R_p"]["mean"] == pytest.approx([0.62, 0.66])
+    assert fig["metrics"]["SR"]["Base"]["mean"] == pytest.approx([0.52, 0.52])  # flat
+    assert fig["metrics"]["MD"]["Base"]["std"] == pytest.approx([0.05, 0.05])
+    assert (tmp_path / "sweep" / "figures" / "curves.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "figure, match",
+    [
+        ({"kind": "curves", "x": "env.num_humans", "reference": {"reward.nope": 1}}, "not a grid key"),
+        (
+            {"kind": "curves", "x": "env.num_humans", "reference": {"reward.social": "velocity"}},
+            "no grid point",
+        ),
+        ({"kind": "curves", "x": "env.num_humans", "reference": ["base"]}, "must be a mapping"),
+        ({"kind": "curves", "x": "env.num_humans"}, "figure.x"),  # an inner key needs a reference
+    ],
+)
+def test_reference_band_errors_name_the_problem(tmp_path, figure, match):
+    p = write_exp(
+        tmp_path,
+        grid={"reward": {"reward.social": ["base", "proxemic"], "env.num_humans": [4, 2]}},
+        figure=figure,
+    )
+    with pytest.raises(ExperimentError, match=match):
+        load_experiment(str(p))

@@ -81,7 +81,7 @@ OUTPUT_KEYS = ("dir", "runs", "name")
 FIGURE_KINDS = ("table", "curves", "heatmaps")
 FIGURE_KEYS = {
     "table": ("kind", "title"),
-    "curves": ("kind", "title", "x", "series", "facet", "metrics", "xlabel"),
+    "curves": ("kind", "title", "x", "series", "facet", "metrics", "xlabel", "reference"),
     "heatmaps": ("kind", "title", "rows", "cols", "facet"),
 }
 RESOURCE_KEYS = ("num_cpus", "num_gpus", "memory_gb", "max_retries")
@@ -146,7 +146,11 @@ class FigureSpec:
       one figure per value of ``facet``.
 
     ``x``, ``series``, ``facet``, ``rows`` and ``cols`` name grid axes (a dotted key or a zip
-    group's name)."""
+    group's name). For ``curves``, ``reference`` (a mapping ``{dotted key: value}``, e.g.
+    ``{reward.social: base}``) takes the runs it matches out of the curves and draws them as a
+    flat mean ± std band on every panel; ``x`` may then also be a key inside a zip group (the
+    lambda of a ``reward`` group zipping ``reward.social`` with ``reward.proxemic.lam``), its
+    points being the values the other runs have."""
 
     kind: str = "table"
     title: str | None = None
@@ -157,6 +161,7 @@ class FigureSpec:
     xlabel: str | None = None
     rows: str | None = None
     cols: str | None = None
+    reference: tuple[tuple[str, Any], ...] | None = None
 
 
 @dataclass
@@ -361,13 +366,30 @@ def _parse_figure(v, axes: list[Axis], source) -> FigureSpec:
 
     def numeric(key):
         ref = spec[key]
-        ax = next(a for a in axes if a.name == ref or a.keys[0] == ref)
-        labels = [ax.label(i) for i in range(len(ax.values))]
+        ax = next(a for a in axes if a.name == ref or a.keys[0] == ref or ref in a.keys)
+        col = 0 if ref in (ax.name, ax.keys[0]) else ax.keys.index(ref)
+        labels = [vs[col] for vs in ax.values]
         if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in labels):
             raise _err(source, f"figure.{key}: axis {ref!r} must have numeric values, got {labels!r}")
 
     spec = {"kind": kind, "title": v.get("title")}
     if kind == "curves":
+        reference = v.get("reference")
+        if reference is not None:
+            keys = {k for a in axes for k in a.keys}
+            if not isinstance(reference, dict) or not reference:
+                raise _err(
+                    source, f"figure.reference must be a mapping {{grid key: value}}, got {reference!r}"
+                )
+            for k, val in reference.items():
+                if k not in keys:
+                    raise _err(source, f"figure.reference: {k!r} is not a grid key ({sorted(keys)})")
+                if not any(val == vs[a.keys.index(k)] for a in axes if k in a.keys for vs in a.values):
+                    raise _err(source, f"figure.reference: no grid point has {k} = {val!r}")
+            spec["reference"] = tuple(reference.items())
+            inner = {k for a in axes if a.is_zip for k in a.keys}
+            if v.get("x") in inner - names:
+                names = names | {v["x"]}
         spec.update(
             x=axis_ref("x", True),
             series=axis_ref("series", False),

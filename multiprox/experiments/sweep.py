@@ -552,18 +552,36 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
     fdir = out_dir / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
 
+    ref = dict(fig.reference or ())
+
+    def is_ref(r: Run) -> bool:
+        return bool(ref) and all(r.overrides.get(k) == v for k, v in ref.items())
+
+    def value(r: Run, k: str):
+        return r.params[k] if k in r.params else r.overrides[k]
+
     def select(**want) -> list[dict]:
         return [
             aggs[r.name]
             for r in runs
-            if r.name in aggs and all(k is None or r.params[k] == v for k, v in want.items())
+            if r.name in aggs
+            and not is_ref(r)
+            and all(k is None or value(r, k) == v for k, v in want.items())
         ]
 
     data = {}
     if fig.kind == "curves":
-        xk, sk, fk = (_axis_name(exp, fig.x), _axis_name(exp, fig.series), _axis_name(exp, fig.facet))
-        xs = _axis_labels(exp, xk)
+        inner = fig.x not in {a.name for a in exp.axes} | {a.keys[0] for a in exp.axes if not a.is_zip}
+        xk = fig.x if inner else _axis_name(exp, fig.x)
+        sk, fk = _axis_name(exp, fig.series), _axis_name(exp, fig.facet)
+        if inner:  # a key inside a zip group: the values the curve runs have, in grid order
+            xs = list(dict.fromkeys(r.overrides[xk] for r in runs if not is_ref(r)))
+        else:
+            xs = _axis_labels(exp, xk)
         series = _facets(exp, sk)
+        ref_label = ", ".join(_display(v) for v in ref.values())
+        others = {tuple(r.overrides.get(k) for k in ref) for r in runs if not is_ref(r)}
+        curve_label = ", ".join(_display(v) for v in next(iter(others))) if len(others) == 1 else None
         for fv in _facets(exp, fk):
             metric_curves = {}
             for m in fig.metrics:
@@ -575,8 +593,16 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
                         )
                         for x in xs
                     ]
-                    label = _display(sv) if sk else m
+                    label = _display(sv) if sk else (curve_label if ref and curve_label else m)
                     curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
+                if ref:  # the reference runs (of this facet): one flat band
+                    ref_aggs = [
+                        aggs[r.name]
+                        for r in runs
+                        if r.name in aggs and is_ref(r) and (fk is None or value(r, fk) == fv)
+                    ]
+                    mean, std = _metric_stats(ref_aggs, m)
+                    curves[ref_label] = (np.full(len(xs), mean), np.full(len(xs), std))
                 metric_curves[m] = curves
             fname = f"curves_{format_value(fv)}.png" if fk else "curves.png"
             title = fig.title or exp.description or exp.name

@@ -46,7 +46,11 @@ output:
   dir: runs/experiments/lambda_small
   name: "cc15-attngraph_small-{reward.social}-lam{reward.proxemic.lam}"
 figure:
-  kind: table
+  kind: curves
+  x: reward.proxemic.lam     # the lambda of the R_p runs; base (lambda unused) is the flat band
+  xlabel: "$\\lambda$"
+  reference: {reward.social: base}
+  metrics: [SR, CR, TO, MD, SC_0.45, JE]
   title: "R_p weight lambda (100 episodes, mean ± std over 3 seeds, 2e6 steps, AttnGraph small)"
 resources:
   num_cpus: 1

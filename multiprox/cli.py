@@ -556,11 +556,11 @@ def main_sweep(argv: list[str] | None = None) -> int:
         else:
             run_local(pending, on_result, workers=args.workers, on_start=on_start)
 
-    for t in tasks:  # runs another process was training: tabulate those it has finished since
-        if results.get(t["name"], {}).get("status") == "busy":
-            hit = cached_result(t)
+    for r in runs:  # runs other processes finished meanwhile (busy here, or outside --only)
+        if results.get(r.name, {}).get("status") in (None, "busy"):
+            hit = cached_result(make_task(r, run_dirs[r.name], episodes, eseed, exp.eval_device, quiet))
             if hit is not None:
-                results[t["name"]] = hit
+                results[r.name] = hit
     out = write_outputs(exp, runs, results, out_dir, episodes, eseed)
     if out["markdown"]:
         print("\n" + out["markdown"])

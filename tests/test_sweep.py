@@ -596,6 +596,9 @@ def test_tiny_sweep_local_end_to_end_and_resume(tmp_path, monkeypatch):
     outcomes = [e["outcome"] for e in cached["per_episode"]]
     assert len(outcomes) == 4
     assert res["rows"][0]["SR"] == pytest.approx(np.mean([o == "success" for o in outcomes]))
+    assert [c["episode"] for c in cached["collisions"]] == [
+        i for i, e in enumerate(cached["per_episode"]) if e["outcome"] == "collision"
+    ]
     assert "Circle crossing" in (out / "table.md").read_text()
 
     calls.clear()
@@ -889,3 +892,23 @@ def test_reference_band_errors_name_the_problem(tmp_path, figure, match):
     )
     with pytest.raises(ExperimentError, match=match):
         load_experiment(str(p))
+
+
+def test_fake_outputs_include_runs_another_process_finished_meanwhile(tmp_path, fake, monkeypatch):
+    # two sweep processes share a folder with different --only: the one that ends last tabulates
+    # what the other finished after it started (here the second process runs inside the first's
+    # training of base-s0)
+    p = write_exp(tmp_path)
+
+    def train(cfg, out_dir, resume=False):
+        res = fake.train(cfg, out_dir, resume)
+        if Path(out_dir).name == "base-s0":
+            assert main_sweep([str(p), "--only", "prox"]) == 0
+        return res
+
+    monkeypatch.setattr(sweep, "_trainer", lambda: train)
+    assert main_sweep([str(p), "--only", "base"]) == 0
+    res = json.loads((tmp_path / "sweep" / "results.json").read_text())
+    assert [r["group"] for r in res["rows"]] == ["base", "proxemic"]
+    assert res["missing"] == []
+    assert _manifest(tmp_path / "sweep")["runs"]["proxemic-s0"]["status"] == "done"

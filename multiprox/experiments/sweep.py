@@ -193,6 +193,7 @@ def evaluate_checkpoint(
         "seconds": round(time.perf_counter() - t0, 2),
         "aggregate": jsonable(out["aggregate"]),
         "per_episode": jsonable(out["episodes"]),
+        "collisions": jsonable(out.get("collisions", [])),
     }
     if not fresh and cache is not None:
         atomic_write_text(cache, json.dumps(data, indent=1))

@@ -262,8 +262,8 @@ def episode_metrics(
     return {k: out[k] for k in METRIC_KEYS}
 
 
-#: Sectors of the colliding human's bearing in the robot's heading frame (degrees, |bearing|):
-#: front up to 45, back from 135, side in between.
+#: Sectors of the colliding human's bearing relative to the robot's heading at the collision
+#: (degrees, |bearing|): front up to 45, back from 135, side in between.
 COLLISION_SECTORS = (("front", 0.0, 45.0), ("side", 45.0, 135.0), ("back", 135.0, 180.0))
 
 

@@ -331,14 +331,11 @@ def collisions_markdown(results: list[dict]) -> str:
     if not rows:
         return ""
 
+    def fmt(x, spec=".2f", scale=1.0):
+        return "–" if not math.isfinite(x) else format(scale * x, spec)
+
     def pct(x):
-        return "–" if not math.isfinite(x) else f"{100 * x:.0f}"
-
-    def ms(x):
-        return "–" if not math.isfinite(x) else f"{x:.2f}"
-
-    def deg(x):
-        return "–" if not math.isfinite(x) else f"{x:.0f}"
+        return fmt(x, ".0f", 100.0)
 
     out = [
         "",
@@ -353,8 +350,8 @@ def collisions_markdown(results: list[dict]) -> str:
         name = Path(r["run"]).name if r.get("run") else r.get("method", "?")
         out.append(
             f"| {name} | {c['n']} | {pct(c['with_human'])} | {pct(c['detected'])} | {pct(c['front'])} "
-            f"| {pct(c['side'])} | {pct(c['back'])} | {ms(c['robot_closing'])} | {ms(c['human_closing'])} "
-            f"| {pct(c['robot_led'])} | {ms(c['robot_speed'])} | {deg(c['turn'])} "
+            f"| {pct(c['side'])} | {pct(c['back'])} | {fmt(c['robot_closing'])} | {fmt(c['human_closing'])} "
+            f"| {pct(c['robot_led'])} | {fmt(c['robot_speed'])} | {fmt(c['turn'], '.0f')} "
             f"| {pct(c['swerved'])} |"
         )
     return "\n".join(out) + "\n"

@@ -366,8 +366,8 @@ def _parse_figure(v, axes: list[Axis], source) -> FigureSpec:
 
     def numeric(key):
         ref = spec[key]
-        ax = next(a for a in axes if a.name == ref or a.keys[0] == ref or ref in a.keys)
-        col = 0 if ref in (ax.name, ax.keys[0]) else ax.keys.index(ref)
+        ax = next(a for a in axes if a.name == ref or ref in a.keys)
+        col = 0 if ref == ax.name else ax.keys.index(ref)
         labels = [vs[col] for vs in ax.values]
         if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in labels):
             raise _err(source, f"figure.{key}: axis {ref!r} must have numeric values, got {labels!r}")

@@ -572,17 +572,20 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
 
     data = {}
     if fig.kind == "curves":
-        inner = fig.x not in {a.name for a in exp.axes} | {a.keys[0] for a in exp.axes if not a.is_zip}
-        xk = fig.x if inner else _axis_name(exp, fig.x)
         sk, fk = _axis_name(exp, fig.series), _axis_name(exp, fig.facet)
-        if inner:  # a key inside a zip group: the values the curve runs have, in grid order
-            xs = list(dict.fromkeys(r.overrides[xk] for r in runs if not is_ref(r)))
-        else:
+        try:
+            xk = _axis_name(exp, fig.x)
             xs = _axis_labels(exp, xk)
+        except KeyError:  # a key inside a zip group: the values the curve runs have, in grid order
+            xk = fig.x
+            xs = list(dict.fromkeys(r.overrides[xk] for r in runs if not is_ref(r)))
         series = _facets(exp, sk)
-        ref_label = ", ".join(_display(v) for v in ref.values())
-        others = {tuple(r.overrides.get(k) for k in ref) for r in runs if not is_ref(r)}
-        curve_label = ", ".join(_display(v) for v in next(iter(others))) if len(others) == 1 else None
+        curve_label = None
+        if ref:
+            ref_label = ", ".join(_display(v) for v in ref.values())
+            others = {tuple(r.overrides.get(k) for k in ref) for r in runs if not is_ref(r)}
+            if len(others) == 1:
+                curve_label = ", ".join(_display(v) for v in next(iter(others)))
         for fv in _facets(exp, fk):
             metric_curves = {}
             for m in fig.metrics:
@@ -594,7 +597,7 @@ def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_di
                         )
                         for x in xs
                     ]
-                    label = _display(sv) if sk else (curve_label if ref and curve_label else m)
+                    label = _display(sv) if sk else (curve_label or m)
                     curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
                 if ref:  # the reference runs (of this facet): one flat band
                     ref_aggs = [

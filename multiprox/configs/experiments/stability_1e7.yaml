@@ -1,6 +1,6 @@
 # The late-training question of the paper-budget runs (docs/results.md, "Paper budget"): at 1e7
 # steps with the CPU settings (constant lr 3e-4, clip 0.2, 4 x 4 minibatches) PPO's approximate
-# KL per update grows from 0.003 to 0.04-0.06 and R_p seed 0 collapsed after 8e6 steps. Do the
+# KL per update grows from 0.003 to 0.04-0.06 and all three R_p seeds declined after 5e6-8e6 steps. Do the
 # usual stabilisers keep it? Each variant against the same config as repro_1e7.yaml (whose runs
 # are the "neither" reference): a linearly annealed learning rate (train.anneal_lr) and an early
 # stop of the update at an approximate KL of 1.5 x 0.02 (train.target_kl), base and R_p, seed 0

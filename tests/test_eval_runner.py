@@ -7,7 +7,7 @@ import pytest
 
 from multiprox.config import load_config
 from multiprox.cli import main_eval
-from multiprox.eval.runner import OrcaPolicy, StraightPolicy, crowd_label, run_suite
+from multiprox.eval.runner import OrcaPolicy, StraightPolicy, crowd_label, model_label, run_suite
 
 
 def test_straight_policy_in_an_empty_world_succeeds_on_the_straight_line():
@@ -81,6 +81,21 @@ def test_eval_command_writes_tables(tmp_path, capsys):
     assert "Corridor" in printed and "orca" in printed
     n_straight = sum(r["collision_summary"]["n"] for r in res["runs"] if r["method"] == "straight")
     assert n_straight > 0 and "Collisions (the last step" in printed
+    assert "| straight (circle_crossing) |" in printed or "| straight (corridor) |" in printed
+    # the paired table: per scenario, both models over the episodes both succeeded in
+    assert sorted(g["scenario"] for g in res["common_success"]) == ["circle_crossing", "corridor"]
+    assert {model_label(r) for r in res["runs"]} == {"straight", "orca"}
+    for g in res["common_success"]:
+        runs = {model_label(r): r for r in res["runs"] if r["scenario"] == g["scenario"]}
+        assert set(g["models"]) == set(runs) and g["n_episodes"] == 4
+        wins = [{e["episode"] for e in r["episodes"] if e["outcome"] == "success"} for r in runs.values()]
+        assert [c[0] for c in g["common"]] == sorted(set.intersection(*wins)) and g["n_common"] == len(
+            g["common"]
+        )
+        for name, m in g["models"].items():
+            mds = [e["MD"] for e in runs[name]["episodes"] if e["episode"] in set.intersection(*wins)]
+            assert m["n_MD"] == len(mds) and (not mds or m["MD"] == pytest.approx(np.mean(mds)))
+        assert f"Over the {g['n_common']} of 4 episodes every model succeeded in ({g['scenario']};" in printed
 
 
 def test_eval_of_a_trained_checkpoint(tmp_path):

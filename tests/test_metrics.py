@@ -7,6 +7,7 @@ import pytest
 from multiprox.eval.metrics import (
     METRIC_KEYS,
     aggregate,
+    aggregate_common_success,
     collision_anatomy,
     episode_metrics,
     summarise_collisions,
@@ -237,6 +238,72 @@ def test_aggregate_end_to_end():
     assert a["SR"] == pytest.approx(2 / 3)
     assert a["MD"] == pytest.approx(0.2)
     assert a["SC_0.45"] == pytest.approx(12.5)
+
+
+def _ep(episode, outcome, robot=0, **values):
+    nan = float("nan")
+    return {
+        **{k: nan for k in METRIC_KEYS[1:]},
+        "episode": episode,
+        "robot": robot,
+        "outcome": outcome,
+        **values,
+    }
+
+
+def test_common_success_means_over_the_episodes_every_model_succeeded_in():
+    nan = float("nan")
+    # a: succeeds in 0, 1, 2 (MD 0.2, 0.4, 0.9); b: in 1, 2, 3; c: in 0, 1, 2, 3 -> common {1, 2}
+    a = [_ep(0, "success", MD=0.2), _ep(1, "success", MD=0.4, TTC=1.0), _ep(2, "success", MD=0.9, TTC=nan),
+         _ep(3, "collision", MD=0.0)]  # fmt: skip
+    b = [_ep(0, "timeout", MD=0.8), _ep(1, "success", MD=0.5, TTC=3.0), _ep(2, "success", MD=0.7, TTC=2.0),
+         _ep(3, "success", MD=1.5)]  # fmt: skip
+    c = [
+        _ep(3, "success", MD=2.0),
+        _ep(2, "success", MD=0.1),
+        _ep(1, "success", MD=0.3),
+        _ep(0, "success", MD=0.6),
+    ]
+    out = aggregate_common_success({"a": a, "b": b, "c": c})
+    assert out["n_common"] == 2 and out["n_episodes"] == 4 and out["common"] == [(1, 0), (2, 0)]
+    m = out["models"]
+    assert m["a"]["MD"] == pytest.approx(0.65) and m["b"]["MD"] == pytest.approx(0.6)
+    assert m["c"]["MD"] == pytest.approx(0.2)  # episodes 1 and 2 by their index, not by list order
+    assert m["a"]["TTC"] == pytest.approx(1.0) and m["a"]["n_TTC"] == 1  # NaN values are skipped
+    assert m["b"]["TTC"] == pytest.approx(2.5) and m["b"]["n_TTC"] == 2
+    assert math.isnan(m["c"]["TTC"]) and m["c"]["n_TTC"] == 0
+    # the plain success-only means differ: they average each model over its own successes
+    assert aggregate(b)["MD"] == pytest.approx(0.9) and aggregate(c)["MD"] == pytest.approx(0.75)
+    # no common success: every mean is NaN
+    none = aggregate_common_success({"a": a, "x": [_ep(i, "collision", MD=0.1) for i in range(4)]})
+    assert none["n_common"] == 0 and math.isnan(none["models"]["a"]["MD"])
+
+
+def test_common_success_pairs_robots_and_refuses_different_episode_sets():
+    # two robots per episode: (episode, robot) is the unit
+    a = [
+        _ep(0, "success", 0, MD=0.1),
+        _ep(0, "success", 1, MD=0.2),
+        _ep(1, "collision", 0),
+        _ep(1, "success", 1, MD=0.4),
+    ]
+    b = [
+        _ep(0, "success", 0, MD=0.5),
+        _ep(0, "timeout", 1),
+        _ep(1, "success", 0),
+        _ep(1, "success", 1, MD=0.8),
+    ]
+    out = aggregate_common_success({"a": a, "b": b})
+    assert out["common"] == [(0, 0), (1, 1)]
+    assert out["models"]["a"]["MD"] == pytest.approx(0.25) and out["models"]["b"]["MD"] == pytest.approx(0.65)
+    with pytest.raises(ValueError, match="'a' and 'short' were not evaluated on the same episodes"):
+        aggregate_common_success({"a": a, "short": b[:3]})
+    with pytest.raises(ValueError, match="not evaluated on the same episodes"):
+        aggregate_common_success({"a": a, "b": [{**e, "episode": e["episode"] + 1} for e in b]})
+    with pytest.raises(ValueError, match="at least 2 models"):
+        aggregate_common_success({"a": a})
+    with pytest.raises(ValueError, match="unknown outcome"):
+        aggregate_common_success({"a": a, "b": [*b[:3], {**b[3], "outcome": "win"}]})
 
 
 # ----------------------------------------------------------------- pinned by mutation testing

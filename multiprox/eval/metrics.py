@@ -32,6 +32,7 @@ __all__ = [
     "VALUE_KEYS",
     "COLLISION_SECTORS",
     "aggregate",
+    "aggregate_common_success",
     "collision_anatomy",
     "episode_metrics",
     "summarise_collisions",
@@ -434,3 +435,53 @@ def aggregate(
         res[k] = float(np.mean(vals)) if vals else nan
         res[f"n_{k}"] = len(vals)
     return res
+
+
+def aggregate_common_success(
+    per_model: Mapping[str, Sequence[Mapping]], keys: Sequence[str] = VALUE_KEYS
+) -> dict:
+    """The value metrics of several models over the episodes that *every* one of them succeeded
+    in (a paired comparison on one evaluation set).
+
+    The paper's social metrics are means over each model's own successful episodes, so a model
+    that fails the hard episodes is averaged over easier ones: a lower success rate alone can
+    raise its mean minimum distance. Restricted to the episodes all models succeeded in, every
+    model is measured on the same crowds.
+
+    ``per_model`` maps a model name to its per-episode metric dicts (``run_suite``'s
+    ``episodes``: each with ``episode``, ``robot``, ``outcome`` and the value keys), all from the
+    same episode set (same seed and count). Returns ``{"n_common", "n_episodes", "common"
+    (sorted (episode, robot) pairs), "models": {name: {key: mean over the common episodes with
+    a finite value (NaN if none), "n_<key>": count}}}``.
+    """
+    if len(per_model) < 2:
+        raise ValueError(f"a common-success comparison needs at least 2 models, got {len(per_model)}")
+    succeeded: dict[str, set] = {}
+    by_key: dict[str, dict] = {}
+    reference = None
+    for name, eps in per_model.items():
+        table = {}
+        for m in eps:
+            if m["outcome"] not in OUTCOMES:
+                raise ValueError(f"unknown outcome {m['outcome']!r}")
+            table[(int(m["episode"]), int(m.get("robot", 0)))] = m
+        if reference is None:
+            reference = (name, set(table))
+        elif set(table) != reference[1]:
+            raise ValueError(
+                f"models {reference[0]!r} and {name!r} were not evaluated on the same episodes "
+                f"({len(reference[1])} against {len(table)} (episode, robot) pairs, "
+                f"{len(reference[1] ^ set(table))} differ)"
+            )
+        by_key[name] = table
+        succeeded[name] = {k for k, m in table.items() if m["outcome"] == "success"}
+    common = sorted(set.intersection(*succeeded.values()))
+    models = {}
+    for name, table in by_key.items():
+        res: dict = {}
+        for k in keys:
+            vals = [float(table[c][k]) for c in common if _finite(table[c].get(k, math.nan))]
+            res[k] = float(np.mean(vals)) if vals else math.nan
+            res[f"n_{k}"] = len(vals)
+        models[name] = res
+    return {"n_common": len(common), "n_episodes": len(reference[1]), "common": common, "models": models}

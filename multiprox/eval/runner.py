@@ -18,6 +18,7 @@ import json
 import math
 import os
 from collections import defaultdict
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,13 @@ from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
-from multiprox.eval.metrics import aggregate, collision_anatomy, episode_metrics, summarise_collisions
+from multiprox.eval.metrics import (
+    aggregate,
+    aggregate_common_success,
+    collision_anatomy,
+    episode_metrics,
+    summarise_collisions,
+)
 from multiprox.utils import atomic_write_text
 
 # ----------------------------------------------------------------------------------------------
@@ -302,6 +309,7 @@ def evaluate(
     ]
     crowds = sorted({k[3] for k in groups})
     title = f"{title}; crowd: {' | '.join(crowds)}"
+    common = common_success_groups(results)
     md = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
@@ -309,7 +317,14 @@ def evaluate(
             os.path.join(out_dir, "results.json"),
             json.dumps(
                 _jsonable(
-                    {"episodes": episodes, "seed": seed, "crowds": crowds, "runs": results, "rows": rows}
+                    {
+                        "episodes": episodes,
+                        "seed": seed,
+                        "crowds": crowds,
+                        "runs": results,
+                        "rows": rows,
+                        "common_success": common,
+                    }
                 ),
                 indent=1,
             ),
@@ -321,7 +336,58 @@ def evaluate(
         from multiprox.eval.tables import format_markdown
 
         md = format_markdown(rows, title=title)
-    return rows, md + collisions_markdown(results)
+    return rows, md + common_success_markdown(common) + collisions_markdown(results)
+
+
+def model_label(result: Mapping) -> str:
+    """A result's name in the extra tables: its run folder's name, else ``method / reward``."""
+    if result.get("run"):
+        return Path(result["run"]).name
+    return f"{result.get('method', '?')} / {result.get('reward', '?')}"
+
+
+def common_success_groups(results: list[dict]) -> list[dict]:
+    """For each (scenario, crowd) met by at least two models, the value metrics of every model
+    there over the episodes all of them succeeded in (:func:`aggregate_common_success`): the
+    paired comparison that the success-only means of the main table are not. Models whose
+    labels coincide are named by their full run path."""
+    groups: dict[tuple, list] = defaultdict(list)
+    for r in results:
+        groups[(r["scenario"], r["crowd"])].append(r)
+    out = []
+    for (scenario, crowd), rs in groups.items():
+        if len(rs) < 2:
+            continue
+        labels = [model_label(r) for r in rs]
+        if len(set(labels)) < len(labels):
+            labels = [str(r.get("run") or model_label(r)) for r in rs]
+        if len(set(labels)) < len(labels):
+            labels = [f"{lab} #{i}" for i, lab in enumerate(labels)]
+        c = aggregate_common_success({lab: r["episodes"] for lab, r in zip(labels, rs)})
+        out.append({"scenario": scenario, "crowd": crowd, **c})
+    return out
+
+
+_COMMON_KEYS = ("TL", "TT", "MD", "SC_0.25", "SC_0.45", "TTC", "JE")
+
+
+def common_success_markdown(groups: list[dict]) -> str:
+    """The tables of :func:`common_success_groups`, one per (scenario, crowd)."""
+    out = []
+    for g in groups:
+        out += [
+            "",
+            f"Over the {g['n_common']} of {g['n_episodes']} episodes every model succeeded in "
+            f"({g['scenario']}; {g['crowd']}):",
+            "",
+        ]
+        if not g["n_common"]:
+            continue
+        out += ["| model | " + " | ".join(_COMMON_KEYS) + " |", "|:--|" + "--:|" * len(_COMMON_KEYS)]
+        for name, m in g["models"].items():
+            cells = ["–" if not math.isfinite(m[k]) else f"{m[k]:.2f}" for k in _COMMON_KEYS]
+            out.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n" if out else ""
 
 
 def collisions_markdown(results: list[dict]) -> str:
@@ -345,9 +411,10 @@ def collisions_markdown(results: list[dict]) -> str:
         "| robot closing | human closing | robot led | robot speed | turn (deg) | swerved |",
         "|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
+    several = len({r.get("scenario") for r in rows}) > 1
     for r in rows:
         c = r["collision_summary"]
-        name = Path(r["run"]).name if r.get("run") else r.get("method", "?")
+        name = model_label(r) + (f" ({r.get('scenario')})" if several else "")
         out.append(
             f"| {name} | {c['n']} | {pct(c['with_human'])} | {pct(c['detected'])} | {pct(c['front'])} "
             f"| {pct(c['side'])} | {pct(c['back'])} | {fmt(c['robot_closing'])} | {fmt(c['human_closing'])} "

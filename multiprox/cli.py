@@ -130,6 +130,7 @@ def main_eval(argv=None) -> int:
     from multiprox.eval.runner import (
         REFERENCE_POLICIES,
         LearnedPolicy,
+        PairingError,
         _default_scenario_configs,
         _run_identity,
         check_run_overrides,
@@ -191,6 +192,13 @@ def main_eval(argv=None) -> int:
     )
     ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
     ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
+    ap.add_argument(
+        "--paired-against",
+        metavar="REWARD",
+        default=None,
+        help="also compare every trained run with the run of this reward (e.g. base) and the same "
+        "training seed, scenario, method and crowd, over the episodes both succeeded in",
+    )
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
         ap.error("give run directories and/or --policy straight|orca|zoo:NAME")
@@ -237,9 +245,18 @@ def main_eval(argv=None) -> int:
     seed = cfg0.eval.seed if args.seed is None else args.seed
     single = len(args.runs) == 1 and not args.policy and not zoo.is_zoo_spec(args.runs[0])
     out = args.out or (os.path.join(args.runs[0], "eval") if single else "eval_out")
-    rows, md = evaluate(
-        models, episodes, seed, out, figures=args.figures, title=f"{episodes} episodes, seed {seed}"
-    )
+    try:
+        rows, md = evaluate(
+            models,
+            episodes,
+            seed,
+            out,
+            figures=args.figures,
+            title=f"{episodes} episodes, seed {seed}",
+            paired_against=args.paired_against,
+        )
+    except PairingError as e:
+        raise ConfigError(f"--paired-against: {e}") from None
     print(md)
     print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
     return 0

@@ -1,6 +1,7 @@
 """Evaluation suites end to end: reference policies, the fixed episode set, the eval command."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -262,3 +263,116 @@ def test_suite_collision_anatomy_matches_the_worlds_collisions():
         "success",
         "timeout",
     }
+
+
+def _res(reward, seed, outcomes_md, crowd="orca, blind to robots", learned=True, je=float("nan")):
+    """A fabricated evaluate() result: per-episode outcome and MD, JE ``je``, TT 10 + episode."""
+    nan = float("nan")
+    eps = [
+        {"episode": i, "robot": 0, "outcome": o, "MD": md, "TT": 10.0 + i, "TL": nan, "SC_0.25": nan,
+         "SC_0.45": nan, "TTC": nan, "JE": je}
+        for i, (o, md) in enumerate(outcomes_md)
+    ]  # fmt: skip
+    r = {"scenario": "circle_crossing", "method": "attngraph", "reward": reward,
+         "run": f"runs/{reward}-s{seed}", "seed": seed, "crowd": crowd, "episodes": eps,
+         "trained_crowd": crowd}  # fmt: skip
+    if learned:
+        r["learned"] = True
+    return r
+
+
+def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
+    from multiprox.eval.runner import PairingError, paired_by_seed, paired_markdown
+
+    S, C = "success", "collision"
+    results = [
+        # seed 1 listed first: pairing goes by seed, not by order
+        _res("proxemic", 1, [(S, 0.9), (S, 0.5), (C, 0.0)]),  # JE NaN: seed 1 has no JE pair
+        _res("base", 0, [(S, 0.2), (S, 0.4), (C, 0.0)], je=3.0),
+        _res("base", 1, [(S, 0.3), (C, 0.0), (S, 0.1)], je=5.0),
+        _res("proxemic", 0, [(S, 0.6), (C, 0.0), (S, 0.8)], je=4.0),
+        _res("proxemic", 2, [(S, 1.0), (S, 1.0), (S, 1.0)]),  # no base run of seed 2: left out
+        _res("proxemic", 0, [(S, 5.0)] * 3, crowd="social_force, blind to robots"),  # no base on this crowd
+        _res("-", 0, [(S, 7.0)] * 3, learned=False),  # a reference policy: never paired
+        _res("base", 1, [(S, 7.0)] * 3, learned=False),  # not even when it carries the reward's name
+    ]
+    (g,) = paired_by_seed(results, "base")
+    assert (g["reward"], g["against"], g["n_seeds"]) == ("proxemic", "base", 2)
+    # seed 0: common {0} -> base 0.2, R_p 0.6 (delta 0.4); seed 1: common {0} -> 0.3, 0.9 (0.6)
+    assert [p["seed"] for p in g["pairs"]] == [1, 0] and g["n_common"] == [1, 1]
+    assert [p["reference_run"] for p in g["pairs"]] == ["runs/base-s1", "runs/base-s0"]
+    md = g["summary"]["MD"]
+    assert md["reference"] == pytest.approx(0.25) and md["model"] == pytest.approx(0.75)
+    assert md["delta"] == pytest.approx(0.5) and md["delta_std"] == pytest.approx(0.1) and md["n_seeds"] == 2
+    assert g["summary"]["TT"]["delta"] == pytest.approx(0.0)  # the same episode, the same TT
+    je = g["summary"]["JE"]  # only seed 0 has both values: 3 -> 4
+    assert (je["reference"], je["model"], je["delta"], je["delta_std"], je["n_seeds"]) == (
+        3.0,
+        4.0,
+        1.0,
+        0.0,
+        1,
+    )
+    assert math.isnan(g["summary"]["TTC"]["delta"]) and g["summary"]["TTC"]["n_seeds"] == 0
+    text = paired_markdown([g])
+    assert (
+        "| circle_crossing | attngraph | proxemic | 2 | 1, 1 |" in text
+        and "0.25 → 0.75 (+0.50 ± 0.10)" in text
+    )
+    with pytest.raises(PairingError, match="two 'base' runs with seed 0"):
+        paired_by_seed([*results, _res("base", 0, [(S, 0.0)] * 3)], "base")
+    assert paired_by_seed(results, "distance") == [] and paired_by_seed(results, "-") == []
+
+
+def _tiny_run(root, social):
+    from multiprox.mappo.trainer import train
+
+    cfg = load_config(
+        None,
+        {"env.num_humans": 2, "train.total_steps": 32, "train.num_worlds": 2, "train.rollout_steps": 16,
+         "train.chunk_len": 8, "train.progress_bar": False, "train.tensorboard": False,
+         "reward.social": social},
+    )  # fmt: skip
+    run = root / social
+    train(cfg, str(run))
+    return run
+
+
+@pytest.fixture(scope="module")
+def trained_proxemic_run(tmp_path_factory):
+    return _tiny_run(tmp_path_factory.mktemp("paired"), "proxemic")
+
+
+def test_eval_paired_against_base_end_to_end(tmp_path):
+    # two shipped policies of the same training seed (0), trained well enough to succeed
+    out = tmp_path / "ev"
+    rp, base = "zoo:attngraph-small-rp-cc15-1e7", "zoo:attngraph-small-base-cc15-1e7"
+    assert main_eval([rp, base, "--episodes", "12", "--out", str(out), "--paired-against", "base"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    (g,) = res["paired"]
+    assert (g["reward"], g["against"], g["n_seeds"]) == ("proxemic", "base", 1)
+    runs = {r["reward"]: r for r in res["runs"]}
+    wins = [
+        {e["episode"] for e in runs[k]["episodes"] if e["outcome"] == "success"} for k in ("base", "proxemic")
+    ]
+    common = wins[0] & wins[1]
+    assert g["n_common"] == [len(common)] and len(common) >= 3
+    for who, key in (("base", "reference"), ("proxemic", "model")):
+        for m in ("TT", "MD"):
+            vals = [e[m] for e in runs[who]["episodes"] if e["episode"] in common]
+            assert g["pairs"][0][key][f"n_{m}"] == len(vals)
+            assert g["summary"][m][key] == pytest.approx(np.mean(vals))
+    assert g["summary"]["MD"]["delta"] == pytest.approx(
+        g["summary"]["MD"]["model"] - g["summary"]["MD"]["reference"]
+    )
+
+
+def test_eval_paired_against_refuses_a_missing_reference_before_evaluating(trained_proxemic_run, capsys):
+    from multiprox.cli import main
+
+    capsys.readouterr()
+    assert main(["eval", str(trained_proxemic_run), "--paired-against", "base", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--paired-against: nothing to pair against 'base'" in err
+    assert "learned rewards here: proxemic" in err
+    assert not (trained_proxemic_run / "eval").exists()  # refused before any episode ran

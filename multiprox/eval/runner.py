@@ -18,7 +18,7 @@ import json
 import math
 import os
 from collections import defaultdict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -266,6 +266,7 @@ def evaluate(
     out_dir: str | None,
     figures: bool = False,
     title: str = "Evaluation",
+    paired_against: str | None = None,
 ) -> tuple[list[dict], str]:
     """Evaluate ``models`` = [(identity {scenario, method, reward, run}, cfg, policy)], group runs
     of the same (scenario, method, reward) as training seeds, write results and tables.
@@ -273,9 +274,22 @@ def evaluate(
     Every result names the crowd it met (``crowd``, :func:`crowd_label` of ``cfg``); a learned
     run also the crowd it was trained with (``trained_crowd``, set by the caller). Runs trained
     with another crowd than the one they meet form their own rows, their method labelled
-    ``attngraph [trained: orca, blind to robots]``; the title names the crowds met."""
+    ``attngraph [trained: orca, blind to robots]``; the title names the crowds met.
+
+    ``paired_against`` (a reward name, e.g. ``base``): also compare every learned model with the
+    learned model of that reward and the same scenario, method, crowds and training seed, over
+    the episodes both succeeded in (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs
+    when no such pair exists."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
+    if paired_against is not None:
+        idents = [{**ident, "crowd": crowd_label(cfg)} for ident, cfg, _ in models]
+        if not _seed_pairs(idents, paired_against):
+            have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
+            raise PairingError(
+                f"nothing to pair against {paired_against!r}: no learned model has a {paired_against!r} "
+                f"run with the same scenario, method, crowd and seed (learned rewards here: {have})"
+            )
     results = []
     groups: dict[tuple, list] = defaultdict(list)
     samples: dict[tuple, dict] = {}
@@ -310,6 +324,7 @@ def evaluate(
     crowds = sorted({k[3] for k in groups})
     title = f"{title}; crowd: {' | '.join(crowds)}"
     common = common_success_groups(results)
+    paired = paired_by_seed(results, paired_against) if paired_against is not None else []
     md = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
@@ -324,6 +339,7 @@ def evaluate(
                         "runs": results,
                         "rows": rows,
                         "common_success": common,
+                        "paired": paired,
                     }
                 ),
                 indent=1,
@@ -336,7 +352,7 @@ def evaluate(
         from multiprox.eval.tables import format_markdown
 
         md = format_markdown(rows, title=title)
-    return rows, md + common_success_markdown(common) + collisions_markdown(results)
+    return rows, md + paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
 
 
 def model_label(result: Mapping) -> str:
@@ -369,6 +385,126 @@ def common_success_groups(results: list[dict]) -> list[dict]:
 
 
 _COMMON_KEYS = ("TL", "TT", "MD", "SC_0.25", "SC_0.45", "TTC", "JE")
+
+
+class PairingError(ValueError):
+    """``paired_against`` names no usable reference (raised before any episode runs)."""
+
+
+def _pair_key(r: Mapping) -> tuple:
+    return (r["scenario"], r["method"], r["crowd"], r.get("trained_crowd"))
+
+
+def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
+    """(model index, reference index) of every learned model whose reward is not ``against``
+    and the learned ``against`` model with the same :func:`_pair_key` and training seed; two
+    such references for one model are a :class:`PairingError`."""
+    refs: dict[tuple, int] = {}
+    for i, r in enumerate(results):
+        if r.get("learned") and r["reward"] == against:
+            k = (_pair_key(r), r["seed"])
+            if k in refs:
+                raise PairingError(
+                    f"two {against!r} runs with seed {r['seed']} for the same scenario, method and "
+                    f"crowd: {results[refs[k]]['run']} and {r['run']}; keep one"
+                )
+            refs[k] = i
+    return [
+        (i, refs[(_pair_key(r), r["seed"])])
+        for i, r in enumerate(results)
+        if r.get("learned") and r["reward"] != against and (_pair_key(r), r["seed"]) in refs
+    ]
+
+
+def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COMMON_KEYS) -> list[dict]:
+    """Every learned model against the ``against`` model of its training seed (same scenario,
+    method and crowds), over the episodes both succeeded in (:func:`aggregate_common_success`),
+    then summarised per (scenario, method, crowds, reward) over the seeds: for each key the
+    means of the reference and the model values and of their per-seed difference (model minus
+    reference) with its population std, over the seeds where both values are finite."""
+    groups: dict[tuple, list] = defaultdict(list)
+    for i, j in _seed_pairs(results, against):
+        r, ref = results[i], results[j]
+        c = aggregate_common_success({"reference": ref["episodes"], "model": r["episodes"]}, keys)
+        groups[(_pair_key(r), r["reward"])].append(
+            {
+                "seed": r["seed"],
+                "run": r["run"],
+                "reference_run": ref["run"],
+                "n_common": c["n_common"],
+                "n_episodes": c["n_episodes"],
+                "reference": c["models"]["reference"],
+                "model": c["models"]["model"],
+            }
+        )
+    out = []
+    for (k, reward), pairs in groups.items():
+        summary = {}
+        for m in keys:
+            both = [(p["reference"][m], p["model"][m]) for p in pairs]
+            both = [(a, b) for a, b in both if math.isfinite(a) and math.isfinite(b)]
+            d = [b - a for a, b in both]
+            nan = float("nan")
+            summary[m] = {
+                "reference": float(np.mean([a for a, _ in both])) if both else nan,
+                "model": float(np.mean([b for _, b in both])) if both else nan,
+                "delta": float(np.mean(d)) if d else nan,
+                "delta_std": float(np.std(d)) if d else nan,
+                "n_seeds": len(d),
+            }
+        out.append(
+            {
+                "scenario": k[0],
+                "method": k[1],
+                "crowd": k[2],
+                "trained_crowd": k[3],
+                "reward": reward,
+                "against": against,
+                "n_seeds": len(pairs),
+                "n_common": [p["n_common"] for p in pairs],
+                "pairs": pairs,
+                "summary": summary,
+            }
+        )
+    return out
+
+
+_PAIRED_COLUMNS = ("TT", "MD", "SC_0.25", "SC_0.45", "TTC", "JE")
+
+
+def paired_markdown(paired: list[dict]) -> str:
+    """The table of :func:`paired_by_seed`: reference -> model (mean difference ± std over seeds)."""
+    if not paired:
+        return ""
+
+    def cell(v: Mapping) -> str:
+        if not math.isfinite(v["delta"]):
+            return "–"
+        return f"{v['reference']:.2f} → {v['model']:.2f} ({v['delta']:+.2f} ± {v['delta_std']:.2f})"
+
+    against = paired[0]["against"]
+    out = [
+        "",
+        f"Paired against {against}: each run against the {against} run of its training seed, over "
+        "the episodes both succeeded in; mean over seeds, and the mean difference ± its std:",
+        "",
+        "| scenario | method | reward | seeds | common episodes | " + " | ".join(_PAIRED_COLUMNS) + " |",
+        "|:--|:--|:--|--:|--:|" + "--:|" * len(_PAIRED_COLUMNS),
+    ]
+    for g in paired:
+        method = (
+            g["method"]
+            if g["trained_crowd"] in (None, g["crowd"])
+            else f"{g['method']} [trained: {g['trained_crowd']}]"
+        )
+        cells = [cell(g["summary"][m]) for m in _PAIRED_COLUMNS]
+        common = ", ".join(str(n) for n in g["n_common"])
+        out.append(
+            f"| {g['scenario']} | {method} | {g['reward']} | {g['n_seeds']} | {common} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(out) + "\n"
 
 
 def common_success_markdown(groups: list[dict]) -> str:
@@ -451,6 +587,7 @@ def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> d
         "reward": cfg.reward.social,
         "run": str(run_dir),
         "seed": cfg.seed,
+        "learned": True,
         "trained_crowd": crowd_label(trained),
         "trained_scenario": trained.env.scenario,
     }

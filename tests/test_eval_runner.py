@@ -314,11 +314,18 @@ def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
         1,
     )
     assert math.isnan(g["summary"]["TTC"]["delta"]) and g["summary"]["TTC"]["n_seeds"] == 0
+    assert g["group"] == "proxemic"
     text = paired_markdown([g])
-    assert (
-        "| circle_crossing | attngraph | proxemic | 2 | 1, 1 |" in text
-        and "0.25 → 0.75 (+0.50 ± 0.10)" in text
-    )
+    assert "| circle_crossing | attngraph | proxemic | 2 | 1, 1 |" in text
+    assert "0.25 → 0.75 (+0.50 ± 0.10)" in text
+    # two configurations of one reward (a lambda sweep's runs) stay two rows
+    lam = [_res("proxemic", 0, [(S, 0.5)] * 3), _res("proxemic", 0, [(S, 0.9)] * 3)]
+    lam[0]["run"], lam[1]["run"] = "sweep/runs/cc-proxemic-lam3-s0", "sweep/runs/cc-proxemic-lam15-s0"
+    rows = paired_by_seed([results[1], *lam], "base")
+    assert [(r["group"], r["summary"]["MD"]["model"]) for r in rows] == [
+        ("cc-proxemic-lam3", 0.5),
+        ("cc-proxemic-lam15", 0.9),
+    ]
     with pytest.raises(PairingError, match="two 'base' runs with seed 0"):
         paired_by_seed([*results, _res("base", 0, [(S, 0.0)] * 3)], "base")
     assert paired_by_seed(results, "distance") == [] and paired_by_seed(results, "-") == []

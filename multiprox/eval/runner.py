@@ -25,7 +25,7 @@ import numpy as np
 
 from multiprox.config import CONFIG_DIR, Config
 from multiprox.env.orca import compute_velocities
-from multiprox.contract import EGO_GXR, EGO_GYR
+from multiprox.contract import EGO_GXR, EGO_GYR, run_group
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
 from multiprox.eval.metrics import (
@@ -419,14 +419,15 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
 def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COMMON_KEYS) -> list[dict]:
     """Every learned model against the ``against`` model of its training seed (same scenario,
     method and crowds), over the episodes both succeeded in (:func:`aggregate_common_success`),
-    then summarised per (scenario, method, crowds, reward) over the seeds: for each key the
+    then summarised per (scenario, method, crowds, reward, run group: the run folder's name
+    without ``-s<seed>``, so the lambdas of a sweep stay apart) over the seeds: for each key the
     means of the reference and the model values and of their per-seed difference (model minus
     reference) with its population std, over the seeds where both values are finite."""
     groups: dict[tuple, list] = defaultdict(list)
     for i, j in _seed_pairs(results, against):
         r, ref = results[i], results[j]
         c = aggregate_common_success({"reference": ref["episodes"], "model": r["episodes"]}, keys)
-        groups[(_pair_key(r), r["reward"])].append(
+        groups[(_pair_key(r), r["reward"], run_group(Path(str(r["run"])).name))].append(
             {
                 "seed": r["seed"],
                 "run": r["run"],
@@ -438,7 +439,7 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
             }
         )
     out = []
-    for (k, reward), pairs in groups.items():
+    for (k, reward, group), pairs in groups.items():
         summary = {}
         for m in keys:
             both = [(p["reference"][m], p["model"][m]) for p in pairs]
@@ -459,6 +460,7 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
                 "crowd": k[2],
                 "trained_crowd": k[3],
                 "reward": reward,
+                "group": group,
                 "against": against,
                 "n_seeds": len(pairs),
                 "n_common": [p["n_common"] for p in pairs],
@@ -488,7 +490,7 @@ def paired_markdown(paired: list[dict]) -> str:
         f"Paired against {against}: each run against the {against} run of its training seed, over "
         "the episodes both succeeded in; mean over seeds, and the mean difference ± its std:",
         "",
-        "| scenario | method | reward | seeds | common episodes | " + " | ".join(_PAIRED_COLUMNS) + " |",
+        "| scenario | method | runs | seeds | common episodes | " + " | ".join(_PAIRED_COLUMNS) + " |",
         "|:--|:--|:--|--:|--:|" + "--:|" * len(_PAIRED_COLUMNS),
     ]
     for g in paired:
@@ -500,7 +502,7 @@ def paired_markdown(paired: list[dict]) -> str:
         cells = [cell(g["summary"][m]) for m in _PAIRED_COLUMNS]
         common = ", ".join(str(n) for n in g["n_common"])
         out.append(
-            f"| {g['scenario']} | {method} | {g['reward']} | {g['n_seeds']} | {common} | "
+            f"| {g['scenario']} | {method} | {g['group']} | {g['n_seeds']} | {common} | "
             + " | ".join(cells)
             + " |"
         )

@@ -372,6 +372,8 @@ def test_eval_paired_against_base_end_to_end(tmp_path):
     assert g["summary"]["MD"]["delta"] == pytest.approx(
         g["summary"]["MD"]["model"] - g["summary"]["MD"]["reference"]
     )
+    table = (out / "table.md").read_text()  # the file holds the printed extra tables too
+    assert "Paired against base" in table and "every model succeeded in" in table
 
 
 def test_eval_paired_against_refuses_a_missing_reference_before_evaluating(trained_proxemic_run, capsys):

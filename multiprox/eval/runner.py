@@ -345,14 +345,18 @@ def evaluate(
                 indent=1,
             ),
         )
+    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
+    if out_dir:
         md = write_tables(rows, out_dir, title=title)
+        if extra:  # table.md holds what is printed: the main table and the extra ones
+            atomic_write_text(os.path.join(out_dir, "table.md"), md + extra)
         if figures:
             _figures(samples, out_dir)
     if md is None:
         from multiprox.eval.tables import format_markdown
 
         md = format_markdown(rows, title=title)
-    return rows, md + paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
+    return rows, md + extra
 
 
 def model_label(result: Mapping) -> str:

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -265,7 +266,9 @@ def test_suite_collision_anatomy_matches_the_worlds_collisions():
     }
 
 
-def _res(reward, seed, outcomes_md, crowd="orca, blind to robots", learned=True, je=float("nan")):
+def _res(
+    reward, seed, outcomes_md, crowd="orca, blind to robots", learned=True, je=float("nan"), env="env-a"
+):
     """A fabricated evaluate() result: per-episode outcome and MD, JE ``je``, TT 10 + episode."""
     nan = float("nan")
     eps = [
@@ -275,7 +278,7 @@ def _res(reward, seed, outcomes_md, crowd="orca, blind to robots", learned=True,
     ]  # fmt: skip
     r = {"scenario": "circle_crossing", "method": "attngraph", "reward": reward,
          "run": f"runs/{reward}-s{seed}", "seed": seed, "crowd": crowd, "episodes": eps,
-         "trained_crowd": crowd}  # fmt: skip
+         "trained_crowd": crowd, "trained_scenario": "circle_crossing", "env_signature": env}  # fmt: skip
     if learned:
         r["learned"] = True
     return r
@@ -295,7 +298,12 @@ def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
         _res("proxemic", 0, [(S, 5.0)] * 3, crowd="social_force, blind to robots"),  # no base on this crowd
         _res("-", 0, [(S, 7.0)] * 3, learned=False),  # a reference policy: never paired
         _res("base", 1, [(S, 7.0)] * 3, learned=False),  # not even when it carries the reward's name
+        _res("proxemic", 1, [(S, 6.0)] * 3, env="env-b"),  # another environment (e.g. more humans)
+        {**_res("proxemic", 1, [(S, 6.0)] * 3), "trained_crowd": "social_force, blind to robots"},
+        {**_res("proxemic", 1, [(S, 6.0)] * 3), "trained_scenario": "corridor"},
     ]
+    for i, r in enumerate(results[-3:]):
+        r["run"] = f"runs/elsewhere{i}-s1"
     (g,) = paired_by_seed(results, "base")
     assert (g["reward"], g["against"], g["n_seeds"]) == ("proxemic", "base", 2)
     # seed 0: common {0} -> base 0.2, R_p 0.6 (delta 0.4); seed 1: common {0} -> 0.3, 0.9 (0.6)
@@ -327,7 +335,11 @@ def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
         ("cc-proxemic-lam15", 0.9),
     ]
     with pytest.raises(PairingError, match="two 'base' runs with seed 0"):
-        paired_by_seed([*results, _res("base", 0, [(S, 0.0)] * 3)], "base")
+        paired_by_seed([*results, {**_res("base", 0, [(S, 0.0)] * 3), "run": "other/base-x-s0"}], "base")
+    with pytest.raises(PairingError, match="same configuration and seed .0. evaluated twice"):
+        paired_by_seed([*results, {**results[3], "run": "runs/proxemic-s0/final.pt"}], "base")
+    # a metric with fewer paired seeds than the row says so (JE: seed 0 only), the others not
+    assert "3.00 → 4.00 (+1.00 ± 0.00) [1 seeds] |" in text and "0.25 → 0.75 (+0.50 ± 0.10) |" in text
     assert paired_by_seed(results, "distance") == [] and paired_by_seed(results, "-") == []
 
 
@@ -348,6 +360,30 @@ def _tiny_run(root, social):
 @pytest.fixture(scope="module")
 def trained_proxemic_run(tmp_path_factory):
     return _tiny_run(tmp_path_factory.mktemp("paired"), "proxemic")
+
+
+def test_run_names_of_folders_checkpoints_and_zoo_entries():
+    from multiprox.eval.runner import run_name
+
+    assert run_name("results/x/runs/cc-proxemic-s1/") == "cc-proxemic-s1"
+    assert run_name("results/x/runs/cc-proxemic-s1/final.pt") == "cc-proxemic-s1"
+    assert run_name("results/x/runs/cc-proxemic-s1/snapshots/update_000500.pt") == "cc-proxemic-s1"
+    assert run_name("zoo:attngraph-small-rp-cc15-1e7") == "zoo:attngraph-small-rp-cc15-1e7"
+    assert run_name(".") == Path.cwd().name
+
+
+def test_eval_of_one_policy_in_two_robot_counts_keeps_them_apart(tmp_path, capsys):
+    # the same scenario with 1 and 2 robots: different episode sets, never one common-success table
+    cc2 = tmp_path / "cc2.yaml"
+    cc2.write_text("env:\n  scenario: circle_crossing\n  num_robots: 2\n  num_humans: 3\n")
+    cc1 = tmp_path / "cc1.yaml"
+    cc1.write_text("env:\n  scenario: circle_crossing\n  num_robots: 1\n  num_humans: 3\n")
+    out = tmp_path / "ev"
+    argv = ["--policy", "straight", "--policy", "orca", "--config", str(cc1), "--config", str(cc2)]
+    assert main_eval([*argv, "--episodes", "2", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["common_success"]) == 2  # straight vs orca, once per robot count
+    assert sorted(g["n_episodes"] for g in res["common_success"]) == [2, 4]
 
 
 def test_eval_paired_against_base_end_to_end(tmp_path):

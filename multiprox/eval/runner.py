@@ -14,6 +14,7 @@ that reached their goal). Social metrics use successful robot-episodes only (pap
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -283,7 +284,10 @@ def evaluate(
     from multiprox.eval.tables import summarise_seeds, write_tables
 
     if paired_against is not None:
-        idents = [{**ident, "crowd": crowd_label(cfg)} for ident, cfg, _ in models]
+        idents = [
+            {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)}
+            for ident, cfg, _ in models
+        ]
         if not _seed_pairs(idents, paired_against):
             have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
             raise PairingError(
@@ -295,7 +299,7 @@ def evaluate(
     samples: dict[tuple, dict] = {}
     for ident, cfg, policy in models:
         out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
-        ident = {**ident, "crowd": crowd_label(cfg)}
+        ident = {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)}
         trained = ident.get("trained_crowd")
         method = ident["method"]
         if trained not in (None, ident["crowd"]):
@@ -359,23 +363,47 @@ def evaluate(
     return rows, md + extra
 
 
+def env_signature(cfg: Config) -> str:
+    """A short hash of what makes two evaluations comparable episode by episode: the whole
+    ``env`` section (scenario, humans, robots, sensing, crowd) and the ``eval`` settings other
+    than the episode count and seed (which :func:`evaluate` sets for every model)."""
+    ev = {k: v for k, v in dataclasses.asdict(cfg.eval).items() if k not in ("episodes", "seed")}
+    blob = json.dumps({"env": dataclasses.asdict(cfg.env), "eval": ev}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def run_name(run: str) -> str:
+    """The name of a run as the tables show it: the run folder's name, also when a checkpoint
+    file inside it (``final.pt``, ``snapshots/update_*.pt``) or ``.`` was given; ``zoo:NAME`` as
+    is."""
+    text = str(run)
+    if text.startswith("zoo:"):
+        return text
+    p = Path(text)
+    if p.suffix == ".pt":
+        p = p.parent.parent if p.parent.name == "snapshots" else p.parent
+    return p.name or Path(os.path.abspath(p)).name
+
+
 def model_label(result: Mapping) -> str:
-    """A result's name in the extra tables: its run folder's name, else ``method / reward``."""
+    """A result's name in the extra tables: its run's name (:func:`run_name`), else
+    ``method / reward``."""
     if result.get("run"):
-        return Path(result["run"]).name
+        return run_name(result["run"])
     return f"{result.get('method', '?')} / {result.get('reward', '?')}"
 
 
 def common_success_groups(results: list[dict]) -> list[dict]:
-    """For each (scenario, crowd) met by at least two models, the value metrics of every model
-    there over the episodes all of them succeeded in (:func:`aggregate_common_success`): the
-    paired comparison that the success-only means of the main table are not. Models whose
-    labels coincide are named by their full run path."""
+    """For each evaluation environment (:func:`env_signature`: scenario, crowd, humans, robots,
+    sensing, metric settings) met by at least two models, the value metrics of every model there
+    over the episodes all of them succeeded in (:func:`aggregate_common_success`): the paired
+    comparison that the success-only means of the main table are not. Models whose labels
+    coincide are named by their full run path."""
     groups: dict[tuple, list] = defaultdict(list)
     for r in results:
-        groups[(r["scenario"], r["crowd"])].append(r)
+        groups[(r["scenario"], r["crowd"], r["env_signature"])].append(r)
     out = []
-    for (scenario, crowd), rs in groups.items():
+    for (scenario, crowd, sig), rs in groups.items():
         if len(rs) < 2:
             continue
         labels = [model_label(r) for r in rs]
@@ -384,7 +412,7 @@ def common_success_groups(results: list[dict]) -> list[dict]:
         if len(set(labels)) < len(labels):
             labels = [f"{lab} #{i}" for i, lab in enumerate(labels)]
         c = aggregate_common_success({lab: r["episodes"] for lab, r in zip(labels, rs)})
-        out.append({"scenario": scenario, "crowd": crowd, **c})
+        out.append({"scenario": scenario, "crowd": crowd, "env_signature": sig, **c})
     return out
 
 
@@ -396,7 +424,10 @@ class PairingError(ValueError):
 
 
 def _pair_key(r: Mapping) -> tuple:
-    return (r["scenario"], r["method"], r["crowd"], r.get("trained_crowd"))
+    """What two runs must share to be paired: the evaluation environment and its crowd, the
+    network, and where they were trained (scenario and crowd)."""
+    return (r["scenario"], r["method"], r["crowd"], r["env_signature"], r.get("trained_crowd"),
+            r.get("trained_scenario"))  # fmt: skip
 
 
 def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
@@ -404,13 +435,23 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
     and the learned ``against`` model with the same :func:`_pair_key` and training seed; two
     such references for one model are a :class:`PairingError`."""
     refs: dict[tuple, int] = {}
+    seen: dict[tuple, int] = {}
     for i, r in enumerate(results):
-        if r.get("learned") and r["reward"] == against:
+        if not r.get("learned"):
+            continue
+        k = (_pair_key(r), r["reward"], run_group(run_name(r["run"])), r["seed"])
+        if k in seen:
+            raise PairingError(
+                f"{results[seen[k]]['run']} and {r['run']} are the same configuration and seed "
+                f"({r['seed']}) evaluated twice; keep one"
+            )
+        seen[k] = i
+        if r["reward"] == against:
             k = (_pair_key(r), r["seed"])
             if k in refs:
                 raise PairingError(
-                    f"two {against!r} runs with seed {r['seed']} for the same scenario, method and "
-                    f"crowd: {results[refs[k]]['run']} and {r['run']}; keep one"
+                    f"two {against!r} runs with seed {r['seed']} for the same evaluation "
+                    f"environment and network: {results[refs[k]]['run']} and {r['run']}; keep one"
                 )
             refs[k] = i
     return [
@@ -431,7 +472,7 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
     for i, j in _seed_pairs(results, against):
         r, ref = results[i], results[j]
         c = aggregate_common_success({"reference": ref["episodes"], "model": r["episodes"]}, keys)
-        groups[(_pair_key(r), r["reward"], run_group(Path(str(r["run"])).name))].append(
+        groups[(_pair_key(r), r["reward"], run_group(run_name(r["run"])))].append(
             {
                 "seed": r["seed"],
                 "run": r["run"],
@@ -462,7 +503,8 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
                 "scenario": k[0],
                 "method": k[1],
                 "crowd": k[2],
-                "trained_crowd": k[3],
+                "env_signature": k[3],
+                "trained_crowd": k[4],
                 "reward": reward,
                 "group": group,
                 "against": against,
@@ -483,10 +525,11 @@ def paired_markdown(paired: list[dict]) -> str:
     if not paired:
         return ""
 
-    def cell(v: Mapping) -> str:
+    def cell(v: Mapping, n_seeds: int) -> str:
         if not math.isfinite(v["delta"]):
             return "–"
-        return f"{v['reference']:.2f} → {v['model']:.2f} ({v['delta']:+.2f} ± {v['delta_std']:.2f})"
+        text = f"{v['reference']:.2f} → {v['model']:.2f} ({v['delta']:+.2f} ± {v['delta_std']:.2f})"
+        return text + (f" [{v['n_seeds']} seeds]" if v["n_seeds"] < n_seeds else "")
 
     against = paired[0]["against"]
     out = [
@@ -503,7 +546,7 @@ def paired_markdown(paired: list[dict]) -> str:
             if g["trained_crowd"] in (None, g["crowd"])
             else f"{g['method']} [trained: {g['trained_crowd']}]"
         )
-        cells = [cell(g["summary"][m]) for m in _PAIRED_COLUMNS]
+        cells = [cell(g["summary"][m], g["n_seeds"]) for m in _PAIRED_COLUMNS]
         common = ", ".join(str(n) for n in g["n_common"])
         out.append(
             f"| {g['scenario']} | {method} | {g['group']} | {g['n_seeds']} | {common} | "

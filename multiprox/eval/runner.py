@@ -278,8 +278,8 @@ def evaluate(
     ``attngraph [trained: orca, blind to robots]``; the title names the crowds met.
 
     ``paired_against`` (a reward name, e.g. ``base``): also compare every learned model with the
-    learned model of that reward and the same scenario, method, crowds and training seed, over
-    the episodes both succeeded in (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs
+    learned model of that reward and the same evaluation environment, network, training scenario
+    and crowd and training seed (:func:`_pair_key`), over the episodes both succeeded in (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs
     when no such pair exists."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
@@ -292,7 +292,7 @@ def evaluate(
             have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
             raise PairingError(
                 f"nothing to pair against {paired_against!r}: no learned model has a {paired_against!r} "
-                f"run with the same scenario, method, crowd and seed (learned rewards here: {have})"
+                f"run with the same evaluation environment, network and seed (learned rewards here: {have})"
             )
     results = []
     groups: dict[tuple, list] = defaultdict(list)

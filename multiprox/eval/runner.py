@@ -279,8 +279,9 @@ def evaluate(
 
     ``paired_against`` (a reward name, e.g. ``base``): also compare every learned model with the
     learned model of that reward and the same evaluation environment, network, training scenario
-    and crowd and training seed (:func:`_pair_key`), over the episodes both succeeded in (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs
-    when no such pair exists."""
+    and crowd and training seed (:func:`_pair_key`), over the episodes both succeeded in
+    (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs when no such pair
+    exists."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
     if paired_against is not None:

@@ -284,11 +284,10 @@ def evaluate(
     exists."""
     from multiprox.eval.tables import summarise_seeds, write_tables
 
+    idents = [
+        {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)} for ident, cfg, _ in models
+    ]
     if paired_against is not None:
-        idents = [
-            {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)}
-            for ident, cfg, _ in models
-        ]
         if not _seed_pairs(idents, paired_against):
             have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
             raise PairingError(
@@ -298,13 +297,10 @@ def evaluate(
     results = []
     groups: dict[tuple, list] = defaultdict(list)
     samples: dict[tuple, dict] = {}
-    for ident, cfg, policy in models:
+    for ident, (_, cfg, policy) in zip(idents, models):
         out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
-        ident = {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)}
         trained = ident.get("trained_crowd")
-        method = ident["method"]
-        if trained not in (None, ident["crowd"]):
-            method = f"{method} [trained: {trained}]"
+        method = _method_label(ident["method"], ident["crowd"], trained)
         key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained)
         groups[key].append(out["aggregate"])
         results.append(
@@ -330,6 +326,7 @@ def evaluate(
     title = f"{title}; crowd: {' | '.join(crowds)}"
     common = common_success_groups(results)
     paired = paired_by_seed(results, paired_against) if paired_against is not None else []
+    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
     md = None
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
@@ -350,8 +347,6 @@ def evaluate(
                 indent=1,
             ),
         )
-    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
-    if out_dir:
         md = write_tables(rows, out_dir, title=title)
         if extra:  # table.md holds what is printed: the main table and the extra ones
             atomic_write_text(os.path.join(out_dir, "table.md"), md + extra)
@@ -362,6 +357,17 @@ def evaluate(
 
         md = format_markdown(rows, title=title)
     return rows, md + extra
+
+
+def _method_label(method: str, crowd: str, trained_crowd: str | None) -> str:
+    """``method``, or ``method [trained: CROWD]`` for a run that meets another crowd than it was
+    trained with."""
+    return method if trained_crowd in (None, crowd) else f"{method} [trained: {trained_crowd}]"
+
+
+def _fmt(x: float, spec: str = ".2f", scale: float = 1.0) -> str:
+    """A table cell: ``scale * x`` formatted, an en dash for NaN."""
+    return "–" if not math.isfinite(x) else format(scale * x, spec)
 
 
 def env_signature(cfg: Config) -> str:
@@ -431,6 +437,11 @@ def _pair_key(r: Mapping) -> tuple:
             r.get("trained_scenario"))  # fmt: skip
 
 
+def _group_of(r: Mapping) -> str:
+    """A result's run group: its run's name without ``-s<seed>``."""
+    return run_group(run_name(r["run"]))
+
+
 def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
     """(model index, reference index) of every learned model whose reward is not ``against``
     and the learned ``against`` model with the same :func:`_pair_key` and training seed; two
@@ -440,7 +451,7 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
     for i, r in enumerate(results):
         if not r.get("learned"):
             continue
-        k = (_pair_key(r), r["reward"], run_group(run_name(r["run"])), r["seed"])
+        k = (_pair_key(r), r["reward"], _group_of(r), r["seed"])
         if k in seen:
             raise PairingError(
                 f"{results[seen[k]]['run']} and {r['run']} are the same configuration and seed "
@@ -463,8 +474,8 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
 
 
 def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COMMON_KEYS) -> list[dict]:
-    """Every learned model against the ``against`` model of its training seed (same scenario,
-    method and crowds), over the episodes both succeeded in (:func:`aggregate_common_success`),
+    """Every learned model against the ``against`` model of its training seed (same
+    :func:`_pair_key`), over the episodes both succeeded in (:func:`aggregate_common_success`),
     then summarised per (scenario, method, crowds, reward, run group: the run folder's name
     without ``-s<seed>``, so the lambdas of a sweep stay apart) over the seeds: for each key the
     means of the reference and the model values and of their per-seed difference (model minus
@@ -473,7 +484,7 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
     for i, j in _seed_pairs(results, against):
         r, ref = results[i], results[j]
         c = aggregate_common_success({"reference": ref["episodes"], "model": r["episodes"]}, keys)
-        groups[(_pair_key(r), r["reward"], run_group(run_name(r["run"])))].append(
+        groups[(_pair_key(r), r["reward"], _group_of(r))].append(
             {
                 "seed": r["seed"],
                 "run": r["run"],
@@ -485,13 +496,13 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
             }
         )
     out = []
+    nan = float("nan")
     for (k, reward, group), pairs in groups.items():
         summary = {}
         for m in keys:
             both = [(p["reference"][m], p["model"][m]) for p in pairs]
             both = [(a, b) for a, b in both if math.isfinite(a) and math.isfinite(b)]
             d = [b - a for a, b in both]
-            nan = float("nan")
             summary[m] = {
                 "reference": float(np.mean([a for a, _ in both])) if both else nan,
                 "model": float(np.mean([b for _, b in both])) if both else nan,
@@ -542,11 +553,7 @@ def paired_markdown(paired: list[dict]) -> str:
         "|:--|:--|:--|--:|--:|" + "--:|" * len(_PAIRED_COLUMNS),
     ]
     for g in paired:
-        method = (
-            g["method"]
-            if g["trained_crowd"] in (None, g["crowd"])
-            else f"{g['method']} [trained: {g['trained_crowd']}]"
-        )
+        method = _method_label(g["method"], g["crowd"], g["trained_crowd"])
         cells = [cell(g["summary"][m], g["n_seeds"]) for m in _PAIRED_COLUMNS]
         common = ", ".join(str(n) for n in g["n_common"])
         out.append(
@@ -571,7 +578,7 @@ def common_success_markdown(groups: list[dict]) -> str:
             continue
         out += ["| model | " + " | ".join(_COMMON_KEYS) + " |", "|:--|" + "--:|" * len(_COMMON_KEYS)]
         for name, m in g["models"].items():
-            cells = ["–" if not math.isfinite(m[k]) else f"{m[k]:.2f}" for k in _COMMON_KEYS]
+            cells = [_fmt(m[k]) for k in _COMMON_KEYS]
             out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n" if out else ""
 
@@ -583,11 +590,8 @@ def collisions_markdown(results: list[dict]) -> str:
     if not rows:
         return ""
 
-    def fmt(x, spec=".2f", scale=1.0):
-        return "–" if not math.isfinite(x) else format(scale * x, spec)
-
     def pct(x):
-        return fmt(x, ".0f", 100.0)
+        return _fmt(x, ".0f", 100.0)
 
     out = [
         "",
@@ -603,8 +607,9 @@ def collisions_markdown(results: list[dict]) -> str:
         name = model_label(r) + (f" ({r.get('scenario')})" if several else "")
         out.append(
             f"| {name} | {c['n']} | {pct(c['with_human'])} | {pct(c['detected'])} | {pct(c['front'])} "
-            f"| {pct(c['side'])} | {pct(c['back'])} | {fmt(c['robot_closing'])} | {fmt(c['human_closing'])} "
-            f"| {pct(c['robot_led'])} | {fmt(c['robot_speed'])} | {fmt(c['turn'], '.0f')} "
+            f"| {pct(c['side'])} | {pct(c['back'])} | {_fmt(c['robot_closing'])} "
+            f"| {_fmt(c['human_closing'])} "
+            f"| {pct(c['robot_led'])} | {_fmt(c['robot_speed'])} | {_fmt(c['turn'], '.0f')} "
             f"| {pct(c['swerved'])} |"
         )
     return "\n".join(out) + "\n"

@@ -197,7 +197,8 @@ def main_eval(argv=None) -> int:
         metavar="REWARD",
         default=None,
         help="also compare every trained run with the run of this reward (e.g. base) and the same "
-        "training seed, evaluation environment and network, over the episodes both succeeded in",
+        "training seed, evaluation environment, network and other training settings, over the "
+        "episodes both succeeded in",
     )
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:

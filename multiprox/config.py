@@ -14,6 +14,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import yaml
@@ -576,6 +577,50 @@ class Config:
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(dataclasses.asdict(self))
+
+
+#: Dotted keys whose values are kept whole by :func:`flat_config` (mappings that are one value).
+_WHOLE_VALUES = ("policy.sizes", "reward.proxemic.zones")
+
+
+def flat_config(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A config dict (``Config.to_dict()``) as ``{dotted key: value}``; ``policy.sizes`` and the
+    proxemic zones stay one value each."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, Mapping) and key not in _WHOLE_VALUES:
+            out.update(flat_config(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+#: The ``reward`` sections that parameterise one social term (``reward.proxemic`` ...): a term's
+#: parameters, not a setting two runs of different terms must share.
+TERM_SECTIONS = tuple(
+    f"reward.{f.name}"
+    for f in dataclasses.fields(RewardConfig)
+    if f.default_factory is not dataclasses.MISSING
+)
+
+
+def training_settings(cfg: Config, shared: bool = False) -> dict[str, Any]:
+    """What a trained policy was made with, as ``{dotted key: value}``: the whole config except
+    the seed, ``eval.*`` and :data:`RUNTIME_KEYS`. Two runs with equal settings are seeds of one
+    model. ``shared=True`` also leaves out the social term (``reward.social`` and
+    :data:`TERM_SECTIONS`): what a run must share with the base run it is compared with."""
+    flat = flat_config(cfg.to_dict())
+    drop = ("reward.social",) if shared else ()
+    return {
+        k: v
+        for k, v in flat.items()
+        if k != "seed"
+        and not k.startswith("eval.")
+        and k not in RUNTIME_KEYS
+        and k not in drop
+        and not (shared and any(k.startswith(t + ".") for t in TERM_SECTIONS))
+    }
 
 
 # --------------------------------------------------------------------------------------------

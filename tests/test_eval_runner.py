@@ -343,16 +343,16 @@ def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
     assert paired_by_seed(results, "distance") == [] and paired_by_seed(results, "-") == []
 
 
-def _tiny_run(root, social):
+def _tiny_run(root, social, name=None, **overrides):
     from multiprox.mappo.trainer import train
 
     cfg = load_config(
         None,
         {"env.num_humans": 2, "train.total_steps": 32, "train.num_worlds": 2, "train.rollout_steps": 16,
          "train.chunk_len": 8, "train.progress_bar": False, "train.tensorboard": False,
-         "reward.social": social},
+         "reward.social": social, **overrides},
     )  # fmt: skip
-    run = root / social
+    run = root / (name or social)
     train(cfg, str(run))
     return run
 
@@ -421,3 +421,63 @@ def test_eval_paired_against_refuses_a_missing_reference_before_evaluating(train
     assert len(err.splitlines()) == 1 and "--paired-against: nothing to pair against 'base'" in err
     assert "learned rewards here: proxemic" in err
     assert not (trained_proxemic_run / "eval").exists()  # refused before any episode ran
+
+
+def _ident(reward, seed, run, **settings):
+    base = {"reward.potential_weight": 1.0, "reward.proxemic.lam": 15.0, "train.lr": 3e-4}
+    return {"scenario": "circle_crossing", "method": "attngraph", "reward": reward, "seed": seed,
+            "run": run, "crowd": "orca", "trained_crowd": "orca", "learned": True,
+            "settings": {**base, **settings}}  # fmt: skip
+
+
+def test_training_variants_name_what_differs_within_a_row():
+    from multiprox.eval.runner import training_variants
+
+    idents = [
+        _ident("base", 0, "b0"),
+        _ident("base", 1, "b1"),  # the same configuration, another seed: one row, no label
+        _ident("proxemic", 0, "p3", **{"reward.proxemic.lam": 3.0}),
+        _ident("proxemic", 0, "p15"),
+        _ident("proxemic", 1, "p15s1"),
+        {**_ident("proxemic", 0, "sf"), "crowd": "social_force"},  # another crowd: its own row
+        {"scenario": "circle_crossing", "method": "orca", "reward": "-", "seed": 0, "run": "orca",
+         "crowd": "orca"},  # a reference policy: no settings, no label
+    ]  # fmt: skip
+    assert training_variants(idents) == ["", "", "lam=3", "lam=15", "lam=15", "", ""]
+    # two differing keys, one of them with an ambiguous last part: full dotted keys
+    two = [
+        _ident("proxemic", 0, "a", **{"train.lr": 1e-4, "reward.lr": 1.0}),
+        _ident("proxemic", 0, "b", **{"reward.lr": 2.0}),
+    ]
+    assert training_variants(two) == ["reward.lr=1, train.lr=0.0001", "reward.lr=2, train.lr=0.0003"]
+    # one configuration and one seed twice (a run and its snapshot): not two seeds
+    snap = [_ident("base", 0, "r/final.pt"), _ident("base", 0, "r/snapshots/update_000500.pt"),
+            _ident("base", 1, "s1")]  # fmt: skip
+    assert training_variants(snap) == ["r/final.pt", "r/snapshots/update_000500.pt", ""]
+
+
+def test_eval_keeps_configurations_apart_and_pairs_within_shared_settings(tmp_path):
+    # a potential-weight sweep's two base runs and a lambda sweep's two R_p runs, all seed 0: once
+    # pooled as seeds of one row each, and refused by --paired-against ("two base runs")
+    root = tmp_path / "runs"
+    runs = [
+        _tiny_run(root, "base", "base-w1-s0"),
+        _tiny_run(root, "base", "base-w2-s0", **{"reward.potential_weight": 2.0}),
+        _tiny_run(root, "proxemic", "rp-w2-s0", **{"reward.potential_weight": 2.0}),
+        _tiny_run(root, "proxemic", "rp-w2-lam3-s0", **{"reward.potential_weight": 2.0,
+                                                        "reward.proxemic.lam": 3.0}),
+    ]  # fmt: skip
+    out = tmp_path / "ev"
+    assert main_eval([*map(str, runs), "--episodes", "2", "--out", str(out), "--paired-against", "base"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    rows = {(r["reward"], r.get("variant", "")): r["n_seeds"] for r in res["rows"]}
+    assert rows == {("base", "potential_weight=1"): 1, ("base", "potential_weight=2"): 1,
+                    ("proxemic", "lam=3"): 1, ("proxemic", "lam=15"): 1}  # fmt: skip
+    assert all("settings" not in r for r in res["runs"])  # only the label is stored
+    table = (out / "table.md").read_text()
+    assert "| Base [potential_weight=1] |" in table and "| R_p [lam=3] |" in table
+    # each R_p run is paired with the base run of its own potential weight
+    assert sorted((g["group"], g["pairs"][0]["reference_run"]) for g in res["paired"]) == [
+        ("rp-w2", str(runs[1])),
+        ("rp-w2-lam3", str(runs[1])),
+    ]

@@ -270,3 +270,32 @@ def test_curves_command(tmp_path, capsys):
     assert (tmp_path / "c.png").is_file()
     assert main(["curves", str(tmp_path / "missing")]) == 2
     assert "no progress.csv in run folder" in capsys.readouterr().err
+
+
+def test_variant_rows_are_labelled_ordered_by_value_and_kept_out_of_the_paper_comparison(tmp_path):
+    from multiprox.eval.tables import format_latex, format_markdown
+
+    def row(reward, sr, variant=None):
+        r = summarise_seeds([_agg(sr, 0.5), _agg(sr, 0.5)], "circle_crossing", "attngraph", reward)
+        return {**r, "variant": variant} if variant else r
+
+    # listed out of order; lambda 7.5 must come before 15 (by value, not as text)
+    rows = [row("proxemic", 0.5, "lam=15"), row("base", 0.8), row("proxemic", 0.7, "lam=7.5")]
+    md = format_markdown(rows)
+    body = [line for line in md.splitlines() if line.startswith("| Circle")]
+    assert [line.split(" | ")[2] for line in body] == ["Base", "R_p [lam=7.5]", "R_p [lam=15]"]
+    tex = format_latex([{**rows[0], "variant": "potential_weight=1"}], "t")
+    assert "& $R_p$ [potential\\_weight=1] &" in tex  # escaped for LaTeX
+    write_tables(rows, str(tmp_path))
+    with open(tmp_path / "table.csv", newline="") as f:
+        got = [(r["reward"], r["variant"]) for r in csv.DictReader(f)]
+    assert sorted(got) == [("base", ""), ("proxemic", "lam=15"), ("proxemic", "lam=7.5")]
+    back = read_table_csv(str(tmp_path / "table.csv"))
+    assert {r["variant"] for r in back} == {"", "lam=15", "lam=7.5"}  # text, not a number
+    # without variants the CSV has no such column (existing tables unchanged)
+    write_tables(rows[1:2], str(tmp_path))
+    assert "variant" not in (tmp_path / "table.csv").read_text().splitlines()[0]
+    # a lambda of a sweep is not the paper's R_p: no trend check for it
+    assert compare_to_paper(rows, str(PAPER1), rewards=["proxemic"]) == []
+    plain = [rows[1], row("proxemic", 0.7)]
+    assert compare_to_paper(plain, str(PAPER1), rewards=["proxemic"])

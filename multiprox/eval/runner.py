@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiprox.config import CONFIG_DIR, Config
+from multiprox.config import CONFIG_DIR, Config, training_settings
 from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR, run_group
 from multiprox.env.sensing import rotate_to_frame
@@ -270,7 +270,9 @@ def evaluate(
     paired_against: str | None = None,
 ) -> tuple[list[dict], str]:
     """Evaluate ``models`` = [(identity {scenario, method, reward, run}, cfg, policy)], group runs
-    of the same (scenario, method, reward) as training seeds, write results and tables.
+    of the same (scenario, method, reward) and training settings as training seeds (runs that differ
+    in other settings, a lambda sweep's for one, form one row each, the reward cell naming what
+    differs: :func:`training_variants`), write results and tables.
 
     Every result names the crowd it met (``crowd``, :func:`crowd_label` of ``cfg``); a learned
     run also the crowd it was trained with (``trained_crowd``, set by the caller). Runs trained
@@ -278,8 +280,8 @@ def evaluate(
     ``attngraph [trained: orca, blind to robots]``; the title names the crowds met.
 
     ``paired_against`` (a reward name, e.g. ``base``): also compare every learned model with the
-    learned model of that reward and the same evaluation environment, network, training scenario
-    and crowd and training seed (:func:`_pair_key`), over the episodes both succeeded in
+    learned model of that reward and the same evaluation environment, network, training scenario,
+    crowd, seed and other training settings (:func:`_pair_key`), over the episodes both succeeded in
     (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs when no such pair
     exists."""
     from multiprox.eval.tables import summarise_seeds, write_tables
@@ -287,12 +289,16 @@ def evaluate(
     idents = [
         {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)} for ident, cfg, _ in models
     ]
+    for ident, variant in zip(idents, training_variants(idents)):
+        ident.pop("settings", None)  # in the variant label; not repeated in results.json
+        ident["variant"] = variant
     if paired_against is not None:
         if not _seed_pairs(idents, paired_against):
             have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
             raise PairingError(
                 f"nothing to pair against {paired_against!r}: no learned model has a {paired_against!r} "
-                f"run with the same evaluation environment, network and seed (learned rewards here: {have})"
+                f"run with the same evaluation environment, network, seed and other training settings "
+                f"(learned rewards here: {have})"
             )
     results = []
     groups: dict[tuple, list] = defaultdict(list)
@@ -301,7 +307,7 @@ def evaluate(
         out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
         trained = ident.get("trained_crowd")
         method = _method_label(ident["method"], ident["crowd"], trained)
-        key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained)
+        key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained, ident["variant"])
         groups[key].append(out["aggregate"])
         results.append(
             {
@@ -319,6 +325,7 @@ def evaluate(
             **summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]),
             "crowd": k[3],
             "trained_crowd": k[4],
+            **({"variant": k[5]} if k[5] else {}),
         }
         for k, aggs in groups.items()
     ]
@@ -375,8 +382,47 @@ def env_signature(cfg: Config) -> str:
     ``env`` section (scenario, humans, robots, sensing, crowd) and the ``eval`` settings other
     than the episode count and seed (which :func:`evaluate` sets for every model)."""
     ev = {k: v for k, v in dataclasses.asdict(cfg.eval).items() if k not in ("episodes", "seed")}
-    blob = json.dumps({"env": dataclasses.asdict(cfg.env), "eval": ev}, sort_keys=True, default=str)
+    return _digest({"env": dataclasses.asdict(cfg.env), "eval": ev})
+
+
+def _digest(obj) -> str:
+    """A short, stable hash of a JSON-able object."""
+    blob = json.dumps(obj, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def _value_text(v) -> str:
+    return format(v, "g") if isinstance(v, float) else str(v)
+
+
+def training_variants(idents: Sequence[Mapping]) -> list[str]:
+    """For each model, what sets its training apart from the other learned models of its table
+    row (same scenario, method, reward, crowd met and crowd trained with), so that a row pools
+    only seeds of one configuration: ``""`` when they all share their ``settings``
+    (:func:`multiprox.config.training_settings`), else the differing settings as ``key=value``
+    (the key's last part where that is unambiguous), e.g. ``lam=3`` for a lambda sweep's runs.
+    Two models of one configuration and one seed (a run and its snapshot, or a run given twice)
+    are not two seeds: each of those is labelled by its run path."""
+    labels = [""] * len(idents)
+    rows: dict[tuple, list[int]] = defaultdict(list)
+    for i, r in enumerate(idents):
+        if r.get("learned") and r.get("settings") is not None:
+            rows[(r["scenario"], r["method"], r["reward"], r["crowd"], r.get("trained_crowd"))].append(i)
+    for idx in rows.values():
+        sets = [idents[i]["settings"] for i in idx]
+        keys = sorted(k for k in set().union(*sets) if len({repr(s.get(k)) for s in sets}) > 1)
+        short = [k.rsplit(".", 1)[-1] for k in keys]
+        names = short if len(set(short)) == len(short) else keys
+        for i, s in zip(idx, sets):
+            labels[i] = ", ".join(f"{n}={_value_text(s.get(k))}" for n, k in zip(names, keys))
+        seeds: dict[tuple, list[int]] = defaultdict(list)
+        for i in idx:
+            seeds[(labels[i], idents[i].get("seed"))].append(i)
+        for same in seeds.values():
+            if len(same) > 1:
+                for i in same:
+                    labels[i] = str(idents[i]["run"])
+    return labels
 
 
 def run_name(run: str) -> str:
@@ -432,9 +478,10 @@ class PairingError(ValueError):
 
 def _pair_key(r: Mapping) -> tuple:
     """What two runs must share to be paired: the evaluation environment and its crowd, the
-    network, and where they were trained (scenario and crowd)."""
+    network, where they were trained (scenario and crowd) and every training setting but the
+    social term (``shared_signature``: :func:`multiprox.config.training_settings`, shared)."""
     return (r["scenario"], r["method"], r["crowd"], r["env_signature"], r.get("trained_crowd"),
-            r.get("trained_scenario"))  # fmt: skip
+            r.get("trained_scenario"), r.get("shared_signature"))  # fmt: skip
 
 
 def _group_of(r: Mapping) -> str:
@@ -463,7 +510,8 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
             if k in refs:
                 raise PairingError(
                     f"two {against!r} runs with seed {r['seed']} for the same evaluation "
-                    f"environment and network: {results[refs[k]]['run']} and {r['run']}; keep one"
+                    f"environment, network and training settings: {results[refs[k]]['run']} and "
+                    f"{r['run']}; keep one"
                 )
             refs[k] = i
     return [
@@ -645,6 +693,8 @@ def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> d
         "learned": True,
         "trained_crowd": crowd_label(trained),
         "trained_scenario": trained.env.scenario,
+        "settings": training_settings(trained),
+        "shared_signature": _digest(training_settings(trained, shared=True)),
     }
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -170,7 +171,8 @@ def _ordered_groups(rows):
     def rkey(item):
         i, r = item
         w = r["reward"]
-        return (_REWARD_ORDER.index(w) if w in _REWARD_ORDER else len(_REWARD_ORDER), i)
+        order = _REWARD_ORDER.index(w) if w in _REWARD_ORDER else len(_REWARD_ORDER)
+        return (order, _natural(str(r.get("variant") or "")), i)
 
     out = []
     for sc, methods in groups.items():
@@ -204,6 +206,20 @@ def _disp(name, table):
     return table.get(name, str(name).replace("_", " "))
 
 
+def _reward_cell(row, table, escape=None):
+    """The reward's display name, then the row's training ``variant`` (``lam=3``) if it has one."""
+    name = row["reward"]
+    text = table.get(name, escape(str(name)) if escape else str(name).replace("_", " "))
+    variant = row.get("variant")
+    return f"{text} [{escape(variant) if escape else variant}]" if variant else text
+
+
+def _natural(text: str) -> list:
+    """A sort key that orders the numbers inside ``text`` by value (``lam=7.5`` before ``lam=15``)."""
+    parts = re.split(r"(-?\d+(?:\.\d+)?(?:e-?\d+)?)", text)
+    return [float(p) if i % 2 else p for i, p in enumerate(parts)]
+
+
 def format_markdown(rows: Sequence[Mapping], title: str | None = None, digits: int = 2) -> str:
     """Markdown table: one line per reward, ``mean ± std``, best per (scenario, method) bold."""
     rows = [_normalise(r) for r in rows]
@@ -222,7 +238,7 @@ def format_markdown(rows: Sequence[Mapping], title: str | None = None, digits: i
         for me, rs in methods:
             best = {m: _best(rs, m, digits) for m in cols}
             for i, r in enumerate(rs):
-                cells = [_disp(sc, _NAMES_MD), _disp(me, _NAMES_MD), _disp(r["reward"], _NAMES_MD)]
+                cells = [_disp(sc, _NAMES_MD), _disp(me, _NAMES_MD), _reward_cell(r, _NAMES_MD)]
                 for m in cols:
                     s = _fmt(r.get(m), digits)
                     if _has_std(r, m):
@@ -311,7 +327,7 @@ def format_latex(
                     if i == 0
                     else ""
                 )
-                cells = [meth, _NAMES_TEX.get(r["reward"], _tex_escape(str(r["reward"])))]
+                cells = [meth, _reward_cell(r, _NAMES_TEX, _tex_escape)]
                 for m in cols:
                     v, s = _num(r.get(m)), _num(r.get(m + "_std"))
                     if not math.isfinite(v):
@@ -336,7 +352,7 @@ def _csv_text(rows: Sequence[Mapping]) -> str:
     import io
 
     rows = [_normalise(r) for r in rows]
-    cols = list(_ID_COLS)
+    cols = list(_ID_COLS) + (["variant"] if any(r.get("variant") for r in rows) else [])
     for m in _metrics_present(rows):
         cols += [m, m + "_std"]
     cols.append("n_seeds")
@@ -347,7 +363,7 @@ def _csv_text(rows: Sequence[Mapping]) -> str:
         line = []
         for c in cols:
             v = r.get(c, "")
-            if c in _ID_COLS:
+            if c in _ID_COLS or c == "variant":
                 line.append(str(v))
             elif c == "n_seeds":
                 line.append(str(int(_num(v))) if math.isfinite(_num(v)) else "")
@@ -382,7 +398,7 @@ def read_table_csv(path: str) -> list[dict]:
     with open(path, newline="", encoding="utf-8") as f:
         out = []
         for r in csv.DictReader(f):
-            out.append({k: (v if k in _ID_COLS else _num(v)) for k, v in r.items()})
+            out.append({k: (v if k in _ID_COLS or k == "variant" else _num(v)) for k, v in r.items()})
     return out
 
 
@@ -402,9 +418,11 @@ def compare_to_paper(
     ``paper``, ``ours_delta``, ``paper_delta`` (reward minus baseline), ``ours_sign`` and
     ``paper_sign`` (-1, 0, +1; |delta| <= ``tol`` counts as 0), ``agree`` (same sign; None when a
     value is missing) and ``better`` (whether our delta goes the "good" way for the metric, None
-    for undirected metrics).
+    for undirected metrics). Rows with a training ``variant`` (one lambda of a sweep) are not the
+    paper's configuration of their reward and are left out.
     """
-    ours = {(r["scenario"], r["method"], r["reward"]): r for r in map(_normalise, rows)}
+    rows = [r for r in map(_normalise, rows) if not r.get("variant")]
+    ours = {(r["scenario"], r["method"], r["reward"]): r for r in rows}
     paper = {(r["scenario"], r["method"], r["reward"]): r for r in read_table_csv(paper_csv_path)}
     if metrics is None:
         metrics = [m for m in TABLE_METRICS + OPTIONAL_METRICS]

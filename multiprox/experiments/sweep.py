@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import CONFIG_DIR, RUNTIME_KEYS, ConfigError, load_config, parse_overrides
+from multiprox.config import CONFIG_DIR, RUNTIME_KEYS, ConfigError, flat_config, load_config, parse_overrides
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -92,17 +92,6 @@ def _suite(cfg, policy, episodes: int, seed: int) -> dict:
     return run_suite(cfg, policy, episodes=episodes, seed=seed, record=False)
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}.{k}" if prefix else k
-        if isinstance(v, dict) and key not in ("policy.sizes", "reward.proxemic.zones"):
-            out.update(_flat(v, key))
-        else:
-            out[key] = v
-    return out
-
-
 def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
     """Differences ``key: saved -> requested`` between a run folder's ``config.yaml`` and the
     requested config, ignoring :data:`RUNTIME_KEYS` and ``eval.*``; [] if none or no file."""
@@ -113,7 +102,7 @@ def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
         saved = load_config(path).to_dict()
     except (ConfigError, yaml.YAMLError) as e:
         return [f"config.yaml unreadable ({e})"]
-    a, b = _flat(saved), _flat(load_config(cfg_dict).to_dict())
+    a, b = flat_config(saved), flat_config(load_config(cfg_dict).to_dict())
     keys = sorted(
         k
         for k in set(a) | set(b)

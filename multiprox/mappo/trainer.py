@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multiprox.config import RUNTIME_KEYS, Config, ConfigError, load_config, save_config
+from multiprox.config import RUNTIME_KEYS, Config, ConfigError, flat_config, load_config, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (
@@ -131,20 +131,9 @@ def run_outputs(out_dir: str | os.PathLike) -> list[str]:
     return [n for n in RUN_OUTPUTS if (out / n).exists()]
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}.{k}" if prefix else k
-        if isinstance(v, dict) and key != "policy.sizes" and not key.startswith("reward.proxemic.zones"):
-            out.update(_flat(v, key))
-        else:
-            out[key] = v
-    return out
-
-
 def config_differences(a: dict, b: dict, ignore=RESUMABLE_KEYS) -> list[str]:
     """Dotted keys whose values differ between two plain config dicts."""
-    fa, fb = _flat(a), _flat(b)
+    fa, fb = flat_config(a), flat_config(b)
     return sorted(k for k in set(fa) | set(fb) if k not in ignore and fa.get(k) != fb.get(k))
 
 
@@ -707,7 +696,7 @@ class Trainer:
         saved = load_config(ckpt["config"]).to_dict()
         diff = config_differences(saved, self.cfg.to_dict())
         if diff:
-            fa, fb = _flat(saved), _flat(self.cfg.to_dict())
+            fa, fb = flat_config(saved), flat_config(self.cfg.to_dict())
             desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
             raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's ({desc})")
         try:

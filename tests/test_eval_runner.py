@@ -481,3 +481,18 @@ def test_eval_keeps_configurations_apart_and_pairs_within_shared_settings(tmp_pa
         ("rp-w2", str(runs[1])),
         ("rp-w2-lam3", str(runs[1])),
     ]
+
+
+def test_eval_of_runs_that_meet_different_crowds_names_the_crowd_in_each_row(tmp_path):
+    # trained with (and so evaluated in) two crowds: the rows would otherwise read the same
+    root = tmp_path / "runs"
+    runs = [_tiny_run(root, "base", "orca-s0"),
+            _tiny_run(root, "base", "sf-s0", **{"env.human_model": "social_force"})]  # fmt: skip
+    out = tmp_path / "ev"
+    assert main_eval([*map(str, runs), "--episodes", "2", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert sorted(r["method"] for r in res["rows"]) == [
+        "attngraph [meets: orca, blind to robots]",
+        "attngraph [meets: social_force, blind to robots]",
+    ]
+    assert all(not r.get("variant") for r in res["rows"])  # the crowd, not a variant, tells them apart

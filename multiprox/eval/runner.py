@@ -320,16 +320,20 @@ def evaluate(
         )
         if figures and key[:3] not in samples and out["trajectories"]:
             samples[key[:3]] = out["trajectories"]
+    crowds = sorted({k[3] for k in groups})
+    several = len(crowds) > 1  # runs that met other crowds: name the crowd in the method cell
+
     rows = [
         {
-            **summarise_seeds(aggs, scenario=k[0], method=k[1], reward=k[2]),
+            **summarise_seeds(
+                aggs, scenario=k[0], method=f"{k[1]} [meets: {k[3]}]" if several else k[1], reward=k[2]
+            ),  # fmt: skip
             "crowd": k[3],
             "trained_crowd": k[4],
             **({"variant": k[5]} if k[5] else {}),
         }
         for k, aggs in groups.items()
     ]
-    crowds = sorted({k[3] for k in groups})
     title = f"{title}; crowd: {' | '.join(crowds)}"
     common = common_success_groups(results)
     paired = paired_by_seed(results, paired_against) if paired_against is not None else []

@@ -12,9 +12,9 @@ import copy
 import dataclasses
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Mapping
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import yaml

@@ -327,7 +327,7 @@ def evaluate(
         {
             **summarise_seeds(
                 aggs, scenario=k[0], method=f"{k[1]} [meets: {k[3]}]" if several else k[1], reward=k[2]
-            ),  # fmt: skip
+            ),
             "crowd": k[3],
             "trained_crowd": k[4],
             **({"variant": k[5]} if k[5] else {}),

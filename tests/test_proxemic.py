@@ -57,6 +57,17 @@ def test_random_crowds_match_reference():
     assert np.all((c >= 0) & (c < 1))
 
 
+@pytest.mark.parametrize("aniso", [False, True])
+def test_every_detected_count_matches_reference(aniso):
+    # a row's last pass holds 1-4 humans and has its own loop: every count 1..11 (each pass
+    # size, after zero, one and two full passes) against the reference
+    rng = np.random.default_rng(7)
+    for H in range(1, 12):
+        xy, _ = _crowd(rng, 3, H, r_max=4.0)
+        vel = rng.normal(0, 0.8, xy.shape) if aniso else None
+        _check(xy, np.ones((3, H), bool), vel=vel, aniso=aniso)
+
+
 def test_kernel_error_is_far_below_the_bound():
     rng = np.random.default_rng(1)
     xy, _ = _crowd(rng, 8, 15)

@@ -52,10 +52,12 @@ How the kernel is fast and still exact to 1e-6
   max mu_k every zone term decreases, so ``1 - G <= phi <= eps_cut`` there.  d_cut^2 is
   moved up to the next table node, whose interval is the constant 1; s is clamped to it,
   so cells beyond the cut-off give exactly 1 whether their row is skipped or swept.
-* Humans are processed five at a time per row: one vectorised sweep writes the bits of s
-  for the five (``s = (x_i - hx)^2 + ((y_k - hy)^2 + s_min)``, clamped to the cut-off), then
-  one scalar loop does the five look-ups per cell and one multiply into P, which divides
-  the load/store traffic on P by five.  The kernel's copy of the table is three coefficient
+* Humans are processed up to five at a time per row: vectorised sweeps write the bits of s
+  for each (``s = (x_i - hx)^2 + ((y_k - hy)^2 + s_min)``, clamped to the cut-off), then
+  one loop does the look-ups per cell and one multiply into P, which divides the load/store
+  traffic on P by up to five.  The last pass of a row holds the remaining one to four humans
+  and has a loop of its own size: no look-ups of padding (at 3 detected humans, padding to
+  five made 1.7x the needed look-ups).  The kernel's copy of the table is three coefficient
   arrays indexed by ``bits >> shift`` directly (rows below the first octave are never
   touched), each quadratic re-expressed in s itself (``c0 + c1 s + c2 s^2``; the terms are
   O(1), so this costs ~1e-16), so a look-up is: s and its bits, a shift, and three loads
@@ -457,13 +459,11 @@ def _make_cost_kernel(aniso: bool):
             if nd == 0:
                 continue
             P = np.ones(ncell)
-            AX = np.empty((nd + 1) * n)  # (x_i - hx_j)^2, isotropic sweeps; row nd: s_cut
+            AX = np.empty(nd * n)  # (x_i - hx_j)^2, for the isotropic sweeps
             for j in range(nd):
                 for i in range(n):
                     dx = xs[i] - hx[j]
                     AX[j * n + i] = dx * dx
-            for i in range(n):
-                AX[nd * n + i] = s_cut
             col0 = np.empty(nd, np.int64)
             col1 = np.empty(nd, np.int64)
             for j in range(nd):
@@ -476,8 +476,6 @@ def _make_cost_kernel(aniso: bool):
             sb_off = ((64 - sb_buf.ctypes.data % 64) % 64) // 8
             SB = sb_buf[sb_off : sb_off + GROUP * n8]
             SF = SB.view(np.float64)  # the same s as floats
-            uas = np.empty(GROUP, np.uint64)  # their AX row offsets ...
-            bys = np.empty(GROUP)  # ... and (y_k - hy)^2 + s_min
             act = np.empty(nd, np.int64)
             for r in range(nrun):
                 y = xs[run_k[r]]
@@ -506,28 +504,19 @@ def _make_cost_kernel(aniso: bool):
                 ulo = np.uint64(lo)
                 uo = np.uint64(run_off[r] + lo - i0)
                 for g0 in range(0, na, GROUP):
-                    # the five isotropic sweeps in one loop (padding rows read AX row nd,
-                    # which is s_cut everywhere: G = 1 exactly)
-                    for g in range(GROUP):
-                        if g0 + g < na:
-                            j = act[g0 + g]
-                            dy = y - hy[j]
-                            uas[g] = np.uint64(j * n) + ulo
-                            bys[g] = dy * dy + s_min  # s >= s_min without a max
-                        else:
-                            uas[g] = np.uint64(nd * n) + ulo
-                            bys[g] = 0.0
-                    a0, a1, a2, a3, a4 = uas[0], uas[1], uas[2], uas[3], uas[4]
-                    b0, b1, b2, b3, b4 = bys[0], bys[1], bys[2], bys[3], bys[4]
-                    for q in range(L):
-                        uq = np.uint64(q)
-                        SB[uq] = _cbits(AX[a0 + uq] + b0, s_cut)
-                        SB[un + uq] = _cbits(AX[a1 + uq] + b1, s_cut)
-                        SB[un2 + uq] = _cbits(AX[a2 + uq] + b2, s_cut)
-                        SB[un3 + uq] = _cbits(AX[a3 + uq] + b3, s_cut)
-                        SB[un4 + uq] = _cbits(AX[a4 + uq] + b4, s_cut)
+                    ng = min(GROUP, na - g0)  # humans in this pass: no padded look-ups
+                    # the isotropic sweeps, one row of SB per human of the pass
+                    for g in range(ng):
+                        j = act[g0 + g]
+                        dy = y - hy[j]
+                        ua = np.uint64(j * n) + ulo
+                        by = dy * dy + s_min  # s >= s_min without a max
+                        ug = np.uint64(g) * un
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            SB[ug + uq] = _cbits(AX[ua + uq] + by, s_cut)
                     if aniso:  # moving humans: overwrite their rows with the stretched metric
-                        for g in range(min(GROUP, na - g0)):
+                        for g in range(ng):
                             j = act[g0 + g]
                             if not stretched[j]:
                                 continue
@@ -544,17 +533,47 @@ def _make_cost_kernel(aniso: bool):
                                 yp = ca * dy - sa * dx
                                 xp = xp * fi if xp > 0.0 else xp
                                 SB[ug + uq] = _sbits(xp * xp + yp * yp, s_min, s_cut)
-                    # GROUP look-ups per cell, one multiply into P
-                    for q in range(L):
-                        uq = np.uint64(q)
-                        g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
-                            T0, T1, T2, SB[un + uq], SF[un + uq], ushift
-                        )
-                        g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
-                            T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
-                        )
-                        g4 = _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
-                        P[uo + uq] *= g01 * g23 * g4
+                    # ng look-ups per cell, one multiply into P (one loop per pass size, so
+                    # that each vectorises; the products are those of five look-ups with G = 1
+                    # for the missing ones, exactly)
+                    if ng == 5:
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
+                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
+                            )
+                            g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
+                                T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
+                            )
+                            g4 = _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
+                            P[uo + uq] *= g01 * g23 * g4
+                    elif ng == 4:
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
+                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
+                            )
+                            g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
+                                T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
+                            )
+                            P[uo + uq] *= g01 * g23
+                    elif ng == 3:
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
+                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
+                            )
+                            P[uo + uq] *= g01 * _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
+                    elif ng == 2:
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            P[uo + uq] *= _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
+                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
+                            )
+                    else:
+                        for q in range(L):
+                            uq = np.uint64(q)
+                            P[uo + uq] *= _look(T0, T1, T2, SB[uq], SF[uq], ushift)
             # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
             # chain of dependent additions, 10 us per robot-step)
             acc = np.zeros(8)

@@ -1,9 +1,10 @@
 """Benchmark: proxemic cost per robot-step, numba kernel vs the float64 numpy reference.
 
     /work/venv/bin/python benchmarks/bench_proxemic.py [--rows 256] [--humans 15] [--repeats 15]
-        [--anisotropic] [--processes N]
+        [--anisotropic] [--detect P] [--processes N]
 
-15 detected humans per robot row (uniform in the 5 m disk), 101 x 101 grid, a batch of
+15 humans per robot row (uniform in the 5 m disk; all detected, or each with probability
+``--detect``), 101 x 101 grid, a batch of
 ``--rows`` robot rows for the kernel and ``--ref-rows`` for the reference (it is ~100x
 slower).  Times are the minimum over repeats (robust to other load on the machine), both
 wall clock and process CPU time; the kernel is measured single-thread and with all numba
@@ -30,10 +31,11 @@ from multiprox.reward.proxemic import (
 )
 
 
-def _crowd(rng, B, H, R):
+def _crowd(rng, B, H, R, detect=1.0):
     r = R * np.sqrt(rng.uniform(0, 1, (B, H)))
     th = rng.uniform(-np.pi, np.pi, (B, H))
-    return np.stack([r * np.cos(th), r * np.sin(th)], -1), np.ones((B, H), bool)
+    mask = np.ones((B, H), bool) if detect >= 1.0 else rng.uniform(0, 1, (B, H)) < detect
+    return np.stack([r * np.cos(th), r * np.sin(th)], -1), mask
 
 
 def _time(fn, repeats):
@@ -53,6 +55,12 @@ def main() -> None:
     ap.add_argument("--humans", type=int, default=15)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--anisotropic", action="store_true")
+    ap.add_argument("--detect", type=float, default=1.0,
+                    help="each human detected with this probability (training, 15 humans: about "
+                         "a third are), so rows hold every count, not only multiples of five")  # fmt: skip
+    ap.add_argument("--baseline", metavar="REF",
+                    help="also time the kernel of git REF (its multiprox/reward/proxemic.py), "
+                         "interleaved, single-thread, and compare the outputs bit for bit")  # fmt: skip
     ap.add_argument("--processes", type=int, default=1,
                     help="run the benchmark in N separate processes and report min / median / "
                          "max of each figure (timings differ by a few percent between processes: "
@@ -64,7 +72,7 @@ def main() -> None:
 
     p = ProxemicParams()
     rng = np.random.default_rng(0)
-    xy, mask = _crowd(rng, args.rows, args.humans, p.fov_range)
+    xy, mask = _crowd(rng, args.rows, args.humans, p.fov_range, args.detect)
     vel = rng.normal(0, 1, xy.shape) if args.anisotropic else None
     kw = {"human_vel": vel, "anisotropic": args.anisotropic}
     nr = min(args.ref_rows, args.rows)
@@ -76,6 +84,9 @@ def main() -> None:
     ref = proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw_ref)
     max_err = float(np.abs(c[:nr] - ref).max())
 
+    old = _baseline_module(args.baseline) if args.baseline else None
+    if old is not None:
+        c_old = old.proxemic_cost(xy, mask, p, **kw)
     n_threads = numba.config.NUMBA_NUM_THREADS
     res = {}
     for _rep in range(2):  # interleave kernel and reference measurements
@@ -85,6 +96,10 @@ def main() -> None:
         wa, _ca = _time(lambda: proxemic_cost(xy, mask, p, **kw), args.repeats)
         wr, cr = _time(lambda: proxemic_cost_reference(xy[:nr], mask[:nr], p, **kw_ref),
                        max(3, args.repeats // 5))  # fmt: skip
+        if old is not None:
+            numba.set_num_threads(1)
+            wb, _cb = _time(lambda: old.proxemic_cost(xy, mask, p, **kw), args.repeats)
+            res["base_wall"] = min(res.get("base_wall", float("inf")), wb / args.rows)
         for key, val in [("k1_wall", w1 / args.rows), ("k1_cpu", c1 / args.rows),
                          ("kall_wall", wa / args.rows), ("ref_wall", wr / nr),
                          ("ref_cpu", cr / nr)]:  # fmt: skip
@@ -94,7 +109,8 @@ def main() -> None:
         "benchmark": "proxemic_cost per robot-step",
         "anisotropic": args.anisotropic,
         "grid": f"{p.grid_side}x{p.grid_side}",
-        "humans_detected": args.humans,
+        "humans": args.humans,
+        "humans_detected_mean": round(float(mask.sum(1).mean()), 2),
         "rows": args.rows,
         "ref_rows": nr,
         "kernel_us_per_robot_step_1thread": round(res["k1_wall"] * us, 2),
@@ -113,7 +129,33 @@ def main() -> None:
         "numba": numba.__version__,
         "numpy": np.__version__,
     }
+    if old is not None:
+        out["baseline"] = args.baseline
+        out["baseline_kernel_us_per_robot_step_1thread"] = round(res["base_wall"] * us, 2)
+        out["speedup_1thread_vs_baseline"] = round(res["base_wall"] / res["k1_wall"], 2)
+        out["bit_identical_to_baseline"] = bool(np.array_equal(c, c_old))
+        out["max_abs_diff_vs_baseline"] = float(np.abs(c - c_old).max())
     print(json.dumps(out, indent=2))
+
+
+def _baseline_module(ref: str):
+    """REF's proxemic module, loaded from ``git show REF:multiprox/reward/proxemic.py``."""
+    import importlib.util
+    import subprocess
+    import sys
+    import tempfile
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    src = subprocess.run(["git", "-C", root, "show", f"{ref}:multiprox/reward/proxemic.py"],
+                         check=True, capture_output=True, text=True).stdout  # fmt: skip
+    path = os.path.join(tempfile.mkdtemp(prefix="bench_proxemic_"), "baseline_proxemic.py")
+    with open(path, "w") as f:
+        f.write(src)
+    spec = importlib.util.spec_from_file_location("baseline_proxemic", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def _many_processes(n: int) -> None:

@@ -140,7 +140,9 @@ def main() -> None:
 
 def _baseline_module(ref: str):
     """REF's proxemic module, loaded from ``git show REF:multiprox/reward/proxemic.py``."""
+    import atexit
     import importlib.util
+    import shutil
     import subprocess
     import sys
     import tempfile
@@ -148,7 +150,9 @@ def _baseline_module(ref: str):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     src = subprocess.run(["git", "-C", root, "show", f"{ref}:multiprox/reward/proxemic.py"],
                          check=True, capture_output=True, text=True).stdout  # fmt: skip
-    path = os.path.join(tempfile.mkdtemp(prefix="bench_proxemic_"), "baseline_proxemic.py")
+    tmp = tempfile.mkdtemp(prefix="bench_proxemic_")
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+    path = os.path.join(tmp, "baseline_proxemic.py")
     with open(path, "w") as f:
         f.write(src)
     spec = importlib.util.spec_from_file_location("baseline_proxemic", path)
@@ -174,7 +178,9 @@ def _many_processes(n: int) -> None:
             for _ in range(n)]  # fmt: skip
     out = dict(runs[0], processes=n)
     for k, v in runs[0].items():
-        if isinstance(v, float):  # timings and ratios (counts are ints)
+        if isinstance(v, bool):  # bit_identical_to_baseline: in every process
+            out[k] = all(r[k] for r in runs)
+        elif isinstance(v, float) and k != "humans_detected_mean":  # timings and ratios
             vals = sorted(r[k] for r in runs)
             out[k] = {"min": vals[0], "median": float(np.median(vals)), "max": vals[-1]}
     print(json.dumps(out, indent=2))

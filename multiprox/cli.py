@@ -130,6 +130,7 @@ def main_eval(argv=None) -> int:
     from multiprox.eval.runner import (
         REFERENCE_POLICIES,
         LearnedPolicy,
+        DuplicateModelError,
         PairingError,
         _default_scenario_configs,
         _run_identity,
@@ -258,6 +259,8 @@ def main_eval(argv=None) -> int:
         )
     except PairingError as e:
         raise ConfigError(f"--paired-against: {e}") from None
+    except DuplicateModelError as e:
+        raise ConfigError(str(e)) from None
     print(md)
     print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
     return 0

@@ -605,13 +605,34 @@ TERM_SECTIONS = tuple(
 )
 
 
+def _term_section(social: str) -> str | None:
+    """The ``reward`` section the social term ``social`` reads (None for base)."""
+    for t in TERM_SECTIONS:
+        if social.startswith(t.split(".", 1)[1]):
+            return t
+    return None
+
+
+def inactive_sections(cfg: Config) -> tuple[str, ...]:
+    """Config sections that do not affect a run: the other social terms' parameters, the other
+    scenario's geometry, and the social-force parameters of an ORCA crowd."""
+    active = _term_section(cfg.reward.social)
+    out = [t for t in TERM_SECTIONS if t != active]
+    out += [f"env.{sc}" for sc in SCENARIOS if sc != cfg.env.scenario]
+    if cfg.env.human_model == "orca":
+        out.append("env.social_force")
+    return tuple(out)
+
+
 def training_settings(cfg: Config, shared: bool = False) -> dict[str, Any]:
     """What a trained policy was made with, as ``{dotted key: value}``: the whole config except
-    the seed, ``eval.*`` and :data:`RUNTIME_KEYS`. Two runs with equal settings are seeds of one
-    model. ``shared=True`` also leaves out the social term (``reward.social`` and
-    :data:`TERM_SECTIONS`): what a run must share with the base run it is compared with."""
+    the seed, ``eval.*``, :data:`RUNTIME_KEYS` and :func:`inactive_sections`. Two runs with equal
+    settings are seeds of one model. ``shared=True`` also leaves out the social term
+    (``reward.social`` and every :data:`TERM_SECTIONS`): what a run must share with the base run
+    it is compared with."""
     flat = flat_config(cfg.to_dict())
     drop = ("reward.social",) if shared else ()
+    skip = TERM_SECTIONS if shared else inactive_sections(cfg)
     return {
         k: v
         for k, v in flat.items()
@@ -619,7 +640,7 @@ def training_settings(cfg: Config, shared: bool = False) -> dict[str, Any]:
         and not k.startswith("eval.")
         and k not in RUNTIME_KEYS
         and k not in drop
-        and not (shared and any(k.startswith(t + ".") for t in TERM_SECTIONS))
+        and not any(k.startswith(t + ".") for t in skip)
     }
 
 

@@ -384,6 +384,10 @@ def test_eval_of_one_policy_in_two_robot_counts_keeps_them_apart(tmp_path, capsy
     res = json.loads((out / "results.json").read_text())
     assert len(res["common_success"]) == 2  # straight vs orca, once per robot count
     assert sorted(g["n_episodes"] for g in res["common_success"]) == [2, 4]
+    # and four rows, not two rows of two "seeds"
+    rows = sorted((r["method"], r.get("variant"), r["n_seeds"]) for r in res["rows"])
+    assert rows == [("orca", "num_robots=1", 1), ("orca", "num_robots=2", 1),
+                    ("straight", "num_robots=1", 1), ("straight", "num_robots=2", 1)]  # fmt: skip
 
 
 def test_eval_paired_against_base_end_to_end(tmp_path):
@@ -450,13 +454,28 @@ def test_training_variants_name_what_differs_within_a_row():
         _ident("proxemic", 0, "b", **{"reward.lr": 2.0}),
     ]
     assert training_variants(two) == ["reward.lr=1, train.lr=0.0001", "reward.lr=2, train.lr=0.0003"]
-    # one configuration and one seed twice (a run and its snapshot): not two seeds
-    snap = [_ident("base", 0, "r/final.pt"), _ident("base", 0, "r/snapshots/update_000500.pt"),
-            _ident("base", 1, "s1")]  # fmt: skip
-    assert training_variants(snap) == ["r/final.pt", "r/snapshots/update_000500.pt", ""]
+    # the finals and the snapshots of three seeds: two rows of three seeds, named by checkpoint
+    snap = [{**_ident("base", k % 3, f"r{k % 3}"), "checkpoint": ("final", "update_000500")[k // 3]}
+            for k in range(6)]  # fmt: skip
+    assert training_variants(snap) == ["final"] * 3 + ["update_000500"] * 3
+    # ... also beside a variant: lam=3, update_000500
+    lam = [{**s, "settings": {**s["settings"], "reward.proxemic.lam": 3.0}} for s in snap[:1]]
+    assert training_variants([*snap[3:4], *lam])[1] == "lam=3, final"
+    # two runs of one configuration and one seed (trained twice): not two seeds
+    twice = [_ident("base", 0, "a/r-s0"), _ident("base", 0, "b/r-s0"), _ident("base", 1, "a/r-s1")]
+    assert training_variants(twice) == ["a/r-s0", "b/r-s0", ""]
+    # values that "g" formatting would merge stay apart; equal dicts in another order are equal
+    close = [
+        _ident("base", 0, "x", **{"train.lr": 3e-4}),
+        _ident("base", 0, "y", **{"train.lr": 3.0000001e-4}),
+    ]
+    assert training_variants(close) == ["lr=0.0003", "lr=0.00030000001"]
+    order = [_ident("base", 0, "x", **{"policy.sizes": {"a": 1, "b": 2}}),
+             _ident("base", 1, "y", **{"policy.sizes": {"b": 2, "a": 1}})]  # fmt: skip
+    assert training_variants(order) == ["", ""]
 
 
-def test_eval_keeps_configurations_apart_and_pairs_within_shared_settings(tmp_path):
+def test_eval_keeps_configurations_apart_and_pairs_within_shared_settings(tmp_path, capsys):
     # a potential-weight sweep's two base runs and a lambda sweep's two R_p runs, all seed 0: once
     # pooled as seeds of one row each, and refused by --paired-against ("two base runs")
     root = tmp_path / "runs"
@@ -481,6 +500,13 @@ def test_eval_keeps_configurations_apart_and_pairs_within_shared_settings(tmp_pa
         ("rp-w2", str(runs[1])),
         ("rp-w2-lam3", str(runs[1])),
     ]
+    # no base run of R_p's settings: the one-line error names what differs
+    from multiprox.cli import main
+
+    assert main(["eval", str(runs[2]), str(runs[0]), "--paired-against", "base", "--episodes", "1",
+                 "--out", str(tmp_path / "none")]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "differ in reward.potential_weight" in err, err
 
 
 def test_eval_of_runs_that_meet_different_crowds_names_the_crowd_in_each_row(tmp_path):
@@ -496,3 +522,38 @@ def test_eval_of_runs_that_meet_different_crowds_names_the_crowd_in_each_row(tmp
         "attngraph [meets: social_force, blind to robots]",
     ]
     assert all(not r.get("variant") for r in res["rows"])  # the crowd, not a variant, tells them apart
+
+
+def test_eval_refuses_one_checkpoint_given_twice_before_evaluating(trained_proxemic_run, tmp_path, capsys):
+    from multiprox.cli import main
+
+    capsys.readouterr()
+    out = tmp_path / "ev"
+    run = str(trained_proxemic_run)
+    assert main(["eval", run, f"{run}/final.pt", "--episodes", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "are the same checkpoint" in err and "give it once" in err
+    assert not out.exists()
+
+
+def test_training_settings_leave_out_what_a_run_does_not_use():
+    from multiprox.config import training_settings
+
+    base = load_config(None, {"reward.social": "base"})
+    base_lam3 = load_config(None, {"reward.social": "base", "reward.proxemic.lam": 3.0})
+    assert training_settings(base) == training_settings(base_lam3)  # base reads no R_p parameter
+    rp, rp3 = (
+        load_config(None, {"reward.social": "proxemic", "reward.proxemic.lam": v}) for v in (15.0, 3.0)
+    )
+    assert training_settings(rp)["reward.proxemic.lam"] == 15.0 and training_settings(
+        rp
+    ) != training_settings(rp3)
+    assert training_settings(rp, shared=True) == training_settings(base, shared=True)
+    cc = load_config(None, {"env.corridor.width": 5.0})
+    assert training_settings(cc) == training_settings(load_config(None))  # circle crossing: no corridor
+    assert "env.social_force.A" not in training_settings(cc)  # an ORCA crowd
+    mixed = load_config(None, {"env.human_model": "mixed"})
+    assert "env.social_force.A" in training_settings(mixed)
+    assert "seed" not in training_settings(cc) and not any(
+        k.startswith("eval.") for k in training_settings(cc)
+    )

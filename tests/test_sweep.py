@@ -480,11 +480,11 @@ def test_fake_curves_and_heatmaps(tmp_path, fake):
     assert fig["x"] == [2, 4]
     assert fig["metrics"]["SR"]["R_p"]["mean"] == pytest.approx([0.62, 0.64])
     assert fig["metrics"]["MD"]["Base"]["std"] == pytest.approx([0.05, 0.05])
-    assert {r["reward"] for r in res["rows"]} == {
-        "base, num_humans=2",
-        "base, num_humans=4",
-        "proxemic, num_humans=2",
-        "proxemic, num_humans=4",
+    assert {(r["reward"], r["variant"]) for r in res["rows"]} == {
+        ("base", "num_humans=2"),
+        ("base", "num_humans=4"),
+        ("proxemic", "num_humans=2"),
+        ("proxemic", "num_humans=4"),
     }
 
     p = write_exp(
@@ -870,6 +870,32 @@ def test_fake_curves_against_a_reference_band_over_a_key_inside_a_zip_group(tmp_
     assert fig["metrics"]["SR"]["Base"]["mean"] == pytest.approx([0.52, 0.52])  # flat
     assert fig["metrics"]["MD"]["Base"]["std"] == pytest.approx([0.05, 0.05])
     assert (tmp_path / "sweep" / "figures" / "curves.png").stat().st_size > 1000
+
+
+def test_fake_table_rows_of_a_lambda_zip_are_named_by_their_lambda(tmp_path, fake):
+    # the lambda_small layout: the zip names the reward and its lambda; the table once labelled
+    # every lambda "proxemic" (the axis holds reward.social, an identity key)
+    p = write_exp(
+        tmp_path,
+        grid={
+            "reward": {
+                "reward.social": ["base", "proxemic", "proxemic"],
+                "reward.proxemic.lam": [15.0, 3.0, 15.0],
+            }
+        },
+        output={"dir": str(tmp_path / "sweep"), "name": "{reward.social}-lam{reward.proxemic.lam}"},
+    )
+    assert main_sweep([str(p)]) == 0
+    res = json.loads((tmp_path / "sweep" / "results.json").read_text())
+    assert [(r["reward"], r.get("variant")) for r in res["rows"]] == [
+        ("base", None),  # base reads no lambda: no label
+        ("proxemic", "lam=3"),
+        ("proxemic", "lam=15"),
+    ]
+    body = [
+        line for line in (tmp_path / "sweep" / "table.md").read_text().splitlines() if line.startswith("| ")
+    ]
+    assert [line.split(" | ")[2] for line in body[1:]] == ["Base", "R_p [lam=3]", "R_p [lam=15]"]
 
 
 @pytest.mark.parametrize(

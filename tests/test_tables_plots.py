@@ -292,6 +292,17 @@ def test_variant_rows_are_labelled_ordered_by_value_and_kept_out_of_the_paper_co
     assert sorted(got) == [("base", ""), ("proxemic", "lam=15"), ("proxemic", "lam=7.5")]
     back = read_table_csv(str(tmp_path / "table.csv"))
     assert {r["variant"] for r in back} == {"", "lam=15", "lam=7.5"}  # text, not a number
+    # numbers in exponent form and inside names order by value too
+    from multiprox.eval.tables import _natural
+
+    assert sorted(["lr=0.0003", "lr=1e-05", "lr=2e-06"], key=_natural) == [
+        "lr=2e-06",
+        "lr=1e-05",
+        "lr=0.0003",
+    ]
+    assert sorted(["x/lam-15-s0", "x/lam-3-s0"], key=_natural) == ["x/lam-3-s0", "x/lam-15-s0"]
+    crowd = {**rows[1], "method": "attngraph [meets: social_force, blind to robots]"}
+    assert "| AttnGraph [meets: social_force, blind to robots] |" in format_markdown([crowd])
     # without variants the CSV has no such column (existing tables unchanged)
     write_tables(rows[1:2], str(tmp_path))
     assert "variant" not in (tmp_path / "table.csv").read_text().splitlines()[0]

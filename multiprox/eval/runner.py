@@ -289,17 +289,22 @@ def evaluate(
     idents = [
         {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)} for ident, cfg, _ in models
     ]
+    check_unique_models(idents)
+    for ident, (_, cfg, _) in zip(idents, models):
+        learned = bool(ident.get("learned"))
+        ident["settings"] = {**(ident.get("settings") or {}), **_eval_settings(cfg, learned)}
+    settings = [ident.get("settings") for ident in idents]
     for ident, variant in zip(idents, training_variants(idents)):
         ident.pop("settings", None)  # in the variant label; not repeated in results.json
+        ident.pop("checkpoint_file", None)
         ident["variant"] = variant
-    if paired_against is not None:
-        if not _seed_pairs(idents, paired_against):
-            have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
-            raise PairingError(
-                f"nothing to pair against {paired_against!r}: no learned model has a {paired_against!r} "
-                f"run with the same evaluation environment, network, seed and other training settings "
-                f"(learned rewards here: {have})"
-            )
+    if paired_against is not None and not _seed_pairs(idents, paired_against):
+        have = ", ".join(sorted({str(i["reward"]) for i in idents if i.get("learned")})) or "none"
+        raise PairingError(
+            f"nothing to pair against {paired_against!r}: no learned model has a {paired_against!r} "
+            f"run with the same evaluation environment, network, seed and other training settings "
+            f"(learned rewards here: {have}){_nearest_difference(idents, settings, paired_against)}"
+        )
     results = []
     groups: dict[tuple, list] = defaultdict(list)
     samples: dict[tuple, dict] = {}
@@ -307,6 +312,7 @@ def evaluate(
         out = run_suite(cfg, policy, episodes=episodes, seed=seed, record=figures)
         trained = ident.get("trained_crowd")
         method = _method_label(ident["method"], ident["crowd"], trained)
+        # the variant tells apart whatever else differs, the evaluated env included
         key = (ident["scenario"], method, ident["reward"], ident["crowd"], trained, ident["variant"])
         groups[key].append(out["aggregate"])
         results.append(
@@ -318,8 +324,9 @@ def evaluate(
                 "collisions": out["collisions"],
             }
         )
-        if figures and key[:3] not in samples and out["trajectories"]:
-            samples[key[:3]] = out["trajectories"]
+        fig_key = (key[0], key[1], f"{key[2]} [{key[5]}]" if key[5] else key[2])
+        if figures and fig_key not in samples and out["trajectories"]:
+            samples[fig_key] = out["trajectories"]
     crowds = sorted({k[3] for k in groups})
     several = len(crowds) > 1  # runs that met other crowds: name the crowd in the method cell
 
@@ -396,29 +403,99 @@ def _digest(obj) -> str:
 
 
 def _value_text(v) -> str:
-    return format(v, "g") if isinstance(v, float) else str(v)
+    """A setting's value in a label: floats as short as they stay exact (3e-4 -> ``0.0003``)."""
+    if isinstance(v, float):
+        t = format(v, "g")
+        return t if float(t) == v else repr(v)
+    return str(v)
+
+
+def _canonical(v) -> str:
+    return json.dumps(v, sort_keys=True, default=str)
+
+
+def _eval_settings(cfg: Config, learned: bool) -> dict:
+    """The evaluated config's ``eval.*`` settings (not the episode count or seed, which
+    :func:`evaluate` sets for all) and, for a reference policy (no training settings), its
+    ``env.*`` ones."""
+    from multiprox.config import flat_config, inactive_sections
+
+    flat = flat_config(cfg.to_dict())
+    skip = inactive_sections(cfg)
+    keep = ("eval.",) if learned else ("eval.", "env.")
+    return {
+        k: v
+        for k, v in flat.items()
+        if k.startswith(keep) and k not in ("eval.episodes", "eval.seed")
+        and not any(k.startswith(t + ".") for t in skip)
+    }  # fmt: skip
+
+
+def _nearest_difference(idents: Sequence[Mapping], settings: Sequence, against: str) -> str:
+    """``; e.g. X and Y differ in k1, k2``: the shared training settings that keep the first
+    learned model from the first ``against`` model of its seed ("" when there is none)."""
+    from multiprox.config import TERM_SECTIONS
+
+    def shared(s):
+        return {
+            k: v for k, v in (s or {}).items() if k != "reward.social" and not k.startswith(TERM_SECTIONS)
+        }
+
+    learned = [(r, s) for r, s in zip(idents, settings) if r.get("learned")]
+    for r, s in learned:
+        if r["reward"] == against:
+            continue
+        for q, t in learned:
+            if q["reward"] == against and q.get("seed") == r.get("seed"):
+                a, b = shared(s), shared(t)
+                diff = sorted(k for k in set(a) | set(b) if _canonical(a.get(k)) != _canonical(b.get(k)))
+                if diff:
+                    more = f" (+{len(diff) - 3} more)" if len(diff) > 3 else ""
+                    return f"; e.g. {r['run']} and {q['run']} differ in {', '.join(diff[:3])}{more}"
+    return ""
+
+
+class DuplicateModelError(ValueError):
+    """One checkpoint given twice to :func:`evaluate` (it would count as two seeds)."""
+
+
+def check_unique_models(idents: Sequence[Mapping]) -> None:
+    """A :class:`DuplicateModelError` naming the two runs when two learned models resolve to the
+    same checkpoint file (a run folder and its ``final.pt``, or one path twice)."""
+    seen: dict[str, str] = {}
+    for r in idents:
+        f = r.get("checkpoint_file")
+        if f is None:
+            continue
+        if f in seen:
+            raise DuplicateModelError(f"{seen[f]} and {r['run']} are the same checkpoint ({f}); give it once")
+        seen[f] = str(r["run"])
 
 
 def training_variants(idents: Sequence[Mapping]) -> list[str]:
-    """For each model, what sets its training apart from the other learned models of its table
-    row (same scenario, method, reward, crowd met and crowd trained with), so that a row pools
-    only seeds of one configuration: ``""`` when they all share their ``settings``
-    (:func:`multiprox.config.training_settings`), else the differing settings as ``key=value``
-    (the key's last part where that is unambiguous), e.g. ``lam=3`` for a lambda sweep's runs.
-    Two models of one configuration and one seed (a run and its snapshot, or a run given twice)
-    are not two seeds: each of those is labelled by its run path."""
+    """For each model, what sets it apart from the other models of its table row (same scenario,
+    method, reward, crowd met and crowd trained with), so that a row pools only seeds of one
+    configuration: ``""`` when they all share their ``settings`` (a learned model's
+    :func:`multiprox.config.training_settings` and evaluation settings, a reference policy's
+    evaluated ``env.*`` and ``eval.*``) and their checkpoint, else what differs: settings as
+    ``key=value`` (the key's last part where that is unambiguous; ``lam=3`` for a lambda sweep's
+    runs) and, where the checkpoints differ, the checkpoint (``update_000500``, ``final``). Two
+    models still alike in all of that and of one seed (two runs of one configuration) are not
+    two seeds: each is labelled by its run path."""
     labels = [""] * len(idents)
     rows: dict[tuple, list[int]] = defaultdict(list)
     for i, r in enumerate(idents):
-        if r.get("learned") and r.get("settings") is not None:
+        if r.get("settings") is not None:
             rows[(r["scenario"], r["method"], r["reward"], r["crowd"], r.get("trained_crowd"))].append(i)
     for idx in rows.values():
         sets = [idents[i]["settings"] for i in idx]
-        keys = sorted(k for k in set().union(*sets) if len({repr(s.get(k)) for s in sets}) > 1)
+        keys = sorted(k for k in set().union(*sets) if len({_canonical(s.get(k)) for s in sets}) > 1)
         short = [k.rsplit(".", 1)[-1] for k in keys]
         names = short if len(set(short)) == len(short) else keys
-        for i, s in zip(idx, sets):
-            labels[i] = ", ".join(f"{n}={_value_text(s.get(k))}" for n, k in zip(names, keys))
+        tags = [idents[i].get("checkpoint", "final") for i in idx]
+        for n, (i, s) in enumerate(zip(idx, sets)):
+            parts = [f"{nm}={_value_text(s.get(k))}" for nm, k in zip(names, keys)]
+            labels[i] = ", ".join(parts + ([tags[n]] if len(set(tags)) > 1 else []))
         seeds: dict[tuple, list[int]] = defaultdict(list)
         for i in idx:
             seeds[(labels[i], idents[i].get("seed"))].append(i)
@@ -699,7 +776,21 @@ def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> d
         "trained_scenario": trained.env.scenario,
         "settings": training_settings(trained),
         "shared_signature": _digest(training_settings(trained, shared=True)),
+        **_checkpoint_of(run_dir),
     }
+
+
+def _checkpoint_of(run: str) -> dict:
+    """``checkpoint``: which weights of a run (``final``, ``checkpoint`` for an unfinished run,
+    ``update_000500`` for a snapshot); ``checkpoint_file``: the resolved file, to catch one
+    model given twice."""
+    from multiprox.mappo.checkpoint import resolve_checkpoint
+
+    try:
+        f = resolve_checkpoint(run)
+    except (OSError, ValueError):
+        return {"checkpoint": "final", "checkpoint_file": str(run)}
+    return {"checkpoint": f.stem, "checkpoint_file": os.path.realpath(f)}
 
 
 # Keys that change a policy's observation or action shapes: a trained run cannot meet them.

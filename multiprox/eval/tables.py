@@ -203,7 +203,12 @@ def _best(rows, metric, digits=2):
 
 
 def _disp(name, table):
-    return table.get(name, str(name).replace("_", " "))
+    """A display name; ``attngraph [trained: ...]`` shows its head as ``AttnGraph`` too."""
+    text = str(name)
+    head, sep, tail = text.partition(" [")
+    if sep and head in table:
+        return f"{table[head]} [{tail}"
+    return table.get(name, text.replace("_", " "))
 
 
 def _reward_cell(row, table, escape=None):
@@ -216,7 +221,7 @@ def _reward_cell(row, table, escape=None):
 
 def _natural(text: str) -> list:
     """A sort key that orders the numbers inside ``text`` by value (``lam=7.5`` before ``lam=15``)."""
-    parts = re.split(r"(-?\d+(?:\.\d+)?(?:e-?\d+)?)", text)
+    parts = re.split(r"((?<![\w.])-?\d+(?:\.\d+)?(?:[eE][+-]?\d+)?)", text)
     return [float(p) if i % 2 else p for i, p in enumerate(parts)]
 
 

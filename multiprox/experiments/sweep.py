@@ -496,15 +496,20 @@ def _display(v) -> str:
     return _NAMES_MD.get(v, format_value(v)) if isinstance(v, str) else format_value(v)
 
 
-def _row_label(exp: Experiment, run: Run) -> str:
-    """The table's "reward" cell: the reward plus any grid values that are not scenario, method
-    or reward (``proxemic, num_humans=10``), so ablation rows stay distinct."""
-    extra = []
-    for a in exp.axes:
-        if any(k in IDENTITY_KEYS for k in a.keys):
-            continue
-        extra.append(f"{a.name.split('.')[-1]}={format_value(run.params[a.name])}")
-    return ", ".join([run.config.reward.social] + extra)
+def _row_variants(runs: list[Run]) -> dict[str, str]:
+    """Each run's ``variant``: what sets its training apart from the sweep's other runs of the
+    same scenario, network and reward (:func:`multiprox.eval.runner.training_variants`, as
+    ``multiprox eval`` labels rows: ``lam=3``, ``num_humans=10``)."""
+    from multiprox.config import training_settings
+    from multiprox.eval.runner import crowd_label, training_variants
+
+    idents = [
+        {"scenario": r.config.env.scenario, "method": r.config.policy.network,
+         "reward": r.config.reward.social, "crowd": crowd_label(r.config), "seed": r.seed,
+         "run": r.name, "settings": training_settings(r.config)}
+        for r in runs
+    ]  # fmt: skip
+    return dict(zip((r.name for r in runs), training_variants(idents)))
 
 
 def _metric_stats(aggs: list[dict], metric: str) -> tuple[float, float]:
@@ -655,6 +660,7 @@ def write_outputs(
     groups: OrderedDict[str, list[Run]] = OrderedDict()
     for r in runs:
         groups.setdefault(r.group, []).append(r)
+    variants = _row_variants(runs)
     rows = []
     for g, rs in groups.items():
         have = [aggs[r.name] for r in rs if r.name in aggs]
@@ -662,8 +668,13 @@ def write_outputs(
             continue
         r0 = rs[0]
         row = summarise_seeds(
-            have, scenario=r0.config.env.scenario, method=r0.config.policy.network, reward=_row_label(exp, r0)
+            have,
+            scenario=r0.config.env.scenario,
+            method=r0.config.policy.network,
+            reward=r0.config.reward.social,
         )
+        if variants[r0.name]:
+            row["variant"] = variants[r0.name]
         row["group"] = g
         rows.append(row)
     title = exp.figure.title or f"{exp.name}: {episodes} episodes (seed {seed}), mean ± std over seeds"

@@ -404,6 +404,7 @@ def test_eval_paired_against_base_end_to_end(tmp_path):
     ]
     common = wins[0] & wins[1]
     assert g["n_common"] == [len(common)] and len(common) >= 3
+    assert {r["checkpoint"] for r in res["runs"]} == {"final"}  # zoo entries are final weights
     for who, key in (("base", "reference"), ("proxemic", "model")):
         for m in ("TT", "MD"):
             vals = [e[m] for e in runs[who]["episodes"] if e["episode"] in common]

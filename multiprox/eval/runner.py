@@ -784,13 +784,15 @@ def _checkpoint_of(run: str) -> dict:
     """``checkpoint``: which weights of a run (``final``, ``checkpoint`` for an unfinished run,
     ``update_000500`` for a snapshot); ``checkpoint_file``: the resolved file, to catch one
     model given twice."""
+    from multiprox import zoo
     from multiprox.mappo.checkpoint import resolve_checkpoint
 
     try:
         f = resolve_checkpoint(run)
     except (OSError, ValueError):
         return {"checkpoint": "final", "checkpoint_file": str(run)}
-    return {"checkpoint": f.stem, "checkpoint_file": os.path.realpath(f)}
+    tag = "final" if zoo.is_zoo_spec(run) else f.stem  # a zoo entry holds a run's final weights
+    return {"checkpoint": tag, "checkpoint_file": os.path.realpath(f)}
 
 
 # Keys that change a policy's observation or action shapes: a trained run cannot meet them.

@@ -628,20 +628,23 @@ def training_settings(cfg: Config, shared: bool = False) -> dict[str, Any]:
     """What a trained policy was made with, as ``{dotted key: value}``: the whole config except
     the seed, ``eval.*``, :data:`RUNTIME_KEYS` and :func:`inactive_sections`. Two runs with equal
     settings are seeds of one model. ``shared=True`` also leaves out the social term
-    (``reward.social`` and every :data:`TERM_SECTIONS`): what a run must share with the base run
-    it is compared with."""
-    flat = flat_config(cfg.to_dict())
-    drop = ("reward.social",) if shared else ()
-    skip = TERM_SECTIONS if shared else inactive_sections(cfg)
-    return {
+    (:func:`without_social_term`): what a run must share with the base run it is compared with."""
+    skip = inactive_sections(cfg)
+    out = {
         k: v
-        for k, v in flat.items()
+        for k, v in flat_config(cfg.to_dict()).items()
         if k != "seed"
         and not k.startswith("eval.")
         and k not in RUNTIME_KEYS
-        and k not in drop
-        and not any(k.startswith(t + ".") for t in skip)
+        and not k.startswith(tuple(t + "." for t in skip))
     }
+    return without_social_term(out) if shared else out
+
+
+def without_social_term(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """Flat settings without ``reward.social`` and every :data:`TERM_SECTIONS` parameter."""
+    drop = tuple(t + "." for t in TERM_SECTIONS)
+    return {k: v for k, v in settings.items() if k != "reward.social" and not k.startswith(drop)}
 
 
 # --------------------------------------------------------------------------------------------

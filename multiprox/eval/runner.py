@@ -434,12 +434,7 @@ def _eval_settings(cfg: Config, learned: bool) -> dict:
 def _nearest_difference(idents: Sequence[Mapping], settings: Sequence, against: str) -> str:
     """``; e.g. X and Y differ in k1, k2``: the shared training settings that keep the first
     learned model from the first ``against`` model of its seed ("" when there is none)."""
-    from multiprox.config import TERM_SECTIONS
-
-    def shared(s):
-        return {
-            k: v for k, v in (s or {}).items() if k != "reward.social" and not k.startswith(TERM_SECTIONS)
-        }
+    from multiprox.config import without_social_term
 
     learned = [(r, s) for r, s in zip(idents, settings) if r.get("learned")]
     for r, s in learned:
@@ -447,7 +442,7 @@ def _nearest_difference(idents: Sequence[Mapping], settings: Sequence, against: 
             continue
         for q, t in learned:
             if q["reward"] == against and q.get("seed") == r.get("seed"):
-                a, b = shared(s), shared(t)
+                a, b = without_social_term(s or {}), without_social_term(t or {})
                 diff = sorted(k for k in set(a) | set(b) if _canonical(a.get(k)) != _canonical(b.get(k)))
                 if diff:
                     more = f" (+{len(diff) - 3} more)" if len(diff) > 3 else ""

@@ -64,6 +64,7 @@ _ALIASES = {
     "SC_0.45_back": "SC045_back",
 }
 _ID_COLS = ("scenario", "method", "reward")
+_TEXT_COLS = _ID_COLS + ("variant",)  # columns read back as text
 _REWARD_ORDER = SOCIAL_TERM_NAMES
 _NAMES_TEX = {
     "circle_crossing": "Circle crossing",
@@ -214,7 +215,7 @@ def _disp(name, table):
 def _reward_cell(row, table, escape=None):
     """The reward's display name, then the row's training ``variant`` (``lam=3``) if it has one."""
     name = row["reward"]
-    text = table.get(name, escape(str(name)) if escape else str(name).replace("_", " "))
+    text = _disp(name, table) if escape is None else table.get(name, escape(str(name)))
     variant = row.get("variant")
     return f"{text} [{escape(variant) if escape else variant}]" if variant else text
 
@@ -368,7 +369,7 @@ def _csv_text(rows: Sequence[Mapping]) -> str:
         line = []
         for c in cols:
             v = r.get(c, "")
-            if c in _ID_COLS or c == "variant":
+            if c in _TEXT_COLS:
                 line.append(str(v))
             elif c == "n_seeds":
                 line.append(str(int(_num(v))) if math.isfinite(_num(v)) else "")
@@ -403,7 +404,7 @@ def read_table_csv(path: str) -> list[dict]:
     with open(path, newline="", encoding="utf-8") as f:
         out = []
         for r in csv.DictReader(f):
-            out.append({k: (v if k in _ID_COLS or k == "variant" else _num(v)) for k, v in r.items()})
+            out.append({k: (v if k in _TEXT_COLS else _num(v)) for k, v in r.items()})
     return out
 
 

@@ -393,6 +393,12 @@ def _look(T0, T1, T2, bits, s, ushift):
     return T0[a] + s * (T1[a] + s * T2[a])
 
 
+@njit(inline="always", fastmath={"contract"})
+def _look2(T0, T1, T2, SB, SF, i, j, ushift):
+    """The product of the look-ups at SB/SF positions i and j."""
+    return _look(T0, T1, T2, SB[i], SF[i], ushift) * _look(T0, T1, T2, SB[j], SF[j], ushift)
+
+
 @njit(inline="always")
 def _sbits(s, s_min, s_cut):
     """The float64 bits of s clamped to the table's range."""
@@ -539,37 +545,23 @@ def _make_cost_kernel(aniso: bool):
                     if ng == 5:
                         for q in range(L):
                             uq = np.uint64(q)
-                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
-                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
-                            )
-                            g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
-                                T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
-                            )
-                            g4 = _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
-                            P[uo + uq] *= g01 * g23 * g4
+                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+                            g23 = _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
+                            P[uo + uq] *= g01 * g23 * _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
                     elif ng == 4:
                         for q in range(L):
                             uq = np.uint64(q)
-                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
-                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
-                            )
-                            g23 = _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift) * _look(
-                                T0, T1, T2, SB[un3 + uq], SF[un3 + uq], ushift
-                            )
-                            P[uo + uq] *= g01 * g23
+                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+                            P[uo + uq] *= g01 * _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
                     elif ng == 3:
                         for q in range(L):
                             uq = np.uint64(q)
-                            g01 = _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
-                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
-                            )
+                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
                             P[uo + uq] *= g01 * _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
                     elif ng == 2:
                         for q in range(L):
                             uq = np.uint64(q)
-                            P[uo + uq] *= _look(T0, T1, T2, SB[uq], SF[uq], ushift) * _look(
-                                T0, T1, T2, SB[un + uq], SF[un + uq], ushift
-                            )
+                            P[uo + uq] *= _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
                     else:
                         for q in range(L):
                             uq = np.uint64(q)

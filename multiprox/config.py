@@ -464,12 +464,15 @@ class TrainConfig:
     # linear layer takes 13 us on one thread and up to 8 ms on two when the other core is busy,
     # e.g. with numba kernels). 0: leave torch's default.
     torch_threads: int = 1
-    # torch threads during the PPO update (large matrices, nothing else running): 0 = every core
-    # this process may use (capped by OMP_NUM_THREADS / MULTIPROX_MAX_THREADS when set, as Ray
-    # and `multiprox sweep --workers N` do, so parallel runs share the cores); -1 = the same as
-    # torch_threads. Default 0: on a free 2-core machine the paper-preset AttnGraph trains 1.4x
-    # faster than with one update thread (docs/benchmarks.md).
-    update_threads: int = 0
+    # torch threads during the PPO update: 1 by default, like the rollout. On a machine with
+    # other work on it (a browser, a second run, a test suite) a multi-threaded OpenMP region
+    # waits at every barrier for a thread the OS has descheduled: measured on 2 cores beside one
+    # busy process, MultiSoc 3 robots ran updates of 15-33 s where a quiet one takes 1.5 s with
+    # 2 update threads, and 1.1-1.2k env steps/s steadily with 1 (docs/benchmarks.md, "Threads").
+    # 0 = every core this process may use (capped by OMP_NUM_THREADS / MULTIPROX_MAX_THREADS, as
+    # Ray and `multiprox sweep --workers N` set them): faster on a machine kept free for the run
+    # (paper preset on 2 free cores: 1.4x); -1 = the same as torch_threads.
+    update_threads: int = 1
     # numba threads of the simulator and the reward kernels; 0 = every core this process may
     # use (as update_threads). 1 by default: on a shared machine a numba kernel waits for its
     # slowest thread (measured under load: the env ran 3.5-4.3x slower with 2 threads than 1).

@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +48,26 @@ class ConfigError(ValueError):
     """A configuration key is unknown or its value is invalid."""
 
 
+#: The longest excerpt of a bad value an error message shows (a value may be huge: a long
+#: ``--set`` list, a YAML structure of shared aliases whose full repr is exponential).
+MAX_SHOWN = 120
+
+
+def _show(value: Any) -> str:
+    """A bounded excerpt of ``value``'s repr (:mod:`reprlib`: a few items per level, a few levels,
+    at most :data:`MAX_SHOWN` characters), computed without walking the whole value."""
+    import reprlib
+
+    r = reprlib.Repr()
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxset = 3, 6, 6, 6, 6
+    r.maxstring, r.maxother, r.maxlong = 80, 80, 40
+    try:
+        text = r.repr(value)
+    except Exception:  # noqa: BLE001 -- a value whose repr fails
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= MAX_SHOWN else text[: MAX_SHOWN - 3] + "..."
+
+
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 """The shipped configs (scenarios, quick start, the paper's runs, experiments). They live in
 the package, so a regular (non-editable) install has them; a checkout's top-level
@@ -56,6 +77,11 @@ the package, so a regular (non-editable) install has them; a checkout's top-leve
 # --------------------------------------------------------------------------------------------
 # Environment
 # --------------------------------------------------------------------------------------------
+
+
+#: The longest ``random_goal_change.period`` (s): a year of simulated time, far beyond any episode,
+#: and small enough that the period in steps (period / dt) is an exact integer.
+MAX_GOAL_CHANGE_PERIOD = 3.15e7
 
 
 @dataclass
@@ -69,8 +95,13 @@ class RandomGoalChangeConfig:
 
     def validate(self, p: str) -> None:
         if not (isinstance(self.probability, (int, float)) and 0.0 <= self.probability <= 1.0):
-            raise ConfigError(f"{p}.probability must be in [0, 1], got {self.probability!r}")
+            raise ConfigError(f"{p}.probability must be in [0, 1], got {_show(self.probability)}")
         _positive(self.period, f"{p}.period")
+        if self.period > MAX_GOAL_CHANGE_PERIOD:
+            raise ConfigError(
+                f"{p}.period = {_show(self.period)} s is too long: at most {MAX_GOAL_CHANGE_PERIOD:g} s "
+                "(the period is counted in whole steps; use enabled: false to turn goal changes off)"
+            )
 
 
 @dataclass
@@ -93,7 +124,7 @@ class HumanConfig:
         _range_pair(self.radius_range, f"{p}.radius_range")
         f = self.social_force_fraction
         if not (isinstance(f, (int, float)) and 0.0 <= f <= 1.0):
-            raise ConfigError(f"{p}.social_force_fraction must be in [0, 1], got {f!r}")
+            raise ConfigError(f"{p}.social_force_fraction must be in [0, 1], got {_show(f)}")
 
 
 @dataclass
@@ -125,7 +156,7 @@ class OrcaConfig:
         _positive(self.neighbor_dist, f"{p}.neighbor_dist")
         if not isinstance(self.max_neighbors, int) or self.max_neighbors < -1:
             raise ConfigError(
-                f"{p}.max_neighbors must be an int >= -1 (-1 = all), got {self.max_neighbors!r}"
+                f"{p}.max_neighbors must be an int >= -1 (-1 = all), got {_show(self.max_neighbors)}"
             )
         _positive(self.time_horizon, f"{p}.time_horizon")
         _positive(self.time_horizon_obst, f"{p}.time_horizon_obst")
@@ -160,7 +191,7 @@ class SensingConfig:
     def validate(self, p: str) -> None:
         _positive(self.fov_range, f"{p}.fov_range")
         if not (0.0 < self.fov_angle <= 360.0):
-            raise ConfigError(f"{p}.fov_angle must be in (0, 360] degrees, got {self.fov_angle!r}")
+            raise ConfigError(f"{p}.fov_angle must be in (0, 360] degrees, got {_show(self.fov_angle)}")
         if self.robot_range is not None:
             _positive(self.robot_range, f"{p}.robot_range")
 
@@ -177,7 +208,7 @@ class ObservationConfig:
 
     def validate(self, p: str) -> None:
         if self.frame not in OBSERVATION_FRAMES:
-            raise ConfigError(f"{p}.frame must be one of {OBSERVATION_FRAMES}, got {self.frame!r}")
+            raise ConfigError(f"{p}.frame must be one of {OBSERVATION_FRAMES}, got {_show(self.frame)}")
 
 
 @dataclass
@@ -199,7 +230,7 @@ class CircleCrossingConfig:
         side = 2.0 * self.robot_square
         if self.min_start_goal > side:
             raise ConfigError(
-                f"{p}.min_start_goal = {self.min_start_goal!r} must be at most the side of "
+                f"{p}.min_start_goal = {_show(self.min_start_goal)} must be at most the side of "
                 f"the robots' square, 2 * {p}.robot_square = {side:g} (beyond it a uniform "
                 f"start-goal pair is that far apart too rarely to be drawn)"
             )
@@ -226,17 +257,17 @@ class CorridorConfig:
         margin = radius + 0.1
         if self.width < 2.0 * margin:
             raise ConfigError(
-                f"{p}.width = {self.width!r} is too narrow: spawns keep radius + 0.1 = "
+                f"{p}.width = {_show(self.width)} is too narrow: spawns keep radius + 0.1 = "
                 f"{margin:g} m from each wall, so it must be at least {2 * margin:g}"
             )
         if self.band < margin:
             raise ConfigError(
-                f"{p}.band = {self.band!r} is too shallow: spawns keep radius + 0.1 = "
+                f"{p}.band = {_show(self.band)} is too shallow: spawns keep radius + 0.1 = "
                 f"{margin:g} m from the band's outer end, so it must be at least {margin:g}"
             )
         if self.length < 2.0 * margin + 2.0 * radius + gap:
             raise ConfigError(
-                f"{p}.length = {self.length!r} is too short for a start band and a goal "
+                f"{p}.length = {_show(self.length)} is too short for a start band and a goal "
                 f"band {2 * radius + gap:g} m apart: at least "
                 f"{2 * margin + 2 * radius + gap:g}"
             )
@@ -267,19 +298,19 @@ class EnvConfig:
 
     def validate(self, p: str) -> None:
         if self.scenario not in SCENARIOS:
-            raise ConfigError(f"{p}.scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+            raise ConfigError(f"{p}.scenario must be one of {SCENARIOS}, got {_show(self.scenario)}")
         if self.human_model not in HUMAN_MODELS:
-            raise ConfigError(f"{p}.human_model must be one of {HUMAN_MODELS}, got {self.human_model!r}")
+            raise ConfigError(f"{p}.human_model must be one of {HUMAN_MODELS}, got {_show(self.human_model)}")
         if not isinstance(self.num_humans, int) or self.num_humans < 0:
-            raise ConfigError(f"{p}.num_humans must be an int >= 0, got {self.num_humans!r}")
+            raise ConfigError(f"{p}.num_humans must be an int >= 0, got {_show(self.num_humans)}")
         if not isinstance(self.num_robots, int) or self.num_robots < 1:
-            raise ConfigError(f"{p}.num_robots must be an int >= 1, got {self.num_robots!r}")
+            raise ConfigError(f"{p}.num_robots must be an int >= 1, got {_show(self.num_robots)}")
         _positive(self.dt, f"{p}.dt")
         if not isinstance(self.time_limit, int) or self.time_limit < 1:
-            raise ConfigError(f"{p}.time_limit must be an int >= 1, got {self.time_limit!r}")
+            raise ConfigError(f"{p}.time_limit must be an int >= 1, got {_show(self.time_limit)}")
         _nonneg(self.spawn_gap, f"{p}.spawn_gap")
         if not isinstance(self.keep_finished, bool):
-            raise ConfigError(f"{p}.keep_finished must be true or false, got {self.keep_finished!r}")
+            raise ConfigError(f"{p}.keep_finished must be true or false, got {_show(self.keep_finished)}")
 
     def validate_joint(self, p: str) -> None:
         """Checks across sub-sections, run after each of them passed its own validation."""
@@ -294,11 +325,30 @@ class EnvConfig:
             v = _max_speed(self)
             far = _scene_extent(self) + v * self.dt * self.time_limit
             raise ConfigError(
-                f"{p}.dt = {self.dt!r} is too large for {p}.time_limit = {self.time_limit}: at "
+                f"{p}.dt = {_show(self.dt)} is too large for {p}.time_limit = {self.time_limit}: at "
                 f"{v:g} m/s an agent could end {far:.4g} m from the origin, and observations "
                 f"(differences of two such positions) must stay within OBS_BOUND = {OBS_BOUND:g}; "
                 f"the limit is {p}.dt <= {limit:.6g}"
             )
+        steps = hc.random_goal_change.period / self.dt
+        if not steps <= 2.0**53:  # the world counts the period in whole steps
+            raise ConfigError(
+                f"{p}.humans.random_goal_change.period = {_show(hc.random_goal_change.period)} s is "
+                f"{steps:.3g} steps of {p}.dt = {_show(self.dt)}: at most 2**53 steps"
+            )
+        if self.human_model != "orca":
+            from multiprox.env.social_force import check_force_bound
+
+            try:
+                check_force_bound(
+                    self.social_force,
+                    num_agents=self.num_humans + self.num_robots,
+                    max_radius=max(self.robots.radius, r_human),
+                    max_speed=_max_speed(self),
+                    dt=self.dt,
+                )
+            except ValueError as e:
+                raise ConfigError(f"{p}.social_force.{e}") from None
         from multiprox.env.scenarios import check_capacity
 
         check_capacity(self, p)
@@ -361,10 +411,10 @@ class ProxemicConfig:
             raise ConfigError(f"{p}.zones must hold at least one zone")
         for name, z in self.zones.items():
             if not (isinstance(z, (list, tuple)) and len(z) == 3):
-                raise ConfigError(f"{p}.zones.{name} must be [mu, sigma, A], got {z!r}")
+                raise ConfigError(f"{p}.zones.{name} must be [mu, sigma, A], got {_show(z)}")
             for v, what in zip(z, ("mu", "sigma", "A")):
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise ConfigError(f"{p}.zones.{name}[{what}] must be a number, got {v!r}")
+                    raise ConfigError(f"{p}.zones.{name}[{what}] must be a number, got {_show(v)}")
             _nonneg(z[0], f"{p}.zones.{name}[mu]")
             _positive(z[1], f"{p}.zones.{name}[sigma]")
             _nonneg(z[2], f"{p}.zones.{name}[A]")
@@ -403,7 +453,7 @@ class RewardConfig:
 
     def validate(self, p: str) -> None:
         if self.social not in SOCIAL_TERM_NAMES:
-            raise ConfigError(f"{p}.social must be one of {SOCIAL_TERM_NAMES}, got {self.social!r}")
+            raise ConfigError(f"{p}.social must be one of {SOCIAL_TERM_NAMES}, got {_show(self.social)}")
         for k in ("collision", "success", "potential_weight"):
             _finite(getattr(self, k), f"{p}.{k}")
 
@@ -424,13 +474,35 @@ class PolicyConfig:
 
     def validate(self, p: str) -> None:
         if self.network not in NETWORKS:
-            raise ConfigError(f"{p}.network must be one of {NETWORKS}, got {self.network!r}")
+            raise ConfigError(f"{p}.network must be one of {NETWORKS}, got {_show(self.network)}")
         if self.preset not in ("small", "paper"):
-            raise ConfigError(f"{p}.preset must be 'small' or 'paper', got {self.preset!r}")
+            raise ConfigError(f"{p}.preset must be 'small' or 'paper', got {_show(self.preset)}")
         _finite(self.log_std_init, f"{p}.log_std_init")
         for k, v in self.sizes.items():  # the network checks the keys and their consistency
             if not isinstance(v, (bool, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
-                raise ConfigError(f"{p}.sizes.{k} must be a finite number or true/false, got {v!r}")
+                raise ConfigError(f"{p}.sizes.{_show(k)} must be a finite number or true/false, got {_show(v)}")
+        if self.sizes:
+            _check_size_counts(self, p)
+
+
+def _check_size_counts(pc: PolicyConfig, p: str) -> None:
+    """The ``policy.sizes`` overrides of widths, depths and head counts (keys whose preset value
+    is an integer) must be integers >= 1: a zero-width layer builds (GRU weights of shape
+    (0, 64)) and trains to nothing."""
+    from multiprox.graph import NETWORKS
+    from multiprox.graph.common import COMMON_DEFAULTS
+
+    cls = NETWORKS.get(pc.network)
+    if cls is None or pc.preset not in cls.PRESETS:
+        return
+    defaults = {**COMMON_DEFAULTS, **cls.PRESETS[pc.preset]}
+    for k, v in pc.sizes.items():
+        d = defaults.get(k)
+        if isinstance(d, int) and not isinstance(d, bool):
+            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
+                raise ConfigError(f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}")
+            if v < 1:
+                raise ConfigError(f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}")
 
 
 @dataclass
@@ -500,7 +572,7 @@ class TrainConfig:
         ):
             v = getattr(self, k)
             if not isinstance(v, int) or v < 1:
-                raise ConfigError(f"{p}.{k} must be an int >= 1, got {v!r}")
+                raise ConfigError(f"{p}.{k} must be an int >= 1, got {_show(v)}")
         if self.rollout_steps % self.chunk_len != 0:
             raise ConfigError(
                 f"{p}.rollout_steps ({self.rollout_steps}) must be a multiple of "
@@ -510,7 +582,7 @@ class TrainConfig:
         for k in ("gamma", "gae_lambda"):
             v = getattr(self, k)
             if not (0.0 <= v <= 1.0):
-                raise ConfigError(f"{p}.{k} must be in [0, 1], got {v!r}")
+                raise ConfigError(f"{p}.{k} must be in [0, 1], got {_show(v)}")
         _positive(self.clip, f"{p}.clip")
         _nonneg(self.value_coef, f"{p}.value_coef")
         _nonneg(self.entropy_coef, f"{p}.entropy_coef")
@@ -518,21 +590,21 @@ class TrainConfig:
         if self.target_kl is not None:
             _positive(self.target_kl, f"{p}.target_kl")
         if self.critic not in ("local", "centralised"):
-            raise ConfigError(f"{p}.critic must be 'local' or 'centralised', got {self.critic!r}")
+            raise ConfigError(f"{p}.critic must be 'local' or 'centralised', got {_show(self.critic)}")
         if self.device not in ("cpu", "cuda", "auto"):
-            raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {self.device!r}")
+            raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {_show(self.device)}")
         if not isinstance(self.snapshot_every, int) or self.snapshot_every < 0:
-            raise ConfigError(f"{p}.snapshot_every must be an int >= 0 (0: off), got {self.snapshot_every!r}")
+            raise ConfigError(f"{p}.snapshot_every must be an int >= 0 (0: off), got {_show(self.snapshot_every)}")
         if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
             raise ConfigError(f"{p}.torch_threads must be an int >= 0")
         if not isinstance(self.update_threads, int) or self.update_threads < -1:
             raise ConfigError(
                 f"{p}.update_threads must be an int >= -1 (0: all cores, -1: as "
-                f"{p}.torch_threads), got {self.update_threads!r}"
+                f"{p}.torch_threads), got {_show(self.update_threads)}"
             )
         if not isinstance(self.numba_threads, int) or self.numba_threads < 0:
             raise ConfigError(
-                f"{p}.numba_threads must be an int >= 0 (0: all cores), got {self.numba_threads!r}"
+                f"{p}.numba_threads must be an int >= 0 (0: all cores), got {_show(self.numba_threads)}"
             )
 
 
@@ -547,7 +619,7 @@ class EvalConfig:
 
     def validate(self, p: str) -> None:
         if not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ConfigError(f"{p}.episodes must be an int >= 1, got {self.episodes!r}")
+            raise ConfigError(f"{p}.episodes must be an int >= 1, got {_show(self.episodes)}")
         _seed(self.seed, f"{p}.seed")
         if self.ttc_horizon is not None:
             _positive(self.ttc_horizon, f"{p}.ttc_horizon")
@@ -569,10 +641,10 @@ class Config:
         res, fov = self.reward.proxemic.resolution, self.env.sensing.fov_range
         key = _join(p, "reward.proxemic.resolution")
         if res > fov:
-            raise ConfigError(f"{key} = {res!r} must be at most env.sensing.fov_range = {fov!r}")
+            raise ConfigError(f"{key} = {_show(res)} must be at most env.sensing.fov_range = {fov!r}")
         if fov / res > MAX_COSTMAP_HALF_CELLS:
             raise ConfigError(
-                f"{key} = {res!r} is too fine for env.sensing.fov_range = {fov!r}: the cost "
+                f"{key} = {_show(res)} is too fine for env.sensing.fov_range = {fov!r}: the cost "
                 f"map would have {2 * round(fov / res) + 1} cells a side (at most "
                 f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}"
             )
@@ -700,7 +772,7 @@ def _construct_unique_mapping(loader, node, deep=False):
             hash(key)
         except TypeError:
             raise yaml.constructor.ConstructorError(
-                None, None, f"unhashable key {key!r}", key_node.start_mark
+                None, None, f"unhashable key {_show(key)}", key_node.start_mark
             ) from None
         if key in seen:
             path = ".".join(str(k) for k in _key_path(loader, node) + [key])
@@ -739,6 +811,56 @@ class _DuplicateKey(yaml.YAMLError):
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
 
+# YAML 1.2 numbers that YAML 1.1 (PyYAML) reads as strings: an exponent without a dot or without
+# a sign (3e-4, 1e7, 5E-1, 1.0e5, .5e3); a quoted '3e-4' stays a string
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+#: The most nodes a YAML document may expand to, every alias counted as a copy of its anchor's
+#: node (a config is a few hundred; "billion laughs" documents of nested aliases expand to
+#: billions from a few hundred bytes).
+MAX_YAML_NODES = 100_000
+
+
+def _expanded_size(root) -> int:
+    """The number of nodes of ``root`` with every alias expanded, counted without expanding
+    (each distinct node once, memoised); stops counting past :data:`MAX_YAML_NODES`. A node
+    that contains itself (a recursive alias) counts as too many."""
+    size: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        k = id(node)
+        if done:
+            on_path.discard(k)
+            kids = _children(node)
+            size[k] = min(1 + sum(size[id(c)] for c in kids), MAX_YAML_NODES + 1)
+            continue
+        if k in size:
+            continue
+        if k in on_path:
+            return MAX_YAML_NODES + 1
+        on_path.add(k)
+        stack.append((node, True))
+        for c in _children(node):
+            if id(c) in on_path:
+                return MAX_YAML_NODES + 1
+            if id(c) not in size:
+                stack.append((c, False))
+    return size[id(root)]
+
+
+def _children(node) -> list:
+    if isinstance(node, yaml.MappingNode):
+        return [x for kv in node.value for x in kv]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
 
 def yaml_load(text: str, source: str = "<string>"):
     """Parse YAML like ``yaml.safe_load``, refusing duplicate keys; errors are one-line
@@ -748,6 +870,11 @@ def yaml_load(text: str, source: str = "<string>"):
         node = loader.get_single_node()
         if node is None:
             return None
+        if _expanded_size(node) > MAX_YAML_NODES:
+            raise ConfigError(
+                f"{source}: the YAML document expands to more than {MAX_YAML_NODES} values "
+                "(nested or recursive aliases, &anchor / *alias); write the values out"
+            )
         loader._root_node = node
         return loader.construct_document(node)
     except _DuplicateKey as e:
@@ -790,7 +917,7 @@ def parse_overrides(overrides) -> dict[str, Any]:
     out = {}
     for item in overrides:
         if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like key=value")
+            raise ConfigError(f"override {_show(item)} must look like key=value")
         k, v = item.split("=", 1)
         out[k.strip()] = parse_scalar(v, k.strip())
     return out
@@ -803,7 +930,7 @@ def parse_scalar(text: str, key: str = "value") -> Any:
     try:
         value = yaml_load(text, f"override {key}")
     except ConfigError as e:
-        raise ConfigError(f"{e} (value {text!r})") from None
+        raise ConfigError(f"{e} (value {_show(text)})") from None
     if isinstance(value, str):
         try:
             return float(value)
@@ -825,7 +952,7 @@ def _set_dotted(data: dict, key: str, value: Any) -> None:
         if not isinstance(node, dict):
             raise ConfigError(f"config key {'.'.join(parts[: i + 1])!r} is not a section")
     if dataclasses.is_dataclass(cls) and parts[-1] not in get_type_hints(cls):
-        raise ConfigError(f"unknown config key {key!r}")
+        raise ConfigError(f"unknown config key {_show(key)}")
     node[parts[-1]] = value
 
 
@@ -837,7 +964,7 @@ def _from_dict(cls, data: Any, prefix: str):
     unknown = set(data) - names
     if unknown:
         k = sorted(unknown)[0]
-        raise ConfigError(f"unknown config key {_join(prefix, k)!r} (known: {sorted(names)})")
+        raise ConfigError(f"unknown config key {_show(_join(prefix, str(k)))} (known: {sorted(names)})")
     kwargs = {}
     for name in names:
         if name not in data:
@@ -858,32 +985,32 @@ def _coerce(tp, value, key):
         return _coerce(inner[0], value, key)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
+            raise ConfigError(f"{key} must be true or false, got {_show(value)}")
         return value
     if tp is int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
+            raise ConfigError(f"{key} must be an integer, got {_show(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
+            raise ConfigError(f"{key} must be a number, got {_show(value)}")
         value = float(value)
         if not math.isfinite(value):
-            raise ConfigError(f"{key} must be finite, got {value!r}")
+            raise ConfigError(f"{key} must be finite, got {_show(value)}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
+            raise ConfigError(f"{key} must be a string, got {_show(value)}")
         return value
     if origin is tuple:
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{key} must be a list of {len(args)} values, got {value!r}")
+            raise ConfigError(f"{key} must be a list of {len(args)} values, got {_show(value)}")
         return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
     if origin is dict:
         if not isinstance(value, dict):
-            raise ConfigError(f"{key} must be a mapping, got {value!r}")
+            raise ConfigError(f"{key} must be a mapping, got {_show(value)}")
         return copy.deepcopy(value)
     return value
 
@@ -921,26 +1048,26 @@ def save_config(cfg: Config, path: str | os.PathLike) -> None:
 
 def _positive(v, key):
     if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise ConfigError(f"{key} must be > 0, got {v!r}")
+        raise ConfigError(f"{key} must be > 0, got {_show(v)}")
 
 
 def _nonneg(v, key):
     if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-        raise ConfigError(f"{key} must be >= 0, got {v!r}")
+        raise ConfigError(f"{key} must be >= 0, got {_show(v)}")
 
 
 def _finite(v, key):
     if not (isinstance(v, (int, float)) and math.isfinite(v)):
-        raise ConfigError(f"{key} must be a finite number, got {v!r}")
+        raise ConfigError(f"{key} must be a finite number, got {_show(v)}")
 
 
 def _seed(v, key):
     # numpy's legacy global seed (np.random.seed) takes 0 <= seed < 2**32
     if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**32:
-        raise ConfigError(f"{key} must be an int in [0, 2**32), got {v!r}")
+        raise ConfigError(f"{key} must be an int in [0, 2**32), got {_show(v)}")
 
 
 def _range_pair(v, key):
     lo, hi = v
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-        raise ConfigError(f"{key} must be [lo, hi] with 0 < lo <= hi, got {v!r}")
+        raise ConfigError(f"{key} must be [lo, hi] with 0 < lo <= hi, got {_show(v)}")

@@ -86,6 +86,11 @@ class FolderBusyError(OSError):
     """Another process holds the folder's lock (it is training or resuming there)."""
 
 
+class LockFileError(OSError):
+    """The lock file is a symbolic link or not a regular file: it is not opened (a lock that
+    followed a link would truncate the file it points to)."""
+
+
 _UNLOCKABLE_WARNED: set[str] = set()
 
 
@@ -110,14 +115,26 @@ class FolderLock:
             import fcntl
         except ImportError:  # pragma: no cover -- not on POSIX
             return
+        # never through a symbolic link, never anything but a regular file (O_NONBLOCK: a FIFO
+        # or a device planted there does not block the open)
+        flags = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK
+        flags |= getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
         try:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
+            fd = os.open(self.path, flags, 0o666)
         except OSError as e:
+            if e.errno == errno.ELOOP or os.path.islink(self.path):
+                raise self._not_a_file("a symbolic link") from None
+            if e.errno == errno.EISDIR:
+                raise self._not_a_file("a folder") from None
             if not (isinstance(e, PermissionError) or e.errno == errno.EROFS):
                 raise  # e.g. a missing folder
             self._unlockable(e)  # a read-only folder: nobody can write there either
             return
         try:
+            import stat
+
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise self._not_a_file("not a regular file")
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -141,6 +158,12 @@ class FolderLock:
                 pass
             raise
         self._fd = fd
+
+    def _not_a_file(self, what: str) -> LockFileError:
+        return LockFileError(
+            f"lock file {self.path} is {what}; refusing to use it (remove it: a lock file is a plain "
+            "file that the trainer creates)",
+        )
 
     def _unlockable(self, e: OSError) -> None:
         """Go on unlocked; warn once per kind of error."""

@@ -38,7 +38,9 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "MAX_VELOCITY_CHANGE",
     "SocialForceParams",
+    "check_force_bound",
     "WallEdges",
     "prepare_walls",
     "social_force_velocities",
@@ -65,6 +67,61 @@ class SocialForceParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
+
+
+#: The largest velocity change (m/s) one step of the model may produce: its square (the speed
+#: clip takes the norm) must stay finite in float64 (max 1.8e308), with a wide margin.
+MAX_VELOCITY_CHANGE = 1e150
+
+
+def check_force_bound(params, num_agents: int, max_radius: float, max_speed: float, dt: float, walls: int = 4):
+    """Refuse constants whose forces can overflow (``ValueError`` whose message starts with the
+    constant's name, e.g. ``B = 1e-06 ...``).
+
+    One step changes a velocity by at most ``dt`` times the sum of the goal force
+    ``KI (v0 e - v)`` (at most ``2 KI v_max``, velocities being clipped to v_pref), one repulsion
+    per other agent, at most ``A exp(2 r_max / B)`` (two overlapping agents of the largest radius
+    at distance 0), and one per wall polygon, at most ``wall_A exp(r_max / wall_B)`` (a centre
+    on the wall; the non-penetration clamp keeps it outside). That sum times ``dt`` must stay
+    below :data:`MAX_VELOCITY_CHANGE`; it is computed in log space, so the check itself cannot
+    overflow. With CrowdNav's A = 2, r = 0.3 and dt = 0.25 it allows B down to about 0.0018 m
+    beside 15 other agents, and with B = 1 any A up to about 5e148 (measured: B >= 0.005 and A <= 1e8 run cleanly,
+    B = 1e-6 and A = 1e308 turned positions into NaN)."""
+    log_dv = math.log(MAX_VELOCITY_CHANGE)
+    n = max(int(num_agents) - 1, 1)
+    terms = {}
+    if params.A > 0:
+        terms["A/B"] = math.log(n) + math.log(params.A) + 2.0 * max_radius / params.B
+    if params.wall_A > 0:
+        terms["wall_A/wall_B"] = math.log(walls) + math.log(params.wall_A) + max_radius / params.wall_B
+    if params.KI > 0 and max_speed > 0:
+        terms["KI"] = math.log(2.0) + math.log(params.KI) + math.log(max_speed)
+    if not terms:
+        return
+    worst = max(terms, key=terms.get)
+    total = math.log(3.0) + terms[worst] + math.log(dt)  # at most three terms of this size
+    if total <= log_dv:
+        return
+    room = log_dv - math.log(3.0) - math.log(dt)  # the log-force allowed
+    exp10 = f"1e{total / math.log(10):.0f}"
+    if worst == "KI":
+        limit = math.exp(room) / (2.0 * max_speed)
+        raise ValueError(f"KI = {params.KI!r} is too large: at most {limit:.3g} (one step's velocity change "
+                         f"would reach {exp10} m/s, over {MAX_VELOCITY_CHANGE:g})")  # fmt: skip
+    a, b, k = (params.A, params.B, "") if worst == "A/B" else (params.wall_A, params.wall_B, "wall_")
+    count, what = (n, "other agent(s)") if worst == "A/B" else (walls, "wall(s)")
+    reach = (2.0 if worst == "A/B" else 1.0) * max_radius
+    room_one = room - math.log(count)  # the log-force one neighbour may reach
+    fix = []
+    if room_one > math.log(a):
+        fix.append(f"with {k}A = {a!r} use {k}B >= {reach / (room_one - math.log(a)):.3g}")
+    if room_one - reach / b > -700:
+        fix.append(f"with {k}B = {b!r} use {k}A <= {math.exp(room_one - reach / b):.3g}")
+    raise ValueError(
+        f"{k}B = {b!r} with {k}A = {a!r} lets the repulsion overflow: {k}A exp({reach:g} / {k}B) "
+        f"from {count} {what} makes one step's velocity change {exp10} m/s (at most "
+        f"{MAX_VELOCITY_CHANGE:g}, so that its square stays finite); " + " or ".join(fix or ["lower both"])
+    )
 
 
 @dataclass(frozen=True, eq=False)

@@ -79,17 +79,23 @@ def _digest(x, h) -> None:
         h.update(f"{type(x).__name__}:{x!r};".encode())
 
 
-def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], keep_previous: bool = False) -> None:
-    """Serialise ``payload`` (tensors and plain Python values) with its checksum and write it
-    atomically. ``keep_previous``: the file it replaces stays as ``NAME.prev.pt``."""
-    path = Path(path)
+def checkpoint_bytes(payload: dict[str, Any]) -> bytes:
+    """The bytes of the checkpoint file :func:`save_checkpoint` writes for ``payload``."""
     payload = {"format": FORMAT, "version": VERSION, **payload}
     payload["checksum"] = {"algorithm": "sha256", "digest": payload_digest(payload)}
     buf = io.BytesIO()
     torch.save(payload, buf)
+    return buf.getvalue()
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any], keep_previous: bool = False) -> None:
+    """Serialise ``payload`` (tensors and plain Python values) with its checksum and write it
+    atomically. ``keep_previous``: the file it replaces stays as ``NAME.prev.pt``."""
+    path = Path(path)
+    data = checkpoint_bytes(payload)
     if keep_previous and path.is_file():
         _keep_previous(path)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, data)
 
 
 def previous_path(path: str | os.PathLike) -> Path:
@@ -103,10 +109,19 @@ def _keep_previous(path: Path) -> None:
     tmp = prev.with_name(f".{prev.name}.link.tmp")
     tmp.unlink(missing_ok=True)
     try:
+        if prev.exists() and os.path.samefile(path, prev):
+            return  # already one file (a kill between a rotation and the write that follows it)
+    except OSError:
+        pass
+    try:
         os.link(path, tmp)
     except OSError:  # no hard links on this file system
         shutil.copy2(path, tmp)
-    os.replace(tmp, prev)
+    try:
+        os.replace(tmp, prev)
+    finally:
+        # renaming a hard link onto a name of the same inode does nothing and leaves tmp
+        tmp.unlink(missing_ok=True)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, Any]:

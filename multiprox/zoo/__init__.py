@@ -11,8 +11,10 @@ training budget, seed), the command that trained it, the run folder it came from
 its file, and its evaluation on the shared episode set. ``docs/zoo.md`` lists them.
 
 :func:`export` turns a finished run folder into an entry (``multiprox zoo export RUN NAME``); the
-file is verified by its checkpoint checksum on every load, and :func:`verify` also checks it
-against the index.
+file is checked against the sha256 of its index entry whenever it is loaded by name
+(:func:`resolve`: ``load_policy("zoo:NAME")``, ``multiprox eval --policy zoo:NAME``), and by its
+checkpoint checksum on every load; :func:`verify` checks every entry. An export writes nothing
+until its checks and its evaluation have passed (:func:`_export_locked`).
 """
 
 from __future__ import annotations
@@ -55,6 +57,45 @@ class ZooEntry:
     command: str
     source: str
     evaluation: dict[str, Any] = field(default_factory=dict)
+    # where the entry was exported (CPU, library versions, ATEN_CPU_CAPABILITY / NUMBA_CPU_NAME):
+    # what its recorded evaluation was computed with; entries exported before it have none
+    provenance: dict[str, Any] | None = None
+
+
+_STR_FIELDS = ("name", "file", "sha256", "description", "network", "preset", "reward", "scenario")
+_STR_FIELDS += ("crowd", "command", "source")
+_INT_FIELDS = ("num_humans", "num_robots", "total_steps", "seed")
+_OPTIONAL = ("evaluation", "provenance")
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def _bad_index(path: Path, what: str) -> ZooError:
+    return ZooError(f"corrupt zoo index {path}: {what}; restore it (e.g. git checkout) or re-export the entries")
+
+
+def _entry(e: Any, i: int, path: Path) -> ZooEntry:
+    """One ``entries`` item of the index, checked field by field."""
+    if not isinstance(e, dict):
+        raise _bad_index(path, f"entry {i} is a {type(e).__name__}, not an object")
+    known = set(_STR_FIELDS) | set(_INT_FIELDS) | set(_OPTIONAL)
+    extra = sorted(str(k) for k in e if k not in known)
+    if extra:
+        raise _bad_index(path, f"entry {i} has unknown key {extra[0][:40]!r}")
+    for k in _STR_FIELDS:
+        if not isinstance(e.get(k), str):
+            raise _bad_index(path, f"entry {i}: {k!r} is missing or not a string")
+    for k in _INT_FIELDS:
+        if isinstance(e.get(k), bool) or not isinstance(e.get(k), int):
+            raise _bad_index(path, f"entry {i}: {k!r} is missing or not an integer")
+    if not isinstance(e.get("evaluation", {}), dict):
+        raise _bad_index(path, f"entry {i}: 'evaluation' is not an object")
+    if not isinstance(e.get("provenance") or {}, dict):
+        raise _bad_index(path, f"entry {i}: 'provenance' is not an object")
+    if not _NAME.match(e["name"]) or e["file"] != f"{e['name']}.pt":
+        raise _bad_index(path, f"entry {i}: bad name or file {e['name'][:40]!r} / {e['file'][:40]!r}")
+    if not _SHA256.match(e["sha256"]):
+        raise _bad_index(path, f"entry {i} ({e['name']}): 'sha256' is not a hex sha256 digest")
+    return ZooEntry(**e)
 
 
 def is_zoo_spec(spec: object) -> bool:
@@ -62,23 +103,48 @@ def is_zoo_spec(spec: object) -> bool:
 
 
 def entries(zoo_dir: str | Path = ZOO_DIR) -> dict[str, ZooEntry]:
-    """The zoo's entries by name (empty when there is no index)."""
+    """The zoo's entries by name (empty when there is no index). A corrupt index (not JSON, the
+    wrong shape, a missing or unknown key, a wrong type) is a one-line :class:`ZooError`."""
     path = Path(zoo_dir) / INDEX
     if not path.is_file():
         return {}
-    data = json.loads(path.read_text())
-    return {e["name"]: ZooEntry(**e) for e in data.get("entries", [])}
+    try:
+        data = json.loads(path.read_bytes())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise _bad_index(path, f"not JSON ({' '.join(str(e).split())[:120]})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("entries", []), list):
+        raise _bad_index(path, "expected an object with an 'entries' list")
+    out: dict[str, ZooEntry] = {}
+    for i, e in enumerate(data.get("entries", [])):
+        entry = _entry(e, i, path)
+        if entry.name in out:
+            raise _bad_index(path, f"entry {entry.name!r} is listed twice")
+        out[entry.name] = entry
+    return out
 
 
 def resolve(spec: str, zoo_dir: str | Path = ZOO_DIR) -> Path:
-    """The checkpoint file of ``zoo:NAME`` (or a bare ``NAME``); an unknown name is a
-    :class:`ZooError` listing the known ones."""
+    """The checkpoint file of ``zoo:NAME`` (or a bare ``NAME``), checked against the sha256 its
+    index records; an unknown name is a :class:`ZooError` listing the known ones, a missing file
+    or one that does not match its index a :class:`ZooError` naming the entry and the file."""
     name = spec[len(PREFIX) :] if is_zoo_spec(spec) else spec
     known = entries(zoo_dir)
     if name not in known:
         names = ", ".join(sorted(known)) or "none"
-        raise ZooError(f"unknown zoo policy {name!r} (known: {names}; see multiprox zoo)")
-    return Path(zoo_dir) / known[name].file
+        raise ZooError(f"unknown zoo policy {name[:80]!r} (known: {names}; see multiprox zoo)")
+    return _checked_file(known[name], Path(zoo_dir))
+
+
+def _checked_file(e: ZooEntry, zoo_dir: Path) -> Path:
+    path = zoo_dir / e.file
+    if not path.is_file():
+        raise ZooError(f"zoo entry {e.name!r}: file {path} is missing")
+    if file_sha256(path) != e.sha256:
+        raise ZooError(
+            f"zoo entry {e.name!r}: {path} does not match the sha256 in {zoo_dir / INDEX} "
+            "(the file was changed or replaced; restore it or re-export the entry)"
+        )
+    return path
 
 
 def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
@@ -86,15 +152,41 @@ def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
     returns the names checked, raises :class:`ZooError` on the first problem."""
     names = []
     for name, e in entries(zoo_dir).items():
-        path = Path(zoo_dir) / e.file
-        if not path.is_file():
-            raise ZooError(f"zoo entry {name!r}: file {e.file} is missing")
-        if file_sha256(path) != e.sha256:
-            raise ZooError(f"zoo entry {name!r}: {e.file} does not match the sha256 in {INDEX}")
+        path = _checked_file(e, Path(zoo_dir))
         if path.stat().st_size > MAX_BYTES:
             raise ZooError(f"zoo entry {name!r}: {e.file} is {path.stat().st_size} bytes (> {MAX_BYTES})")
         names.append(name)
     return names
+
+
+def provenance() -> dict[str, Any]:
+    """Where an entry is exported: the CPU model, python / torch / numba / numpy versions and the
+    environment variables that pick their CPU kernels (``ATEN_CPU_CAPABILITY``,
+    ``NUMBA_CPU_NAME``) when set. Closed-loop episodes are chaotic, so an evaluation reproduces
+    bit for bit only with the same kernels."""
+    import os
+    import platform
+
+    cpu = None
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    out: dict[str, Any] = {"cpu": cpu or platform.processor() or platform.machine() or None}
+    out["python"] = platform.python_version()
+    for mod in ("torch", "numba", "numpy"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 -- not installed
+            out[mod] = None
+    for var in ("ATEN_CPU_CAPABILITY", "NUMBA_CPU_NAME"):
+        if os.environ.get(var):
+            out[var] = os.environ[var]
+    return out
 
 
 def _run_evaluation(run_dir: Path, cfg, episodes: int, seed: int, fresh: bool) -> dict[str, Any]:
@@ -137,7 +229,7 @@ def export(
     if not _NAME.match(name):
         raise ZooError(f"zoo name {name!r} must be lower-case letters, digits, '.', '+' and '-'")
     run_dir, zoo_dir = Path(run_dir), Path(zoo_dir)
-    known = entries(zoo_dir)
+    known = entries(zoo_dir)  # a corrupt index is refused before any work
     if name in known and not replace:
         raise ZooError(f"zoo entry {name!r} exists (replace=True / --replace to overwrite it)")
     final = run_dir / FINAL
@@ -152,10 +244,16 @@ def export(
 def _export_locked(
     run_dir, final, name, description, command, zoo_dir, known, episodes, eval_seed, reevaluate
 ):
+    """Everything is checked and evaluated before the zoo is touched: the model's bytes are
+    built in memory (size check, sha256), the run evaluated, and only then are ``NAME.pt`` and
+    ``index.json`` written, each to a temporary file moved into place (the weights first, the
+    index right after): a failure or a kill before that point leaves the zoo as it was."""
+    import hashlib
+
     from multiprox.config import load_config
     from multiprox.eval.runner import crowd_label
-    from multiprox.mappo.checkpoint import load_checkpoint, save_checkpoint
-    from multiprox.utils import atomic_write_text
+    from multiprox.mappo.checkpoint import checkpoint_bytes, load_checkpoint
+    from multiprox.utils import atomic_write_bytes, atomic_write_text, remove_stale_temp_files
 
     ckpt = load_checkpoint(final)
     cfg = load_config(ckpt["config"])
@@ -166,16 +264,14 @@ def _export_locked(
         "env_steps": ckpt.get("env_steps"),
         "zoo_name": name,
     }
-    zoo_dir.mkdir(parents=True, exist_ok=True)
-    path = zoo_dir / f"{name}.pt"
-    save_checkpoint(path, payload)
-    if path.stat().st_size > MAX_BYTES:
-        path.unlink()
+    data = checkpoint_bytes(payload)
+    if len(data) > MAX_BYTES:
         raise ZooError(f"{name}: the model is over {MAX_BYTES} bytes; the zoo ships small policies only")
+    path = zoo_dir / f"{name}.pt"
     entry = ZooEntry(
         name=name,
         file=path.name,
-        sha256=file_sha256(path),
+        sha256=hashlib.sha256(data).hexdigest(),
         description=description,
         network=cfg.policy.network,
         preset=cfg.policy.preset,
@@ -195,10 +291,20 @@ def _export_locked(
             cfg.eval.seed if eval_seed is None else eval_seed,
             reevaluate,
         ),
+        provenance=provenance(),
     )
-    known[name] = entry
-    index = {"format": "multiprox-zoo", "entries": [asdict(known[n]) for n in sorted(known)]}
-    atomic_write_text(zoo_dir / INDEX, json.dumps(index, indent=2) + "\n")
+    zoo_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temp_files(zoo_dir, [path.name, INDEX])  # a killed export's leftovers
+    known = {**entries(zoo_dir), name: entry}  # re-read: another export may have added one meanwhile
+    rows = []
+    for n in sorted(known):
+        row = asdict(known[n])
+        if row.get("provenance") is None:  # an older entry: its record stays as it was
+            row.pop("provenance", None)
+        rows.append(row)
+    index = json.dumps({"format": "multiprox-zoo", "entries": rows}, indent=2) + "\n"
+    atomic_write_bytes(path, data)
+    atomic_write_text(zoo_dir / INDEX, index)
     return entry
 
 

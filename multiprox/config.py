@@ -480,7 +480,9 @@ class PolicyConfig:
         _finite(self.log_std_init, f"{p}.log_std_init")
         for k, v in self.sizes.items():  # the network checks the keys and their consistency
             if not isinstance(v, (bool, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
-                raise ConfigError(f"{p}.sizes.{_show(k)} must be a finite number or true/false, got {_show(v)}")
+                raise ConfigError(
+                    f"{p}.sizes.{_show(k)} must be a finite number or true/false, got {_show(v)}"
+                )
         if self.sizes:
             _check_size_counts(self, p)
 
@@ -594,7 +596,9 @@ class TrainConfig:
         if self.device not in ("cpu", "cuda", "auto"):
             raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {_show(self.device)}")
         if not isinstance(self.snapshot_every, int) or self.snapshot_every < 0:
-            raise ConfigError(f"{p}.snapshot_every must be an int >= 0 (0: off), got {_show(self.snapshot_every)}")
+            raise ConfigError(
+                f"{p}.snapshot_every must be an int >= 0 (0: off), got {_show(self.snapshot_every)}"
+            )
         if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
             raise ConfigError(f"{p}.torch_threads must be an int >= 0")
         if not isinstance(self.update_threads, int) or self.update_threads < -1:

@@ -74,7 +74,9 @@ class SocialForceParams:
 MAX_VELOCITY_CHANGE = 1e150
 
 
-def check_force_bound(params, num_agents: int, max_radius: float, max_speed: float, dt: float, walls: int = 4):
+def check_force_bound(
+    params, num_agents: int, max_radius: float, max_speed: float, dt: float, walls: int = 4
+) -> None:
     """Refuse constants whose forces can overflow (``ValueError`` whose message starts with the
     constant's name, e.g. ``B = 1e-06 ...``).
 
@@ -85,8 +87,8 @@ def check_force_bound(params, num_agents: int, max_radius: float, max_speed: flo
     on the wall; the non-penetration clamp keeps it outside). That sum times ``dt`` must stay
     below :data:`MAX_VELOCITY_CHANGE`; it is computed in log space, so the check itself cannot
     overflow. With CrowdNav's A = 2, r = 0.3 and dt = 0.25 it allows B down to about 0.0018 m
-    beside 15 other agents, and with B = 1 any A up to about 5e148 (measured: B >= 0.005 and A <= 1e8 run cleanly,
-    B = 1e-6 and A = 1e308 turned positions into NaN)."""
+    beside 15 other agents, and with B = 1 any A up to about 5e148 (measured: 400 steps at both
+    edges stay finite; B = 1e-6 and A = 1e308 turned positions into NaN before)."""
     log_dv = math.log(MAX_VELOCITY_CHANGE)
     n = max(int(num_agents) - 1, 1)
     terms = {}

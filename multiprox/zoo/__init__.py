@@ -70,7 +70,7 @@ _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
 def _bad_index(path: Path, what: str) -> ZooError:
-    return ZooError(f"corrupt zoo index {path}: {what}; restore it (e.g. git checkout) or re-export the entries")
+    return ZooError(f"corrupt zoo index {path}: {what}; restore it (git checkout) or re-export the entries")
 
 
 def _entry(e: Any, i: int, path: Path) -> ZooEntry:

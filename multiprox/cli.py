@@ -83,9 +83,10 @@ def main_train(argv: list[str] | None = None) -> int:
     """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``."""
     from multiprox.config import ConfigError, load_config, parse_overrides
     from multiprox.mappo.checkpoint import CheckpointError
-    from multiprox.mappo.trainer import train
+    from multiprox.mappo.trainer import stop_on_signals, train
     from pathlib import Path
     import json
+    import signal
 
     p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
@@ -112,15 +113,27 @@ def main_train(argv: list[str] | None = None) -> int:
             if not (run / "config.yaml").is_file():
                 raise CheckpointError(f"cannot resume: no config.yaml in run folder {run}")
             cfg = load_config(run / "config.yaml", overrides)
-            summary = train(cfg, run, resume=True)
+            with stop_on_signals():  # SIGTERM (a cluster's preemption) and SIGINT: checkpoint, exit
+                summary = train(cfg, run, resume=True)
         else:
             if not args.config or not args.out:
                 p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
             cfg = load_config(args.config, overrides)
-            summary = train(cfg, args.out)
+            run = Path(args.out)
+            with stop_on_signals():
+                summary = train(cfg, args.out)
     except (ConfigError, CheckpointError, OSError) as e:
         print(f"multiprox train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
+    if summary.get("stopped_by"):
+        name, ckpt = summary["stopped_by"], run / "checkpoint.pt"
+        kept = f"checkpoint {ckpt} holds it" if ckpt.is_file() else "nothing was saved yet"
+        print(
+            f"multiprox train: stopped by {name} after update {summary['updates']} of "
+            f"{summary['num_updates']}; {kept}; continue with multiprox train --resume {run}",
+            file=sys.stderr,
+        )
+        return 128 + getattr(signal, name, signal.SIGTERM)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -245,6 +258,13 @@ def main_eval(argv=None) -> int:
     cfg0 = models[0][1]
     episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
     seed = cfg0.eval.seed if args.seed is None else args.seed
+    from multiprox.eval.runner import check_episode_count
+
+    for _, cfg_m, _ in models:  # before any episode runs: a count whose results cannot fit
+        try:
+            check_episode_count(cfg_m, episodes, record=args.figures)
+        except ConfigError as e:
+            raise ConfigError(f"--episodes {episodes}: {e}") from None
     single = len(args.runs) == 1 and not args.policy and not zoo.is_zoo_spec(args.runs[0])
     out = args.out or (os.path.join(args.runs[0], "eval") if single else "eval_out")
     try:
@@ -553,29 +573,38 @@ def main_sweep(argv: list[str] | None = None) -> int:
             )
         elif res["status"] == "busy":
             print(f"{head}: left to another process: {res['error']}", flush=True)
+        elif res["status"] == "interrupted":
+            print(f"{head}: {res['error']}", file=sys.stderr, flush=True)
         else:
             print(f"{head}: FAILED in {res['stage']}: {res['error']}", file=sys.stderr, flush=True)
 
-    if pending:
-        if args.backend == "ray":
-            from multiprox.experiments.ray_backend import run_ray
+    from multiprox.mappo.trainer import signal_name, stop_on_signals, stop_requested
 
-            try:
-                run_ray(
-                    pending,
-                    on_result,
-                    execute_run,
-                    failed_result,
-                    address=args.address,
-                    resources=exp.resources,
-                    num_cpus=args.workers if args.workers > 1 else None,
-                    on_start=on_start,
-                )
-            except RuntimeError as e:  # ray missing, impossible resource request
-                print(f"multiprox sweep: error: {e}", file=sys.stderr)
-                return 2
-        else:
-            run_local(pending, on_result, workers=args.workers, on_start=on_start)
+    stopped = None
+    if pending:
+        # SIGTERM / SIGINT: no further run starts, the running ones checkpoint and stop (in a pool
+        # every worker is told), then the tables are written from what is done
+        with stop_on_signals():
+            if args.backend == "ray":
+                from multiprox.experiments.ray_backend import run_ray
+
+                try:
+                    run_ray(
+                        pending,
+                        on_result,
+                        execute_run,
+                        failed_result,
+                        address=args.address,
+                        resources=exp.resources,
+                        num_cpus=args.workers if args.workers > 1 else None,
+                        on_start=on_start,
+                    )
+                except RuntimeError as e:  # ray missing, impossible resource request
+                    print(f"multiprox sweep: error: {e}", file=sys.stderr)
+                    return 2
+            else:
+                run_local(pending, on_result, workers=args.workers, on_start=on_start)
+            stopped = stop_requested()
 
     for r in runs:  # runs other processes finished meanwhile (busy here, or outside --only)
         if results.get(r.name, {}).get("status") in (None, "busy"):
@@ -586,6 +615,14 @@ def main_sweep(argv: list[str] | None = None) -> int:
     if out["markdown"]:
         print("\n" + out["markdown"])
     status = {n: results.get(n, {}).get("status") for n in (r.name for r in selected)}
+    if stopped is not None:
+        left = [n for n, st in status.items() if st not in ("done", "busy")]
+        print(
+            f"multiprox sweep: stopped by {signal_name(stopped)}: {len(left)} of {len(selected)} runs "
+            "not finished (the running ones saved a checkpoint); rerun the same command to go on",
+            file=sys.stderr,
+        )
+        return 128 + stopped
     failed = [n for n, st in status.items() if st not in ("done", "busy")]
     busy = [n for n, st in status.items() if st == "busy"]
     print(
@@ -667,7 +704,13 @@ def main_curves(argv=None) -> int:
     ap.add_argument("--out", default="curves.png")
     args = ap.parse_args(argv)
     metrics = args.metric or ["success_rate", "timeout_rate", "mean_return"]
-    plot_learning_curves(args.runs, args.out, metrics, args.smooth, args.title)
+    from multiprox.config import ConfigError
+    from multiprox.eval.plots import CurveDataError
+
+    try:
+        plot_learning_curves(args.runs, args.out, metrics, args.smooth, args.title)
+    except CurveDataError as e:  # a missing column, an empty or unreadable progress.csv
+        raise ConfigError(str(e)) from None
     print(f"wrote {args.out}")
     return 0
 
@@ -691,7 +734,7 @@ def main_snapshots(argv=None) -> int:
     )
     ap.add_argument("runs", nargs="+", help="run folders")
     ap.add_argument("--episodes", type=positive_int, default=100)
-    ap.add_argument("--eval-seed", type=int, default=10_000, help="the shared episode set's seed")
+    ap.add_argument("--eval-seed", type=nonneg_int, default=10_000, help="the shared episode set's seed")
     ap.add_argument(
         "--metric",
         action="append",
@@ -703,6 +746,12 @@ def main_snapshots(argv=None) -> int:
     ap.add_argument("--out", default="snapshots.png", help="the figure (the data go to OUT with .json)")
     args = ap.parse_args(argv)
     metrics = args.metric or ["SR", "CR", "TO", "MD", "SC_0.45"]
+    from multiprox.eval.metrics import aggregate
+
+    known = sorted(aggregate([]))
+    bad = [m for m in metrics if m not in known]
+    if bad:
+        ap.error(f"--metric {bad[0][:40]!r} is not an aggregate metric (one of {', '.join(known)})")
 
     def progress(p):
         state = "cached" if p["cached"] else "evaluated"

@@ -659,6 +659,11 @@ def _trailing_mean(y: np.ndarray, w: int) -> np.ndarray:
     return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
+class CurveDataError(ValueError):
+    """A run folder's ``progress.csv`` cannot give the curves asked for (no such column, no rows,
+    a value that is not a number)."""
+
+
 def learning_curves(
     run_dirs: Sequence[str | os.PathLike],
     metrics: Sequence[str] = ("success_rate", "timeout_rate", "mean_return"),
@@ -677,15 +682,20 @@ def learning_curves(
         path = os.path.join(os.fspath(d), "progress.csv")
         if not os.path.isfile(path):
             raise FileNotFoundError(f"no progress.csv in run folder {d}")
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8", errors="replace") as f:
             rows = list(csv.DictReader(f))
         if not rows:
-            raise ValueError(f"{path} has no rows")
+            raise CurveDataError(f"{path} has no rows")
         cols = {}
         for k in ("env_steps", *metrics):
             if k not in rows[0]:
-                raise ValueError(f"{path} has no column {k!r} (columns: {', '.join(rows[0])})")
-            cols[k] = np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows])
+                raise CurveDataError(
+                    f"{path} has no column {k[:40]!r} (columns: {', '.join(c for c in rows[0] if c)})"
+                )
+            try:
+                cols[k] = np.array([float(r[k]) if r[k] not in ("", "nan", None) else np.nan for r in rows])
+            except (TypeError, ValueError):
+                raise CurveDataError(f"{path}: column {k!r} holds a value that is not a number") from None
         groups.setdefault(_run_group(os.path.basename(os.path.normpath(os.fspath(d)))), []).append(cols)
     out = {}
     for g, runs in groups.items():

@@ -135,13 +135,100 @@ REFERENCE_POLICIES = {"straight": StraightPolicy, "orca": OrcaPolicy}
 # ----------------------------------------------------------------------------------------------
 
 
+#: Episodes run as one batch: a suite of more is run in consecutive chunks of this many (the
+#: same episodes: episode i keeps its own generator), so the (T + 1, chunk, H, 2) trajectory
+#: arrays do not grow with ``episodes``; a suite of at most this many is one batch, as before.
+EVAL_CHUNK = 1000
+#: Memory kept per robot-episode for the whole suite: its metrics (about 1 kB measured) and their
+#: share of ``results.json`` (generous: the estimate only refuses counts far out of reach).
+RESULT_BYTES_PER_EPISODE = 4096
+
+
+def _memory_available() -> int | None:
+    """Bytes this process may still allocate: the system's available memory and the address
+    space left under ``RLIMIT_AS``, whichever is smaller (None when neither is known)."""
+    out = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    out.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft not in (resource.RLIM_INFINITY, -1):
+            with open("/proc/self/statm") as f:
+                used = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            out.append(max(soft - used, 0))
+    except (ImportError, OSError, ValueError):
+        pass
+    return min(out) if out else None
+
+
+def check_episode_count(cfg: Config, episodes: int, record: bool = False) -> None:
+    """Refuse (:class:`~multiprox.config.ConfigError`) an episode count whose results cannot fit
+    in the memory left: the per-episode metrics are kept for the whole suite (and, with
+    ``record``, every trajectory)."""
+    from multiprox.config import ConfigError
+
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ConfigError(f"episodes must be an integer >= 1, got {str(episodes)[:40]}")
+    e = cfg.env
+    T, K, H = e.time_limit, e.num_robots, e.num_humans
+    chunk = min(int(episodes), EVAL_CHUNK)
+    per_traj = (T + 1) * (K * (2 * 8 + 8 + H) + H * 2 * 8 * 2)  # robot xy, theta, detected; humans
+    need = int(episodes) * K * RESULT_BYTES_PER_EPISODE + chunk * per_traj
+    if record:
+        need += int(episodes) * per_traj
+    avail = _memory_available()
+    if avail is not None and need > avail:
+        most = max(
+            1, int((avail - chunk * per_traj) // (K * RESULT_BYTES_PER_EPISODE + (per_traj if record else 0)))
+        )
+        raise ConfigError(
+            f"{episodes} episodes need about {need / 2**30:.3g} GiB for their results, more than the "
+            f"{avail / 2**30:.3g} GiB of memory left; evaluate at most about {most} episodes"
+        )
+
+
 def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, record: bool = True) -> dict:
     """Run the seeded episode set with ``policy``. Returns per-robot-episode metrics (plus the
     episode's undiscounted ``return``), the anatomy of every collision
     (:func:`~multiprox.eval.metrics.collision_anatomy`, with its ``episode`` and ``robot``) and,
-    when ``record``, the trajectories (for figures)."""
-    world = World(cfg, episodes)
-    world.reset(seed)
+    when ``record``, the trajectories (for figures).
+
+    The episodes run in chunks of at most :data:`EVAL_CHUNK` worlds (episode ``i`` is world ``i``
+    of ``SeedSequence(seed).spawn(episodes)`` whatever the chunk), so memory does not grow with
+    ``episodes`` beyond the per-episode results; a count whose results cannot fit is refused
+    first (:func:`check_episode_count`)."""
+    check_episode_count(cfg, episodes, record)
+    per_episode, collisions, trajs = [], [], []
+    for start in range(0, int(episodes), EVAL_CHUNK):
+        n = min(EVAL_CHUNK, int(episodes) - start)
+        ep, col, tr = _run_chunk(cfg, policy, seed, start, n, record)
+        per_episode += ep
+        collisions += col
+        trajs += tr
+    return {
+        "episodes": per_episode,
+        "aggregate": aggregate(per_episode),
+        "collisions": collisions,
+        "trajectories": trajs,
+    }
+
+
+def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool):
+    """Episodes ``start .. start + n - 1`` of the suite seeded ``seed``, as one batch."""
+    world = World(cfg, n)
+    if start == 0:
+        world.seed(seed)  # SeedSequence(seed).spawn(n): children 0 .. n - 1
+    else:  # children start .. start + n - 1 of the same SeedSequence(seed)
+        kids = (np.random.SeedSequence(seed, spawn_key=(i,)) for i in range(start, start + n))
+        world.rngs = [np.random.Generator(np.random.PCG64(c)) for c in kids]
+    world.reset()
     B, K, H, T = world.B, world.K, world.H, cfg.env.time_limit
     s = world.state
     robot_xy = np.full((T + 1, B, K, 2), np.nan)
@@ -190,7 +277,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
                 human_vel=human_vel[: te + 1, b],
                 ttc_horizon=cfg.eval.ttc_horizon,
             )
-            m.update(episode=b, robot=k, **{"return": float(ret[b, k])})
+            m.update(episode=start + b, robot=k, **{"return": float(ret[b, k])})
             per_episode.append(m)
             if name == "collision":
                 c = collision_anatomy(
@@ -202,7 +289,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
                     robot_radius=float(s.robot_radius[b, k]),
                     human_radius=s.human_radius[b],
                 )
-                collisions.append({"episode": b, "robot": k, **c})
+                collisions.append({"episode": start + b, "robot": k, **c})
             if record:
                 trajs.append(
                     {
@@ -220,12 +307,7 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
                         "fov_angle": world.fov_angle,
                     }
                 )
-    return {
-        "episodes": per_episode,
-        "aggregate": aggregate(per_episode),
-        "collisions": collisions,
-        "trajectories": trajs,
-    }
+    return per_episode, collisions, trajs
 
 
 # ----------------------------------------------------------------------------------------------

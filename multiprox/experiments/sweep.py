@@ -283,9 +283,14 @@ def execute_run(task: dict) -> dict:
     refused config, which leaves the folder untouched). A run another process is training (its
     folder locked, :class:`~multiprox.utils.FolderLock`) is left to it: status "busy", and its
     folder is not touched."""
+    from multiprox.mappo.trainer import signal_name, stop_requested
+
     run_dir = Path(task["run_dir"])
     stage = "config"
     t_train = None
+    if stop_requested() is not None:  # the sweep is stopping: start nothing
+        why = f"not started: stopped by {signal_name(stop_requested())}"
+        return _result(task, status="interrupted", error=why)
     try:
         cfg = load_config(task["config"])
         state = run_state(run_dir)
@@ -307,6 +312,17 @@ def execute_run(task: dict) -> dict:
             summary = _trainer()(run_cfg, str(run_dir), resume=(state == "interrupted"))
             t_train = round(time.perf_counter() - t0, 2)
             trained = "resumed" if state == "interrupted" else "new"
+            if isinstance(summary, dict) and summary.get("stopped_by"):
+                return _result(
+                    task,
+                    status="interrupted",
+                    stage="train",
+                    error=f"stopped by {summary['stopped_by']} after update {summary.get('updates')} "
+                    "(checkpoint saved; rerun the sweep to resume it)",
+                    trained=trained,
+                    train_seconds=t_train,
+                    summary=jsonable(summary),
+                )
             if not (run_dir / FINAL).is_file():
                 raise RuntimeError(f"the trainer returned without writing {run_dir / FINAL}")
         stage = "eval"
@@ -355,13 +371,55 @@ def failed_result(task: dict, stage: str, exc: BaseException) -> dict:
 # ----------------------------------------------------------------------------------------------
 
 
-def _init_worker(threads: int) -> None:
+_PARENT_PID: int | None = None
+
+
+def _init_worker(threads: int, parent: int | None = None) -> None:
+    import signal
+
     import torch
 
+    from multiprox.mappo.trainer import request_stop, stop_requested
     from multiprox.utils import MAX_THREADS_ENV
 
     torch.set_num_threads(threads)
     os.environ[MAX_THREADS_ENV] = str(threads)  # "all cores" (update_threads = 0) means its share
+    global _PARENT_PID
+    _PARENT_PID = parent
+
+    def on_signal(signum, frame):  # SIGTERM from the sweep (or SIGINT from the terminal): stop
+        if stop_requested() is not None:
+            raise KeyboardInterrupt
+        request_stop(signum)
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel sends this process SIGTERM when its parent dies (the sweep killed with
+    SIGKILL): the worker checkpoints and exits instead of training on as an orphan."""
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover -- not Linux
+        pass
+    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:  # died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _execute_in_worker(task: dict) -> dict:
+    """:func:`execute_run` in a pool worker; a worker whose sweep died exits after it (an
+    orphan would otherwise wait for work forever)."""
+    res = execute_run(task)
+    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
+        os._exit(0)
+    return res
 
 
 def run_local(
@@ -371,32 +429,79 @@ def run_local(
     on_start: Callable[..., None] | None = None,
 ) -> None:
     """Execute ``tasks`` in this process (``workers=1``) or in a pool of ``workers`` spawned
-    processes (each with ``cpu_count // workers`` torch threads)."""
+    processes (each with ``cpu_count // workers`` torch threads).
+
+    Stopping (:func:`multiprox.mappo.trainer.request_stop`: the sweep command's SIGTERM or
+    SIGINT handler): no further run starts; in a pool, every worker is sent SIGTERM, so each
+    running trainer checkpoints after its current update and returns (status ``interrupted``),
+    and the pool is shut down with its queued runs cancelled; a second signal sends the workers
+    a second SIGTERM (they stop at once) and interrupts the sweep. Workers get SIGTERM from the
+    kernel if the sweep process dies, so none is orphaned."""
+    from multiprox.mappo.trainer import request_stop, stop_requested
+
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
+            if stop_requested() is not None:
+                break
             if on_start:
                 on_start(t)
             on_result(t, execute_run(t))
         return
     import multiprocessing as mp
+    import signal
+    import threading
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(threads,)
-    ) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(threads, os.getpid()),
+    )
+
+    def tell_workers():
+        for pid in list(getattr(pool, "_processes", None) or {}):
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except OSError:
+                pass
+
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+
+        def on_signal(signum, frame):
+            again = stop_requested() is not None
+            request_stop(signum)
+            tell_workers()
+            if again:
+                raise KeyboardInterrupt
+
+        old = {n: signal.signal(n, on_signal) for n in (signal.SIGTERM, signal.SIGINT)}
+    try:
         futures = {}
         for t in tasks:
-            futures[pool.submit(execute_run, t)] = t
+            futures[pool.submit(_execute_in_worker, t)] = t
             if on_start:
                 on_start(t, "submitted")
+        if stop_requested() is not None:  # a signal came while the pool was starting
+            tell_workers()
         for fut in as_completed(futures):
             t = futures[fut]
+            if fut.cancelled():
+                continue
             try:
                 res = fut.result()
             except Exception as e:  # noqa: BLE001 -- the worker process died (BrokenProcessPool)
                 res = failed_result(t, "worker", e)
             on_result(t, res)
+            if stop_requested() is not None:
+                for f in futures:
+                    f.cancel()  # the runs not started yet
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        for n, h in old.items():
+            signal.signal(n, h)
 
 
 # ----------------------------------------------------------------------------------------------

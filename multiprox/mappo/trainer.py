@@ -38,6 +38,7 @@ change the computation (``train.total_steps`` to extend a run, ``train.progress_
 from __future__ import annotations
 
 import collections
+import contextlib
 import csv
 import io
 import json
@@ -116,6 +117,64 @@ RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "su
 # removed when a run restarts from update 0
 LOG_OUTPUTS = ("progress.csv", "tb", "summary.json", SNAPSHOTS)
 CORRUPT_SUFFIX = ".corrupt"
+
+
+class _StopRequest:
+    """A request to stop training at the end of the current update (a signal arrived)."""
+
+    signum: int | None = None
+
+
+STOP = _StopRequest()
+
+
+def request_stop(signum: int) -> None:
+    """Ask every trainer of this process to stop after its current update: it writes its
+    checkpoint and returns an unfinished summary with ``stopped_by`` (what a handled SIGTERM or
+    SIGINT does)."""
+    STOP.signum = int(signum)
+
+
+def stop_requested() -> int | None:
+    return STOP.signum
+
+
+@contextlib.contextmanager
+def stop_on_signals(signals=("SIGINT", "SIGTERM")):
+    """Within the block the first of ``signals`` asks the trainers to stop after their current
+    update (:func:`request_stop`: a checkpoint, then they return), a second one interrupts at
+    once (``KeyboardInterrupt``). Handlers are installed only in the main thread and restored
+    on exit; the stop request is cleared on entry and exit."""
+    import signal
+    import threading
+
+    STOP.signum = None
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    nums = [getattr(signal, s) if isinstance(s, str) else s for s in signals]
+
+    def handler(signum, frame):
+        if STOP.signum is not None:
+            raise KeyboardInterrupt
+        request_stop(signum)
+
+    old = {n: signal.signal(n, handler) for n in nums}
+    try:
+        yield
+    finally:
+        for n, h in old.items():
+            signal.signal(n, h)
+        STOP.signum = None
+
+
+def signal_name(signum: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def resolve_device(name: str) -> torch.device:
@@ -277,11 +336,15 @@ class Trainer:
         steps_log = self.env_steps
         done_here = 0
         try:
+            if self.update < self.num_updates:
+                self._supersede_finished_run()
             bar = self._progress_bar()
             writer = self._tensorboard()
             while self.update < self.num_updates:
                 if max_updates is not None and done_here >= max_updates:
                     return self.summary(completed=False)
+                if stop_requested() is not None and done_here == 0:  # before any work: nothing new
+                    return {**self.summary(completed=False), "stopped_by": signal_name(stop_requested())}
                 t0 = time.perf_counter()
                 lr = tc.lr * (1.0 - self.update / self.num_updates) if tc.anneal_lr else tc.lr
                 for g in self.optimizer.param_groups:
@@ -317,6 +380,10 @@ class Trainer:
                     self.save_snapshot()
                 if self.update % tc.checkpoint_every == 0 and self.update < self.num_updates:
                     self.save(self.out / LATEST)
+                elif stop_requested() is not None and self.update < self.num_updates:
+                    self.save(self.out / LATEST)  # a signal: keep every update done so far
+                if stop_requested() is not None and self.update < self.num_updates:
+                    return {**self.summary(completed=False), "stopped_by": signal_name(stop_requested())}
             self.save(self.out / LATEST)
             self.save(self.out / FINAL)
             summary = self.summary(completed=True)
@@ -328,6 +395,28 @@ class Trainer:
             if writer is not None:
                 writer.close()
             self.release()
+
+    def _supersede_finished_run(self) -> None:
+        """A finished run extended (``--resume`` with a larger ``total_steps``): before its first
+        new update the folder stops looking complete. ``summary.json`` is removed, then
+        ``final.pt`` moves (one rename) to ``snapshots/update_NNNNNN.pt`` (its update), where it
+        is kept and ``multiprox snapshots`` finds it; so a kill during the extension leaves an
+        interrupted run (checkpoint.pt, no final.pt) that evaluation, ``load_policy`` and the
+        sweep do not mistake for a finished one."""
+        final = self.out / FINAL
+        if not final.is_file():
+            return
+        (self.out / "summary.json").unlink(missing_ok=True)
+        try:
+            update = int(load_checkpoint(final)["update"])
+        except (CheckpointError, KeyError, TypeError, ValueError):
+            update = None
+        if update is None:  # unreadable: keep its bytes beside the run, out of the way
+            os.replace(final, final.with_name(final.name + CORRUPT_SUFFIX))
+            return
+        dest = self.snapshot_path(update)
+        dest.parent.mkdir(exist_ok=True)
+        os.replace(final, dest)
 
     def update_policy(self) -> dict[str, float]:
         """The PPO update on the collected rollout, with ``update_threads`` torch threads."""
@@ -521,15 +610,47 @@ class Trainer:
             w.writerow({k: row.get(k, "") for k in cols})
 
     def _truncate_csv(self, update: int) -> None:
-        """Drop log rows written after the checkpoint (by a run that was killed later)."""
+        """Drop log rows written after the checkpoint (by a run that was killed later), and lines
+        that are not log rows (a half-written line, garbage), with a warning saying which."""
         path = self.out / "progress.csv"
         if not path.exists():
             return
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
-        if not rows:
+        try:
+            with open(path, newline="", encoding="utf-8", errors="replace") as f:
+                rows = list(csv.reader(f))
+        except csv.Error as e:
+            rows, bad_file = [], f"{type(e).__name__}: {e}"
+        else:
+            bad_file = None if rows and rows[0] and rows[0][0] == "update" else "no update header"
+        if bad_file is not None:  # not a log at all: kept aside, the run starts a new one
+            os.replace(path, path.with_name(path.name + CORRUPT_SUFFIX))
+            warnings.warn(
+                f"{path} is not a progress log ({bad_file[:80]}); kept as {path.name + CORRUPT_SUFFIX}, "
+                "the resumed run starts a new one",
+                stacklevel=3,
+            )
+            self._csv_header = None
             return
-        keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= update]
+        header, keep, dropped = rows[0], [rows[0]], []
+        for i, r in enumerate(rows[1:], start=2):
+            if not r:
+                continue
+            try:
+                u = int(r[0])
+            except ValueError:
+                u = None
+            if u is None or len(r) != len(header):
+                dropped.append(i)
+            elif u <= update:
+                keep.append(r)
+        if dropped:
+            first = ",".join(rows[dropped[0] - 1])
+            warnings.warn(
+                f"{path}: dropped {len(dropped)} line(s) that are not log rows (line "
+                f"{', '.join(map(str, dropped[:5]))}{', ...' if len(dropped) > 5 else ''}; "
+                f"line {dropped[0]}: {first[:60]!r})",
+                stacklevel=3,
+            )
         buf = io.StringIO()
         csv.writer(buf).writerows(keep)
         atomic_write_text(path, buf.getvalue())

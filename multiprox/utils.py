@@ -35,9 +35,12 @@ def atomic_output(path: str | os.PathLike, suffix: str = ".tmp"):
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
+            # a full disk (ENOSPC), a quota (EDQUOT), an I/O error: name the file it was writing
+            raise type(e)(e.errno, e.strerror or str(e), str(path)) from e
         raise
 
 

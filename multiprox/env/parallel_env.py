@@ -44,7 +44,9 @@ from multiprox.env.world import Outcome, StepResult, World
 
 
 def check_action(agent: str, action) -> np.ndarray:
-    """Validate one robot's action: shape (2,), finite. Returns float64 (2,)."""
+    """Validate one robot's action: shape (2,), real, finite. Returns float64 (2,)."""
+    if np.iscomplexobj(action):  # float64 conversion would drop the imaginary part silently
+        raise ValueError(f"action for {agent} must be real numbers, got a complex {np.asarray(action).dtype}")
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as e:

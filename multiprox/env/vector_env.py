@@ -82,6 +82,8 @@ class VectorEnv:
         if not self._ready:
             raise RuntimeError("call reset() before step() (after a failed reset or auto-reset too)")
         B, K = self.num_worlds, self.num_robots
+        if np.iscomplexobj(actions):  # float64 conversion would drop the imaginary part silently
+            raise ValueError(f"actions must be real numbers, got a complex {np.asarray(actions).dtype} array")
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (B, K, 2):
             raise ValueError(

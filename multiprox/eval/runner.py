@@ -244,7 +244,10 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
     ret = np.zeros((B, K))  # undiscounted episode return (0 per step once a robot has finished)
     for t in range(1, T + 1):
         obs = world.observations()
-        actions = np.asarray(policy(obs, world, first), dtype=np.float64)
+        raw = policy(obs, world, first)
+        if np.iscomplexobj(raw):
+            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a complex action")
+        actions = np.asarray(raw, dtype=np.float64)
         actions = np.where(world.state.robot_active[..., None], actions, 0.0)
         if not np.isfinite(actions).all():
             raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a non-finite action")

@@ -145,7 +145,8 @@ def cached_checkpoint_evaluation(
     except (OSError, ValueError):
         return None
     if (
-        data.get("format") != EVAL_FORMAT
+        not isinstance(data, dict)  # valid JSON, but not a cache (null, a list): absent
+        or data.get("format") != EVAL_FORMAT
         or data.get("episodes") != episodes
         or data.get("seed") != seed
         or not _stamp_matches(data.get("checkpoint"), ckpt)
@@ -514,6 +515,18 @@ def run_local(
 IDLE_STATUSES = ("pending", "not_selected", "busy")
 
 
+def _json_kind(x) -> str:
+    kinds = {
+        type(None): "null",
+        bool: "boolean",
+        int: "number",
+        float: "number",
+        str: "string",
+        list: "array",
+    }
+    return kinds.get(type(x), type(x).__name__)
+
+
 class Manifest:
     """``sweep.json``: the runs of the sweep and their status, rewritten atomically on every
     change (a reader never sees a half-written file).
@@ -565,6 +578,11 @@ class Manifest:
             disk = json.loads(self.path.read_text())
         except (OSError, ValueError):
             return
+        if not isinstance(disk, dict):
+            raise ConfigError(
+                f"{self.path} is not a sweep manifest (it holds a JSON {_json_kind(disk)}, not an "
+                "object); move it away or delete it (the run folders hold the results) and rerun"
+            )
         if disk.get("experiment") != self.data["experiment"] or not isinstance(disk.get("runs"), dict):
             return
         for name, theirs in disk["runs"].items():

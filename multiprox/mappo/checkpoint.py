@@ -193,6 +193,18 @@ def check_architecture(ckpt: dict, net, path: str | os.PathLike = "checkpoint") 
         raise CheckpointError(f"{path}: architecture mismatch for {net.name} ({desc})")
 
 
+def checkpoint_config(ckpt: dict, path: str | os.PathLike):
+    """The :class:`~multiprox.config.Config` a checkpoint was written with; a config this code
+    does not accept (an unknown key from another version, an invalid value) is a ConfigError
+    naming the checkpoint file."""
+    from multiprox.config import ConfigError, load_config
+
+    try:
+        return load_config(ckpt["config"])
+    except ConfigError as e:
+        raise ConfigError(f"{path}: the checkpoint's config is not accepted: {e}") from None
+
+
 def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device = "cpu"):
     """Rebuild the trained policy of a run folder (final.pt, else checkpoint.pt), a .pt file or a
     zoo entry (``"zoo:NAME"``, see ``multiprox zoo``).
@@ -202,7 +214,7 @@ def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device =
     ``policy.act(obs, h, reset, deterministic=True)``; a centralised critic's state argument
     may be omitted for acting.
     """
-    from multiprox.config import ConfigError, load_config
+    from multiprox.config import ConfigError
     from multiprox.graph import make_network
     from multiprox.mappo.policy import Policy
     from multiprox.utils import resolve_torch_device
@@ -213,7 +225,7 @@ def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device =
         raise ConfigError(str(e)) from None
     path = resolve_checkpoint(run_dir_or_ckpt)
     ckpt = load_checkpoint(path, map_location="cpu")
-    cfg = load_config(ckpt["config"])
+    cfg = checkpoint_config(ckpt, path)
     net = make_network(ckpt["network"]["name"], **ckpt["network"]["config"])
     try:
         net.load_state_dict(ckpt["model"])

@@ -63,6 +63,7 @@ from multiprox.mappo.checkpoint import (
     CheckpointError,
     arrays_to_tensors,
     check_architecture,
+    checkpoint_config,
     load_checkpoint,
     numpy_rng_state,
     save_checkpoint,
@@ -603,11 +604,16 @@ class Trainer:
                 with open(path, newline="") as f:
                     cols = next(csv.reader(f), None) or self._csv_columns()
         self._csv_header = cols
-        with open(path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerow({k: row.get(k, "") for k in cols})
+        try:
+            with open(path, "a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+                if new:
+                    w.writeheader()
+                w.writerow({k: row.get(k, "") for k in cols})
+        except OSError as e:
+            if e.filename is not None or e.errno is None:
+                raise
+            raise type(e)(e.errno, e.strerror or str(e), str(path)) from e  # a full disk: name the file
 
     def _truncate_csv(self, update: int) -> None:
         """Drop log rows written after the checkpoint (by a run that was killed later), and lines
@@ -814,7 +820,7 @@ class Trainer:
         check_architecture(ckpt, self.net, path)
         # the saved config through today's loader: keys added since the run was started take
         # their defaults instead of counting as differences
-        saved = load_config(ckpt["config"]).to_dict()
+        saved = checkpoint_config(ckpt, path).to_dict()
         diff = config_differences(saved, self.cfg.to_dict())
         if diff:
             fa, fb = flat_config(saved), flat_config(self.cfg.to_dict())

@@ -250,13 +250,12 @@ def _export_locked(
     index right after): a failure or a kill before that point leaves the zoo as it was."""
     import hashlib
 
-    from multiprox.config import load_config
     from multiprox.eval.runner import crowd_label
-    from multiprox.mappo.checkpoint import checkpoint_bytes, load_checkpoint
+    from multiprox.mappo.checkpoint import checkpoint_bytes, checkpoint_config, load_checkpoint
     from multiprox.utils import atomic_write_bytes, atomic_write_text, remove_stale_temp_files
 
     ckpt = load_checkpoint(final)
-    cfg = load_config(ckpt["config"])
+    cfg = checkpoint_config(ckpt, final)
     payload = {
         "config": ckpt["config"],
         "network": ckpt["network"],

@@ -673,3 +673,456 @@ def test_a_file_system_without_locks_trains_unguarded_with_one_warning(tmp_path,
         train(tiny(), tmp_path / "run")
     assert (tmp_path / "run" / "final.pt").is_file()
     assert not utils.FolderLock(tmp_path / "run").held  # a no-op lock, warned about once only
+
+
+# ==============================================================================================
+# issue 26: faults and bad input, second round
+# ==============================================================================================
+
+
+def _wait_for(cond, timeout, step=0.2):
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(step)
+    return False
+
+
+def _rows(path):
+    try:
+        return max(0, len(Path(path).read_text().splitlines()) - 1)
+    except OSError:
+        return 0
+
+
+def _subprocess_env():
+    return {
+        **os.environ,
+        "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
+        "NUMBA_CACHE_DIR": os.environ.get(
+            "NUMBA_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".numba_cache")
+        ),
+    }
+
+
+LONG_TINY = {**TINY, "train.total_steps": 2 * 16 * 400, "train.checkpoint_every": 1000}
+
+
+# case 2: social-force constants that overflow
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ({"env.social_force.B": 1e-6}, "env.social_force.B"),
+        ({"env.social_force.A": 1e308, "env.social_force.B": 100.0}, "env.social_force.B"),
+        ({"env.social_force.KI": 1e308}, "env.social_force.KI"),
+        ({"env.social_force.wall_B": 1e-5, "env.scenario": "corridor"}, "env.social_force.wall_B"),
+    ],
+)
+def test_social_force_constants_that_overflow_are_refused(override, key):
+    for model in ("social_force", "mixed"):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.") + r" = .*(overflow|too large)"):
+            load_config(None, {"env.human_model": model, **override})
+    load_config(None, {"env.human_model": "orca", **override})  # an ORCA crowd does not use them
+
+
+def test_social_force_constants_at_the_bound_stay_finite():
+    from multiprox.env.world import World
+
+    for ov in ({"env.social_force.B": 0.0018}, {"env.social_force.A": 4.8e148}):
+        cfg = load_config(None, {"env.human_model": "social_force", "env.time_limit": 200, **ov})
+        w = World(cfg, 4)
+        w.reset(0)
+        for _ in range(200):
+            w.step(np.zeros((4, 1, 2)))
+            assert np.isfinite(w.state.human_pos).all() and np.isfinite(w.state.human_vel).all()
+    with pytest.raises(ConfigError, match="env.social_force.B"):
+        load_config(None, {"env.human_model": "social_force", "env.social_force.B": 0.0017})
+
+
+# case 3: SIGTERM to train and to a sweep
+def test_sigterm_stops_train_after_a_checkpoint_and_the_run_resumes_exactly(tmp_path):
+    cfgfile = tmp_path / "c.yaml"
+    cfgfile.write_text(yaml.safe_dump(load_config(None, LONG_TINY).to_dict()))
+    run = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "multiprox", "train", str(cfgfile), "--out", str(run)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_subprocess_env(),
+    )
+    try:
+        assert _wait_for(lambda: _rows(run / "progress.csv") >= 2, 240), p.stderr.read() if p.poll() else ""
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 128 + signal.SIGTERM, err
+    assert len(err.strip().splitlines()) == 1 and "SIGTERM" in err and "--resume" in err, err
+    done = updates_logged(run)
+    ck = load_checkpoint(run / "checkpoint.pt")
+    assert ck["update"] == done[-1] >= 2  # every update done was saved (checkpoint_every is 1000)
+    n = done[-1] + 2
+    cfg = load_config(None, {**LONG_TINY, "train.total_steps": 2 * 16 * n})
+    train(cfg, tmp_path / "straight")
+    train(cfg, run, resume=True)
+    assert same_params(tmp_path / "straight" / "final.pt", run / "final.pt")
+
+
+SWEEP_EXP = {
+    "name": "sig",
+    "base": {
+        "seed": 3,
+        "env": {"num_humans": 2, "time_limit": 20},
+        "policy": {"sizes": {"hidden_size": 16, "head_hidden": 16}},
+        "train": {
+            "total_steps": 2 * 16 * 2000,
+            "num_worlds": 2,
+            "rollout_steps": 16,
+            "chunk_len": 8,
+            "checkpoint_every": 1000,
+            "tensorboard": False,
+            "progress_bar": False,
+        },
+    },
+    "grid": {"train.lr": [1e-3, 2e-3]},
+    "seeds": [0],
+    "eval": {"episodes": 2, "seed": 7},
+}
+
+
+def _lock_holders(runs):
+    out = []
+    for d in runs:
+        text = (d / ".multiprox.lock").read_text() if (d / ".multiprox.lock").is_file() else ""
+        if text.strip():
+            out.append(int(text.split()[0]))
+    return out
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is dead too
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def test_sigterm_to_a_sweep_stops_its_workers_and_frees_their_runs(tmp_path):
+    from multiprox.utils import FolderLock
+
+    exp = tmp_path / "sig.yaml"
+    exp.write_text(yaml.safe_dump({**SWEEP_EXP, "output": {"dir": str(tmp_path / "sweep")}}))
+    runs_dir = tmp_path / "sweep" / "runs"
+    cmd = [sys.executable, "-m", "multiprox", "sweep", str(exp), "--workers", "2"]
+    runs = lambda: sorted(runs_dir.glob("*")) if runs_dir.is_dir() else []  # noqa: E731
+    started = lambda: len(runs()) == 2 and all(_rows(d / "progress.csv") >= 1 for d in runs())  # noqa: E731
+
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_subprocess_env()
+    )
+    try:
+        assert _wait_for(started, 300)
+        workers = _lock_holders(runs())
+        assert len(workers) == 2 and p.pid not in workers
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=180)
+    finally:
+        p.kill()
+    assert p.returncode == 128 + signal.SIGTERM, err
+    assert "stopped by SIGTERM" in err and "Traceback" not in err, err
+    assert _wait_for(lambda: not any(_alive(w) for w in workers), 30), "orphaned workers"
+    for d in runs():
+        FolderLock(d).release()  # no lock left held
+        assert load_checkpoint(d / "checkpoint.pt")["update"] == updates_logged(d)[-1]
+
+    # the sweep killed outright (SIGKILL): the kernel tells its workers, which stop as well
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_subprocess_env())
+    try:
+        before = {d: updates_logged(d)[-1] for d in runs()}
+        assert _wait_for(lambda: all(_rows(d / "progress.csv") > before[d] for d in runs()), 300)
+        workers = _lock_holders(runs())
+        p.kill()
+        p.wait(timeout=30)
+    finally:
+        p.kill()
+    assert _wait_for(lambda: not any(_alive(w) for w in workers), 60), "orphaned workers"
+    for d in runs():
+        FolderLock(d).release()
+
+
+# case 4: a YAML alias bomb; bounded excerpts of bad values
+BOMB = (
+    "policy:\n  sizes:\n    k: [&a0 [x, x, x, x, x, x, x, x, x], "
+    + ", ".join(f"&a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 9))
+    + "]\n"
+)
+
+
+def test_a_yaml_alias_bomb_is_refused_quickly(tmp_path, capsys):
+    p = tmp_path / "bomb.yaml"
+    p.write_text(BOMB)
+    assert len(BOMB) < 600
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"bomb\.yaml: the YAML document expands to more than") as e:
+        _with_alarm(20, lambda: load_config(p))
+    assert time.perf_counter() - t0 < 5 and len(str(e.value)) < 300
+    names = "abcdef"
+    levels = ["&a [" + ",".join("x" * 9) + "]"]
+    levels += [f"&{n} [" + ",".join([f"*{p}"] * 9) + "]" for p, n in zip(names, names[1:])]
+    value = "{k: [" + ", ".join(levels) + "]}"  # 9^6 values from 300 characters
+    assert len(value) < 320
+    cfgfile = tmp_path / "c.yaml"
+    cfgfile.write_text(yaml.safe_dump(tiny(**{"train.total_steps": 32}).to_dict()))
+    err = _with_alarm(
+        20,
+        lambda: _cli_error(
+            ["train", str(cfgfile), "--out", str(tmp_path / "r"), "--set", f"policy.sizes={value}"], capsys
+        ),
+    )
+    assert "expands to more than" in err and len(err) < 400
+    with pytest.raises(ConfigError, match="recursive"):
+        load_config(None, ["policy.sizes={k: &a [*a]}"])
+
+
+def test_error_messages_show_a_bounded_excerpt_of_a_bad_value():
+    for bad in ("x" * 100_000, list(range(100_000)), [[[[[[[[1]]]]]]]] * 1000):
+        with pytest.raises(ConfigError) as e:
+            load_config(None, {"train.lr": bad})
+        assert len(str(e.value)) < 200 and str(e.value).startswith("train.lr")
+    nested = "[" * 40 + "1" + "]" * 40  # 9^3 aliases below the limit still give a short message
+    with pytest.raises(ConfigError) as e:
+        load_config(None, ["policy.sizes={k: [&a [x,x,x], &b [*a,*a,*a], &c [*b,*b,*b], " + nested + "]}"])
+    assert len(str(e.value)) < 250
+
+
+# case 5: exponent numbers are numbers everywhere
+def test_exponent_numbers_are_numbers_in_files_and_overrides(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("train: {lr: 3e-4, total_steps: 1e5}\nenv:\n  humans: {v_pref_range: [5e-1, 1.5E0]}\n")
+    cfg = load_config(p)
+    assert (
+        cfg.train.lr == 3e-4 and cfg.train.total_steps == 100000 and cfg.env.humans.v_pref_range == (0.5, 1.5)
+    )
+    cfg = load_config(
+        None,
+        [
+            "env.humans.v_pref_range=[5e-1,1.5]",
+            "reward.proxemic.zones={personal: [0.45, 1e-1, 1]}",
+            "train.lr=1e-3",
+        ],
+    )
+    assert cfg.env.humans.v_pref_range == (0.5, 1.5) and cfg.reward.proxemic.zones["personal"] == [
+        0.45,
+        0.1,
+        1,
+    ]
+    from multiprox.config import yaml_load
+
+    assert yaml_load("a: '3e-4'\nb: e5\nc: 1e\n") == {
+        "a": "3e-4",
+        "b": "e5",
+        "c": "1e",
+    }  # quoted or not a number
+
+
+# case 6: zero widths
+@pytest.mark.parametrize(
+    "net,key", [("attngraph", "hidden_size"), ("attngraph", "head_hidden"), ("attngraph", "hh_heads"),
+                ("multisoc", "gat_embed"), ("attngraph", "head_layers")],
+)  # fmt: skip
+def test_zero_width_networks_are_refused(net, key):
+    with pytest.raises(ConfigError, match=rf"policy\.sizes\.{key} must be an integer >= 1"):
+        load_config(None, {"policy.network": net, "policy.sizes": {key: 0}})
+    load_config(None, {"policy.network": net, "policy.sizes": {"log_std_init": 0}})  # a number, not a width
+
+
+# case 8: evaluation in chunks; counts that cannot fit
+def test_evaluation_runs_in_chunks_of_the_same_episodes(monkeypatch):
+    import json
+
+    from multiprox.env import world as world_mod
+    from multiprox.eval import runner
+
+    cfg = load_config(None, {"env.num_humans": 4, "env.time_limit": 30})
+    whole = runner.run_suite(cfg, runner.OrcaPolicy(), episodes=23, seed=5, record=False)
+    sizes = []
+    real = world_mod.World
+
+    class Counting(real):
+        def __init__(self, cfg, n):
+            sizes.append(n)
+            super().__init__(cfg, n)
+
+    monkeypatch.setattr(runner, "World", Counting)
+    monkeypatch.setattr(runner, "EVAL_CHUNK", 5)
+    chunked = runner.run_suite(cfg, runner.OrcaPolicy(), episodes=23, seed=5, record=False)
+    assert sizes == [5, 5, 5, 5, 3]
+    assert json.dumps(chunked["episodes"]) == json.dumps(whole["episodes"])
+    assert json.dumps(chunked["collisions"]) == json.dumps(whole["collisions"])
+
+
+def test_eval_refuses_an_episode_count_it_cannot_hold(capsys):
+    err = _with_alarm(
+        60, lambda: _cli_error(["eval", "--policy", "straight", "--episodes", "100000000"], capsys)
+    )
+    assert "--episodes 100000000" in err and "GiB" in err
+
+
+# case 9: the lock does not follow symbolic links
+def test_the_run_lock_does_not_follow_symlinks(tmp_path, capsys):
+    from multiprox.utils import FolderLock, LockFileError
+
+    cfgfile = tmp_path / "c.yaml"
+    cfgfile.write_text(yaml.safe_dump(tiny(**{"train.total_steps": 32}).to_dict()))
+    run = tmp_path / "runY"
+    run.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (run / ".multiprox.lock").symlink_to(victim)
+    err = _cli_error(["train", str(cfgfile), "--out", str(run)], capsys)
+    assert "symbolic link" in err and ".multiprox.lock" in err
+    assert victim.read_text() == "precious" and not (run / "config.yaml").exists()
+    (run / ".multiprox.lock").unlink()
+    os.mkfifo(run / ".multiprox.lock")
+    with pytest.raises(LockFileError, match="not a regular file"):
+        _with_alarm(10, lambda: FolderLock(run))
+
+
+# case 10: a goal-change period that overflows
+@pytest.mark.parametrize("period", [1e308, 1e9])
+def test_a_huge_goal_change_period_is_refused(period):
+    with pytest.raises(ConfigError, match=r"env\.humans\.random_goal_change\.period"):
+        load_config(
+            None,
+            {"env.humans.random_goal_change.enabled": True, "env.humans.random_goal_change.period": period},
+        )
+
+
+# case 11: the newer commands' errors; a garbage line in progress.csv
+def test_snapshots_and_curves_argument_errors(trained_run, capsys):
+    assert "--eval-seed" in _cli_error(["snapshots", str(trained_run), "--eval-seed", "-1"], capsys)
+    assert "NOPE" in _cli_error(["snapshots", str(trained_run), "--metric", "NOPE"], capsys)
+    err = _cli_error(
+        ["curves", str(trained_run), "--metric", "NOPE", "--out", str(trained_run.parent / "c.png")], capsys
+    )
+    assert "NOPE" in err and "progress.csv" in err
+
+
+def test_a_garbage_line_in_progress_csv_does_not_block_resume(tmp_path):
+    cfg = tiny()
+    train(cfg, tmp_path / "full")
+    run = tmp_path / "run"
+    train(cfg, run, max_updates=3)  # checkpoint at 2, rows 1-3
+    with open(run / "progress.csv", "a") as f:
+        f.write("x,\n")
+    with pytest.warns(UserWarning, match=r"progress\.csv: dropped 1 line.*line 5: 'x,'"):
+        s = train(cfg, run, resume=True)
+    assert s["completed"] and updates_logged(run) == [1, 2, 3, 4]
+    assert same_params(tmp_path / "full" / "final.pt", run / "final.pt")
+
+
+# case 12: no stray hard-link file after rotation
+def test_rotation_onto_the_same_inode_leaves_no_link_file(tmp_path):
+    rot = tmp_path / "rot"
+    rot.mkdir()
+    save_checkpoint(rot / "checkpoint.pt", {"a": 1})
+    os.link(rot / "checkpoint.pt", rot / "checkpoint.prev.pt")  # a kill between rotation and write
+    save_checkpoint(rot / "checkpoint.pt", {"a": 2}, keep_previous=True)
+    assert sorted(p.name for p in rot.iterdir()) == ["checkpoint.prev.pt", "checkpoint.pt"]
+    assert torch.load(rot / "checkpoint.prev.pt", weights_only=True)["a"] == 1
+    assert torch.load(rot / "checkpoint.pt", weights_only=True)["a"] == 2
+
+
+# case 13: a killed extension of a finished run
+def test_a_killed_extension_does_not_look_complete(tmp_path):
+    from multiprox.experiments.sweep import run_state
+    from multiprox.mappo.checkpoint import resolve_checkpoint
+    from multiprox.mappo.trainer import Trainer
+
+    run = tmp_path / "run"
+    train(tiny(), run)  # 4 updates, complete
+    old_final = load_checkpoint(run / "final.pt")["model"]
+    longer = tiny(**{"train.total_steps": 2 * 16 * 10})
+    Trainer(longer, run, resume=True).run(max_updates=3)  # killed at update 7
+    assert not (run / "final.pt").exists() and not (run / "summary.json").exists()
+    assert run_state(run) == "interrupted" and resolve_checkpoint(run).name == "checkpoint.pt"
+    kept = load_checkpoint(run / "snapshots" / "update_000004.pt")  # the finished run's final policy
+    assert all(torch.equal(kept["model"][k], old_final[k]) for k in old_final)
+    s = train(longer, run, resume=True)
+    assert s["completed"] and load_checkpoint(run / "final.pt")["update"] == 10
+    assert run_state(run) == "complete"
+
+
+# minor: complex actions; non-object JSON; a checkpoint config with an unknown key; disk full
+def test_complex_actions_are_refused():
+    from multiprox.env.parallel_env import check_action
+    from multiprox.env.vector_env import VectorEnv
+    from multiprox.eval.runner import run_suite
+
+    env = VectorEnv(2, None, **{"env.num_humans": 1})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="complex"):
+        env.step(np.full((2, 1, 2), 0.5 + 0.5j))
+    with pytest.raises(ValueError, match="complex"):
+        check_action("robot_0", [0.5 + 1j, 0.0])
+    with pytest.raises(ValueError, match="complex"):
+        run_suite(
+            load_config(None, {"env.num_humans": 1}), lambda o, w, f: np.full((w.B, w.K, 2), 1j), episodes=1
+        )
+
+
+def test_non_object_json_in_caches_and_sweep_json(tmp_path, trained_run):
+    from multiprox.experiments import sweep
+    from multiprox.experiments.grid import expand, load_experiment
+
+    cache = tmp_path / "cache.json"
+    for text in ("null", "[]", "3"):
+        cache.write_text(text)
+        assert sweep.cached_checkpoint_evaluation(trained_run / "final.pt", cache, 4, 7) is None
+    exp_file = tmp_path / "e.yaml"
+    exp_file.write_text(yaml.safe_dump({**SWEEP_EXP, "output": {"dir": str(tmp_path / "sw")}}))
+    exp = load_experiment(exp_file)
+    runs = expand(exp)
+    (tmp_path / "sw").mkdir()
+    (tmp_path / "sw" / "sweep.json").write_text("null")
+    m = sweep.Manifest(
+        tmp_path / "sw" / "sweep.json", exp, runs, {r.name: tmp_path / r.name for r in runs}, {}
+    )
+    with pytest.raises(ConfigError, match=r"sweep\.json is not a sweep manifest \(it holds a JSON null"):
+        m.write()
+
+
+def test_a_checkpoint_config_with_an_unknown_key_names_the_file(tmp_path, trained_run):
+    from multiprox.mappo.checkpoint import load_policy
+
+    ck = load_checkpoint(trained_run / "final.pt")
+    ck["config"]["train"]["bogus"] = 1
+    p = tmp_path / "odd.pt"
+    save_checkpoint(p, {k: v for k, v in ck.items() if k not in ("format", "version", "checksum")})
+    with pytest.raises(
+        ConfigError, match=r"odd\.pt: the checkpoint's config .*unknown config key 'train\.bogus'"
+    ):
+        load_policy(p)
+
+
+def test_a_full_disk_error_names_the_file(tmp_path, monkeypatch):
+    import errno
+
+    from multiprox.utils import atomic_write_text
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match=r"No space left on device.*a\.txt") as e:
+        atomic_write_text(tmp_path / "a.txt", "x")
+    assert e.value.errno == errno.ENOSPC and not list(tmp_path.iterdir())

@@ -160,3 +160,91 @@ def test_zoo_files_ship_in_the_wheel(tmp_path):
     index = json.loads(zipfile.ZipFile(wheel).read("multiprox/zoo/index.json"))
     for e in index["entries"]:
         assert f"multiprox/zoo/{e['file']}" in names
+
+
+# ----------------------------------------------------------------------------------------------
+# issue 26: an atomic export; a zoo file that no longer matches its index; a corrupt index
+# ----------------------------------------------------------------------------------------------
+
+
+def _zoo_state(zdir):
+    return {p.name: p.read_bytes() for p in sorted(zdir.iterdir())}
+
+
+def test_a_failed_export_leaves_the_zoo_as_it_was(finished_run, tmp_path, monkeypatch):
+    zdir = tmp_path / "zoo"
+    e = zoo.export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
+    before = _zoo_state(zdir)
+    assert sorted(before) == ["index.json", "t1.pt"]
+    monkeypatch.setattr(zoo, "MAX_BYTES", 1000)  # an oversized model: refused before any write
+    with pytest.raises(zoo.ZooError, match="over 1000 bytes"):
+        zoo.export(finished_run, "t1", "big", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
+    assert _zoo_state(zdir) == before
+    monkeypatch.undo()
+
+    def broken(*a, **k):
+        raise OSError("read-only RUN/eval")
+
+    monkeypatch.setattr(zoo, "_run_evaluation", broken)  # the evaluation fails (or is killed)
+    for name, replace in (("t1", True), ("t2", False)):
+        with pytest.raises(OSError, match="read-only"):
+            zoo.export(
+                finished_run, name, "again", "x", zoo_dir=zdir, replace=replace, episodes=3, eval_seed=7
+            )
+        assert _zoo_state(zdir) == before  # neither the weights, nor the index, nor a stray file
+    assert zoo.entries(zdir)["t1"] == e
+
+
+def test_a_zoo_file_that_does_not_match_its_index_is_refused(finished_run, tmp_path, monkeypatch, capsys):
+    zdir = tmp_path / "zoo"
+    e = zoo.export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
+    assert set(e.provenance) >= {"cpu", "python", "torch", "numba", "numpy"}
+    assert json.loads((zdir / "index.json").read_text())["entries"][0]["provenance"] == e.provenance
+    assert all(x.provenance is None for x in zoo.entries().values() if x.name in ENTRIES[:1])  # old: none
+    monkeypatch.setattr(zoo.resolve, "__defaults__", (zdir,))
+    load_policy("zoo:t1")
+    shutil.copy(finished_run / "final.pt", zdir / "t1.pt")  # another valid checkpoint under the old name
+    with pytest.raises(zoo.ZooError, match=r"zoo entry 't1': \S*t1\.pt does not match the sha256 in"):
+        load_policy("zoo:t1")
+    assert main(["eval", "--policy", "zoo:t1", "--episodes", "1", "--out", str(tmp_path / "ev")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "does not match the sha256" in err
+    (zdir / "t1.pt").unlink()
+    with pytest.raises(zoo.ZooError, match="is missing"):
+        load_policy("zoo:t1")
+
+
+@pytest.mark.parametrize(
+    "text,what",
+    [
+        ('{"format": "multiprox-zoo", "entries": [{"name": "a"', "not JSON"),
+        ("[]", "an object with an 'entries' list"),
+        ('{"entries": {}}', "an object with an 'entries' list"),
+        ('{"entries": [3]}', "entry 0 is a int"),
+        ("EXTRA", "unknown key 'extra'"),
+        ("SHAPE", "'evaluation' is not an object"),
+        ("PATH", "bad name or file"),
+    ],
+)
+def test_a_corrupt_zoo_index_is_one_line_error(tmp_path, monkeypatch, capsys, text, what):
+    zdir = tmp_path / "zoo"
+    zdir.mkdir()
+    good = json.loads((zoo.ZOO_DIR / "index.json").read_text())
+    entry = dict(good["entries"][0])
+    if text == "EXTRA":
+        entry["extra"] = 1
+    elif text == "SHAPE":
+        entry["evaluation"] = [1, 2]
+    elif text == "PATH":
+        entry["file"] = "../../etc/passwd"
+    if text in ("EXTRA", "SHAPE", "PATH"):
+        text = json.dumps({"format": "multiprox-zoo", "entries": [entry]})
+    (zdir / "index.json").write_text(text)
+    with pytest.raises(zoo.ZooError, match="corrupt zoo index .*" + what.replace("(", r"\(")):
+        zoo.entries(zdir)
+    for f in (zoo.entries, zoo.verify, zoo.table, zoo.resolve):
+        monkeypatch.setattr(f, "__defaults__", (zdir,))
+    for argv in (["zoo"], ["eval", "--policy", "zoo:x", "--episodes", "1"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "corrupt zoo index" in err and "Traceback" not in err

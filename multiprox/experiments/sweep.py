@@ -388,10 +388,14 @@ def _init_worker(threads: int, parent: int | None = None) -> None:
     global _PARENT_PID
     _PARENT_PID = parent
 
-    def on_signal(signum, frame):  # SIGTERM from the sweep (or SIGINT from the terminal): stop
-        if stop_requested() is not None:
+    def on_signal(signum, frame):
+        # SIGTERM (from the sweep, or from the kernel when the sweep dies: once per exiting thread
+        # of it, so possibly twice) asks the trainer to stop after its update; a SIGINT after a
+        # stop request (a second Ctrl-C, or the sweep's second signal) interrupts at once
+        if signum == signal.SIGINT and stop_requested() is not None:
             raise KeyboardInterrupt
-        request_stop(signum)
+        if stop_requested() is None:
+            request_stop(signum)
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -410,17 +414,26 @@ def _die_with_parent() -> None:
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # pragma: no cover -- not Linux
         pass
-    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:  # died before prctl took effect
+    if _parent_gone():  # it died before prctl took effect
         os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _execute_in_worker(task: dict) -> dict:
     """:func:`execute_run` in a pool worker; a worker whose sweep died exits after it (an
     orphan would otherwise wait for work forever)."""
-    res = execute_run(task)
-    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
+    try:
+        res = execute_run(task)
+    except BaseException:
+        if _parent_gone():
+            os._exit(1)
+        raise
+    if _parent_gone():
         os._exit(0)
     return res
+
+
+def _parent_gone() -> bool:
+    return _PARENT_PID is not None and os.getppid() != _PARENT_PID
 
 
 def run_local(
@@ -436,7 +449,7 @@ def run_local(
     SIGINT handler): no further run starts; in a pool, every worker is sent SIGTERM, so each
     running trainer checkpoints after its current update and returns (status ``interrupted``),
     and the pool is shut down with its queued runs cancelled; a second signal sends the workers
-    a second SIGTERM (they stop at once) and interrupts the sweep. Workers get SIGTERM from the
+    SIGINT (they stop at once) and interrupts the sweep. Workers get SIGTERM from the
     kernel if the sweep process dies, so none is orphaned."""
     from multiprox.mappo.trainer import request_stop, stop_requested
 
@@ -461,10 +474,10 @@ def run_local(
         initargs=(threads, os.getpid()),
     )
 
-    def tell_workers():
+    def tell_workers(sig=signal.SIGTERM):
         for pid in list(getattr(pool, "_processes", None) or {}):
             try:
-                os.kill(pid, signal.SIGTERM)
+                os.kill(pid, sig)
             except OSError:
                 pass
 
@@ -472,11 +485,11 @@ def run_local(
     if threading.current_thread() is threading.main_thread():
 
         def on_signal(signum, frame):
-            again = stop_requested() is not None
+            if stop_requested() is not None:  # a second signal: the workers stop at once too
+                tell_workers(signal.SIGINT)
+                raise KeyboardInterrupt
             request_stop(signum)
             tell_workers()
-            if again:
-                raise KeyboardInterrupt
 
         old = {n: signal.signal(n, on_signal) for n in (signal.SIGTERM, signal.SIGINT)}
     try:

@@ -27,7 +27,9 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from multiprox.jit import kernel, run
 
 __all__ = ["OrcaParams", "PreparedObstacles", "compute_velocities", "prepare_obstacles"]
 
@@ -292,12 +294,12 @@ def _empty_obstacles() -> PreparedObstacles:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _det2(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-@njit(cache=True)
+@kernel()
 def linearProgram1(lines, lineNo, radius, optX, optY, directionOpt, result):
     px = lines[lineNo, 0]
     py = lines[lineNo, 1]
@@ -349,7 +351,7 @@ def linearProgram1(lines, lineNo, radius, optX, optY, directionOpt, result):
     return True
 
 
-@njit(cache=True)
+@kernel()
 def linearProgram2(lines, nLines, radius, optX, optY, directionOpt, result):
     if directionOpt:
         # Optimize direction (optVelocity is a unit vector here).
@@ -376,7 +378,7 @@ def linearProgram2(lines, nLines, radius, optX, optY, directionOpt, result):
     return nLines
 
 
-@njit(cache=True)
+@kernel()
 def linearProgram3(lines, nLines, numObstLines, beginLine, radius, result, projLines):
     distance = 0.0
     for i in range(beginLine, nLines):
@@ -421,7 +423,7 @@ def linearProgram3(lines, nLines, numObstLines, beginLine, radius, result, projL
             distance = _det2(idx, idy, ipx - result[0], ipy - result[1])
 
 
-@njit(cache=True)
+@kernel()
 def computeAgentNeighbors(b, i, pos, neighbor_mask, neighbor_dist, max_neighbors, nbDist, nbIdx):
     """KdTree::computeAgentNeighbors + Agent::insertAgentNeighbor (kd pruning is exact)."""
     if max_neighbors <= 0:
@@ -452,7 +454,7 @@ def computeAgentNeighbors(b, i, pos, neighbor_mask, neighbor_dist, max_neighbors
     return count
 
 
-@njit(cache=True)
+@kernel()
 def insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next, obDist, obIdx, count):
     o2 = o_next[o1]
     ax = o_point[o1, 0]
@@ -482,7 +484,7 @@ def insertObstacleNeighbor(px, py, o1, rangeSq, o_point, o_next, obDist, obIdx, 
     return count
 
 
-@njit(cache=True)
+@kernel()
 def computeObstacleNeighbors(
     px, py, rangeSq, o_point, o_next, t_obst, t_left, t_right, t_root, obDist, obIdx, stack
 ):
@@ -524,7 +526,7 @@ def computeObstacleNeighbors(
     return count
 
 
-@njit(cache=True)
+@kernel()
 def computeNewVelocity(
     b,
     i,
@@ -887,7 +889,7 @@ def computeNewVelocity(
     return nLines
 
 
-@njit(parallel=True, cache=True)
+@kernel(parallel=True)
 def _orca_kernel(
     pos,
     vel,
@@ -977,7 +979,7 @@ def _orca_kernel(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@kernel()
 def _first_bad(pos, vel, pref, radius, max_speed):
     """0..4: index of the first array with a non-finite value (radius/max_speed: or < 0)."""
     for k, a in enumerate((pos.ravel(), vel.ravel(), pref.ravel())):
@@ -1048,7 +1050,7 @@ def compute_velocities(
     for name, a in (("radius", radius), ("max_speed", max_speed)):
         if a.shape != (B, N):
             raise ValueError(f"{name} must have shape {(B, N)} (B, N), got {a.shape}")
-    bad = _first_bad(pos, vel, pref_vel, radius, max_speed)
+    bad = run(_first_bad, pos, vel, pref_vel, radius, max_speed)
     if bad >= 0:
         name = ("pos", "vel", "pref_vel", "radius", "max_speed")[bad]
         extra = "" if bad < 3 else " or negative"
@@ -1099,9 +1101,9 @@ def compute_velocities(
     if B * N < _PARALLEL_MIN_AGENTS and threads > 1:
         numba.set_num_threads(1)
         try:
-            _orca_kernel(*args)
+            run(_orca_kernel, *args)
         finally:
             numba.set_num_threads(threads)
     else:
-        _orca_kernel(*args)
+        run(_orca_kernel, *args)
     return out

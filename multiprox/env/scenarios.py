@@ -40,7 +40,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from multiprox.jit import kernel, run
 
 from multiprox.config import EnvConfig
 
@@ -227,7 +228,7 @@ class Scenario:
             if todo > n_r:
                 a, b = self._human_candidates(rng, (todo - n_r) * _BATCH)
                 cs[n_r:], cg[n_r:] = a.reshape(-1, _BATCH, 2), b.reshape(-1, _BATCH, 2)
-            placed = _greedy_place(cs, cg, radii, K, cfg.spawn_gap, out_s, out_g, placed)
+            placed = run(_greedy_place, cs, cg, radii, K, cfg.spawn_gap, out_s, out_g, placed)
             if placed == K + H:
                 break
         return placed
@@ -278,7 +279,7 @@ def _lattice(lo: float, hi: float, d: float) -> tuple[np.ndarray, float]:
     return lo + j + step * np.arange(n), j
 
 
-@njit(cache=True)
+@kernel()
 def _greedy_place(cs, cg, radii, K, gap, out_s, out_g, placed):
     """Place agents ``placed, placed+1, ...`` in order, each at its first candidate that keeps
     clear of everything placed so far (robot starts of robot starts and robot goals of robot

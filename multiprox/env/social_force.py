@@ -35,7 +35,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from multiprox.jit import kernel, run
 
 __all__ = [
     "MAX_VELOCITY_CHANGE",
@@ -164,7 +165,7 @@ def prepare_walls(polygons) -> WallEdges:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@kernel()
 def _closest_on_polygon(px, py, a, b, e0, e1):
     """(distance, unit normal x, y) from the polygon's boundary to (px, py); negative distance
     and the outward normal when the point is inside (convex, counter-clockwise polygon)."""
@@ -202,7 +203,7 @@ def _closest_on_polygon(px, py, a, b, e0, e1):
     return d, nx, ny
 
 
-@njit(cache=True)
+@kernel()
 def _sf_kernel(
     pos, vel, goal, radius, vpref, compute_mask, neighbor_mask, A, B, KI, wA, wB, dt, wa, wb, wptr, out
 ):
@@ -343,7 +344,8 @@ def social_force_velocities(
     out = np.empty(pos.shape, dtype=np.float64)
     if pos.size == 0:
         return out
-    _sf_kernel(
+    run(
+        _sf_kernel,
         pos,
         vel,
         goal,

@@ -82,6 +82,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
+from multiprox.jit import kernel, run
+
 from multiprox.contract import DEFAULT_ZONES as _PAPER_ZONES
 
 __all__ = [
@@ -411,181 +413,195 @@ def _cbits(s, s_cut):
     return np.float64(min(s, s_cut)).view(np.uint64)
 
 
-def _make_cost_kernel(aniso: bool):
-    """The kernel, compiled once per metric: ``aniso`` is a compile-time constant, so the
-    isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%)."""
-
-    @njit(cache=True, parallel=True, fastmath={"contract"})
-    def cost_kernel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
-                    kern, T0, T1, T2, shift, s_min, s_cut):  # fmt: skip
-        """C per robot row.  Indices are unsigned so numba emits no negative-index
-        wraparound (which would stop LLVM from vectorising the sweeps)."""
-        B, H = px.shape
-        n = xs.shape[0]
-        N = (n - 1) // 2
-        res = xs[1] - xs[0] if n > 1 else 1.0
-        inv_res = 1.0 / res
-        nrun = run_k.shape[0]
-        ncell = kern.shape[0]
-        out = np.zeros(B)
-        ushift = np.uint64(shift)
-        n8 = (n + 7) // 8 * 8  # row stride of SB (a multiple of 8 doubles: 64 bytes)
-        un = np.uint64(n8)
-        un2 = un + un
-        un3 = un2 + un
-        un4 = un3 + un
-        for b in prange(B):
-            # detected humans with finite coordinates (and their heading frame if anisotropic)
-            hx = np.empty(H)
-            hy = np.empty(H)
-            reach = np.full(H, s_cut)
-            Ha = H if aniso else 0  # the heading frames exist in the anisotropic kernel only
-            cu = np.ones(Ha)
-            su = np.zeros(Ha)
-            inv_f = np.ones(Ha)
-            stretched = np.zeros(Ha, np.bool_)
-            nd = 0
-            for j in range(H):
-                if not (mask[b, j] and math.isfinite(px[b, j]) and math.isfinite(py[b, j])):
-                    continue
-                hx[nd] = px[b, j]
-                hy[nd] = py[b, j]
-                if aniso:
-                    ux = vx[b, j]
-                    uy = vy[b, j]
-                    sp = math.sqrt(ux * ux + uy * uy)
-                    if sp >= thr and sp > 0.0:
-                        cu[nd] = ux / sp
-                        su[nd] = uy / sp
-                        f = 1.0 + gain * sp
-                        inv_f[nd] = 1.0 / f
-                        reach[nd] = f * f * s_cut
-                        stretched[nd] = True
-                nd += 1
-            if nd == 0:
+@njit(inline="always", fastmath={"contract"})
+def _row_cost(b, aniso, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
+              kern, T0, T1, T2, shift, s_min, s_cut):  # fmt: skip
+    """C of robot row ``b``.  Inlined into the two kernels below with ``aniso`` a constant, so
+    the isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%).
+    Indices are unsigned so numba emits no negative-index wraparound (which would stop LLVM
+    from vectorising the sweeps)."""
+    H = px.shape[1]
+    n = xs.shape[0]
+    N = (n - 1) // 2
+    res = xs[1] - xs[0] if n > 1 else 1.0
+    inv_res = 1.0 / res
+    nrun = run_k.shape[0]
+    ncell = kern.shape[0]
+    ushift = np.uint64(shift)
+    n8 = (n + 7) // 8 * 8  # row stride of SB (a multiple of 8 doubles: 64 bytes)
+    un = np.uint64(n8)
+    un2 = un + un
+    un3 = un2 + un
+    un4 = un3 + un
+    # detected humans with finite coordinates (and their heading frame if anisotropic)
+    hx = np.empty(H)
+    hy = np.empty(H)
+    reach = np.full(H, s_cut)
+    Ha = H if aniso else 0  # the heading frames exist in the anisotropic kernel only
+    cu = np.ones(Ha)
+    su = np.zeros(Ha)
+    inv_f = np.ones(Ha)
+    stretched = np.zeros(Ha, np.bool_)
+    nd = 0
+    for j in range(H):
+        if not (mask[b, j] and math.isfinite(px[b, j]) and math.isfinite(py[b, j])):
+            continue
+        hx[nd] = px[b, j]
+        hy[nd] = py[b, j]
+        if aniso:
+            ux = vx[b, j]
+            uy = vy[b, j]
+            sp = math.sqrt(ux * ux + uy * uy)
+            if sp >= thr and sp > 0.0:
+                cu[nd] = ux / sp
+                su[nd] = uy / sp
+                f = 1.0 + gain * sp
+                inv_f[nd] = 1.0 / f
+                reach[nd] = f * f * s_cut
+                stretched[nd] = True
+        nd += 1
+    if nd == 0:
+        return 0.0
+    P = np.ones(ncell)
+    AX = np.empty(nd * n)  # (x_i - hx_j)^2, for the isotropic sweeps
+    for j in range(nd):
+        for i in range(n):
+            dx = xs[i] - hx[j]
+            AX[j * n + i] = dx * dx
+    col0 = np.empty(nd, np.int64)
+    col1 = np.empty(nd, np.int64)
+    for j in range(nd):
+        rc = math.sqrt(reach[j])
+        col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
+        col1[j] = math.floor((hx[j] + rc) * inv_res) + N
+    # bits of s for the five humans of a pass; rows 64-byte aligned (stride n8), so
+    # the sweep's 512-bit stores do not straddle cache lines
+    sb_buf = np.empty(GROUP * n8 + 8, np.uint64)
+    sb_off = ((64 - sb_buf.ctypes.data % 64) % 64) // 8
+    SB = sb_buf[sb_off : sb_off + GROUP * n8]
+    SF = SB.view(np.float64)  # the same s as floats
+    act = np.empty(nd, np.int64)
+    for r in range(nrun):
+        y = xs[run_k[r]]
+        i0 = run_i0[r]
+        i1 = run_i1[r]
+        na = 0
+        lo = i1 + 1
+        hi = i0 - 1
+        for j in range(nd):
+            dy = y - hy[j]
+            if dy * dy >= reach[j]:
                 continue
-            P = np.ones(ncell)
-            AX = np.empty(nd * n)  # (x_i - hx_j)^2, for the isotropic sweeps
-            for j in range(nd):
-                for i in range(n):
-                    dx = xs[i] - hx[j]
-                    AX[j * n + i] = dx * dx
-            col0 = np.empty(nd, np.int64)
-            col1 = np.empty(nd, np.int64)
-            for j in range(nd):
-                rc = math.sqrt(reach[j])
-                col0[j] = math.ceil((hx[j] - rc) * inv_res) + N
-                col1[j] = math.floor((hx[j] + rc) * inv_res) + N
-            # bits of s for the five humans of a pass; rows 64-byte aligned (stride n8), so
-            # the sweep's 512-bit stores do not straddle cache lines
-            sb_buf = np.empty(GROUP * n8 + 8, np.uint64)
-            sb_off = ((64 - sb_buf.ctypes.data % 64) % 64) // 8
-            SB = sb_buf[sb_off : sb_off + GROUP * n8]
-            SF = SB.view(np.float64)  # the same s as floats
-            act = np.empty(nd, np.int64)
-            for r in range(nrun):
-                y = xs[run_k[r]]
-                i0 = run_i0[r]
-                i1 = run_i1[r]
-                na = 0
-                lo = i1 + 1
-                hi = i0 - 1
-                for j in range(nd):
+            # columns of the human's cut-off box (no per-row sqrt: cells of the
+            # box beyond the cut-off are clamped to s_cut and give exactly 1)
+            ia = max(i0, col0[j])
+            ib = min(i1, col1[j])
+            if ia > ib:
+                continue
+            lo = min(lo, ia)
+            hi = max(hi, ib)
+            act[na] = j
+            na += 1
+        if na == 0:
+            continue
+        L = hi - lo + 1
+        ulo = np.uint64(lo)
+        uo = np.uint64(run_off[r] + lo - i0)
+        for g0 in range(0, na, GROUP):
+            ng = min(GROUP, na - g0)  # humans in this pass: no padded look-ups
+            # the isotropic sweeps, one row of SB per human of the pass
+            for g in range(ng):
+                j = act[g0 + g]
+                dy = y - hy[j]
+                ua = np.uint64(j * n) + ulo
+                by = dy * dy + s_min  # s >= s_min without a max
+                ug = np.uint64(g) * un
+                for q in range(L):
+                    uq = np.uint64(q)
+                    SB[ug + uq] = _cbits(AX[ua + uq] + by, s_cut)
+            if aniso:  # moving humans: overwrite their rows with the stretched metric
+                for g in range(ng):
+                    j = act[g0 + g]
+                    if not stretched[j]:
+                        continue
+                    ug = np.uint64(g) * un
                     dy = y - hy[j]
-                    if dy * dy >= reach[j]:
-                        continue
-                    # columns of the human's cut-off box (no per-row sqrt: cells of the
-                    # box beyond the cut-off are clamped to s_cut and give exactly 1)
-                    ia = max(i0, col0[j])
-                    ib = min(i1, col1[j])
-                    if ia > ib:
-                        continue
-                    lo = min(lo, ia)
-                    hi = max(hi, ib)
-                    act[na] = j
-                    na += 1
-                if na == 0:
-                    continue
-                L = hi - lo + 1
-                ulo = np.uint64(lo)
-                uo = np.uint64(run_off[r] + lo - i0)
-                for g0 in range(0, na, GROUP):
-                    ng = min(GROUP, na - g0)  # humans in this pass: no padded look-ups
-                    # the isotropic sweeps, one row of SB per human of the pass
-                    for g in range(ng):
-                        j = act[g0 + g]
-                        dy = y - hy[j]
-                        ua = np.uint64(j * n) + ulo
-                        by = dy * dy + s_min  # s >= s_min without a max
-                        ug = np.uint64(g) * un
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            SB[ug + uq] = _cbits(AX[ua + uq] + by, s_cut)
-                    if aniso:  # moving humans: overwrite their rows with the stretched metric
-                        for g in range(ng):
-                            j = act[g0 + g]
-                            if not stretched[j]:
-                                continue
-                            ug = np.uint64(g) * un
-                            dy = y - hy[j]
-                            ca = cu[j]
-                            sa = su[j]
-                            fi = inv_f[j]
-                            x0 = hx[j]
-                            for q in range(L):
-                                uq = np.uint64(q)
-                                dx = xs[ulo + uq] - x0
-                                xp = ca * dx + sa * dy
-                                yp = ca * dy - sa * dx
-                                xp = xp * fi if xp > 0.0 else xp
-                                SB[ug + uq] = _sbits(xp * xp + yp * yp, s_min, s_cut)
-                    # ng look-ups per cell, one multiply into P (one loop per pass size, so
-                    # that each vectorises; the products are those of five look-ups with G = 1
-                    # for the missing ones, exactly)
-                    if ng == 5:
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
-                            g23 = _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
-                            P[uo + uq] *= g01 * g23 * _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
-                    elif ng == 4:
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
-                            P[uo + uq] *= g01 * _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
-                    elif ng == 3:
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
-                            P[uo + uq] *= g01 * _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
-                    elif ng == 2:
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            P[uo + uq] *= _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
-                    else:
-                        for q in range(L):
-                            uq = np.uint64(q)
-                            P[uo + uq] *= _look(T0, T1, T2, SB[uq], SF[uq], ushift)
-            # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
-            # chain of dependent additions, 10 us per robot-step)
-            acc = np.zeros(8)
-            nfull = ncell - ncell % 8
-            for c0 in range(0, nfull, 8):
-                for u in range(8):
-                    acc[u] += kern[c0 + u] * (1.0 - P[c0 + u])
-            tot = 0.0
-            for c in range(nfull, ncell):
-                tot += kern[c] * (1.0 - P[c])
-            for u in range(8):
-                tot += acc[u]
-            out[b] = tot
-        return out
-
-    return cost_kernel
+                    ca = cu[j]
+                    sa = su[j]
+                    fi = inv_f[j]
+                    x0 = hx[j]
+                    for q in range(L):
+                        uq = np.uint64(q)
+                        dx = xs[ulo + uq] - x0
+                        xp = ca * dx + sa * dy
+                        yp = ca * dy - sa * dx
+                        xp = xp * fi if xp > 0.0 else xp
+                        SB[ug + uq] = _sbits(xp * xp + yp * yp, s_min, s_cut)
+            # ng look-ups per cell, one multiply into P (one loop per pass size, so
+            # that each vectorises; the products are those of five look-ups with G = 1
+            # for the missing ones, exactly)
+            if ng == 5:
+                for q in range(L):
+                    uq = np.uint64(q)
+                    g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+                    g23 = _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
+                    P[uo + uq] *= g01 * g23 * _look(T0, T1, T2, SB[un4 + uq], SF[un4 + uq], ushift)
+            elif ng == 4:
+                for q in range(L):
+                    uq = np.uint64(q)
+                    g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+                    P[uo + uq] *= g01 * _look2(T0, T1, T2, SB, SF, un2 + uq, un3 + uq, ushift)
+            elif ng == 3:
+                for q in range(L):
+                    uq = np.uint64(q)
+                    g01 = _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+                    P[uo + uq] *= g01 * _look(T0, T1, T2, SB[un2 + uq], SF[un2 + uq], ushift)
+            elif ng == 2:
+                for q in range(L):
+                    uq = np.uint64(q)
+                    P[uo + uq] *= _look2(T0, T1, T2, SB, SF, uq, un + uq, ushift)
+            else:
+                for q in range(L):
+                    uq = np.uint64(q)
+                    P[uo + uq] *= _look(T0, T1, T2, SB[uq], SF[uq], ushift)
+    # C = sum K (1 - P), in 8 interleaved partial sums (a single running sum is a
+    # chain of dependent additions, 10 us per robot-step)
+    acc = np.zeros(8)
+    nfull = ncell - ncell % 8
+    for c0 in range(0, nfull, 8):
+        for u in range(8):
+            acc[u] += kern[c0 + u] * (1.0 - P[c0 + u])
+    tot = 0.0
+    for c in range(nfull, ncell):
+        tot += kern[c] * (1.0 - P[c])
+    for u in range(8):
+        tot += acc[u]
+    return tot
 
 
-_cost_iso = _make_cost_kernel(False)
-_cost_aniso = _make_cost_kernel(True)
+# Two top-level kernels (not one closure compiled twice): each has a cache index of its own, so
+# processes that compile and load them side by side never mix the isotropic and anisotropic
+# machine code (tests/test_numba_cache.py).
+@kernel(parallel=True, fastmath={"contract"})
+def _cost_iso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1, T2,
+              shift, s_min, s_cut):  # fmt: skip
+    """C per robot row, isotropic metric."""
+    out = np.zeros(px.shape[0])
+    for b in prange(px.shape[0]):
+        out[b] = _row_cost(b, False, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
+                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
+    return out
+
+
+@kernel(parallel=True, fastmath={"contract"})
+def _cost_aniso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1,
+                T2, shift, s_min, s_cut):  # fmt: skip
+    """C per robot row, anisotropic metric (moving humans' fields stretched ahead of them)."""
+    out = np.zeros(px.shape[0])
+    for b in prange(px.shape[0]):
+        out[b] = _row_cost(b, True, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
+                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
+    return out
 
 
 # --------------------------------------------------------------------------- public API
@@ -627,8 +643,8 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
         vy = np.ascontiguousarray(vel[..., 1])
     else:
         vx = vy = np.zeros((0, 0))
-    kernel = _cost_aniso if anisotropic else _cost_iso
-    return kernel(px, py, vx, vy, m, float(params.aniso_speed_threshold),
+    cost_kernel = _cost_aniso if anisotropic else _cost_iso
+    return run(cost_kernel, px, py, vx, vy, m, float(params.aniso_speed_threshold),
                   float(params.aniso_front_gain), t.xs, t.run_k, t.run_i0, t.run_i1,
                   t.run_off, t.kern, t.TK[0], t.TK[1], t.TK[2], t.shift, t.s_min,
                   t.s_cut)  # fmt: skip

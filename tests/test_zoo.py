@@ -198,9 +198,6 @@ def test_a_failed_export_leaves_the_zoo_as_it_was(finished_run, tmp_path, monkey
 def test_a_zoo_file_that_does_not_match_its_index_is_refused(finished_run, tmp_path, monkeypatch, capsys):
     zdir = tmp_path / "zoo"
     e = zoo.export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
-    assert set(e.provenance) >= {"cpu", "python", "torch", "numba", "numpy"}
-    assert json.loads((zdir / "index.json").read_text())["entries"][0]["provenance"] == e.provenance
-    assert all(x.provenance is None for x in zoo.entries().values() if x.name in ENTRIES[:1])  # old: none
     monkeypatch.setattr(zoo.resolve, "__defaults__", (zdir,))
     load_policy("zoo:t1")
     shutil.copy(finished_run / "final.pt", zdir / "t1.pt")  # another valid checkpoint under the old name
@@ -212,6 +209,10 @@ def test_a_zoo_file_that_does_not_match_its_index_is_refused(finished_run, tmp_p
     (zdir / "t1.pt").unlink()
     with pytest.raises(zoo.ZooError, match="is missing"):
         load_policy("zoo:t1")
+    # the new entry records where it was exported; the shipped (older) entries have no provenance
+    assert set(e.provenance) >= {"cpu", "python", "torch", "numba", "numpy"}
+    assert json.loads((zdir / "index.json").read_text())["entries"][0]["provenance"] == e.provenance
+    assert all(x.provenance is None for x in zoo.entries().values() if x.name in ENTRIES[:1])
 
 
 @pytest.mark.parametrize(

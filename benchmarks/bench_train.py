@@ -3,7 +3,7 @@
     python benchmarks/bench_train.py [--networks attngraph multisoc] [--presets small paper]
         [--rewards base proxemic] [--humans 15] [--robots 1] [--updates 3] [--repeats 1]
         [--worlds B] [--rollout T] [--threads 1] [--update-threads -1] [--numba-threads 1]
-        [--baseline REF] [--device cpu|cuda]
+        [--baseline REF] [--load N] [--device cpu|cuda]
 
 Every case (network x preset x reward) runs in a fresh subprocess: one warm-up update (numba /
 torch warm-up), then ``--updates`` timed updates (rollout + PPO); it reports the steps/s of the
@@ -18,6 +18,11 @@ runs every case on both trees, alternating (baseline, current, baseline, ... ``-
 times), so both see the same machine load; it reports the ratio current / baseline per case and
 the R_p overhead (1 - proxemic / base steps/s) per tree. Thread options the baseline's config
 does not know are left out there.
+
+``--load N`` runs every case a second time beside N busy processes (``while True: pass``, started
+before and killed after each loaded case; quiet and loaded alternate per repeat), and reports per
+tree the throughput kept under load (median against median) and the slowest loaded update against
+the quiet median update: the stall measure (docs/benchmarks.md: kept >= 0.4, worst <= 3x).
 
 ``--device cuda`` is the prepared GPU check (rollout on CPU worlds, networks on the GPU): the
 paper presets with base and R_p, 15 humans, ``--worlds`` worlds (default 256), numba on every
@@ -143,6 +148,7 @@ def run_case(case: dict) -> dict:
             rolls.append(t1 - t0)
             upds.append(t2 - t1)
         steps = tr.steps_per_update
+        robots = cfg.env.num_robots
         params = tr.net.num_parameters()
     i = min(range(len(rolls)), key=lambda j: rolls[j] + upds[j])
     med = statistics.median(r + u for r, u in zip(rolls, upds))
@@ -151,7 +157,11 @@ def run_case(case: dict) -> dict:
         "env_steps_per_update": steps,
         "steps_per_s": round(steps / (rolls[i] + upds[i]), 1),
         "steps_per_s_median": round(steps / med, 1),
+        "robot_steps_per_s_median": round(robots * steps / med, 1),
+        "update_times_s": [round(r + u, 3) for r, u in zip(rolls, upds)],
         "rollout_s": round(rolls[i], 3),
+        "rollout_s_median": round(statistics.median(rolls), 3),
+        "update_s_median": round(statistics.median(upds), 3),
         "update_s": round(upds[i], 3),
         "torch_threads_rollout": torch.get_num_threads(),
         "options_unknown": skipped,
@@ -175,6 +185,66 @@ def run_in_tree(tree: Path, case: dict, timeout: float) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+BUSY = "while True: pass"  # one CPU-bound process, as a browser tab, a second run or a test suite
+
+
+class Load:
+    """``n`` busy processes beside the benchmark, for the ``with`` block."""
+
+    def __init__(self, n: int):
+        self.n, self.procs = n, []
+
+    def __enter__(self):
+        self.procs = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(self.n)]
+        time.sleep(0.5 if self.n else 0.0)
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            p.kill()
+        for p in self.procs:
+            p.wait()
+
+
+def machine() -> dict:
+    """The CPU model, its numba name, torch's kernel set, cores, versions and kernel switches."""
+    cpu = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import llvmlite.binding as ll
+    import numba
+    import torch
+
+    return {
+        "cpu": cpu or platform.processor() or platform.machine(),
+        "numba_cpu": numba.config.CPU_NAME or ll.get_host_cpu_name(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numba": numba.__version__,
+        **{k: os.environ[k] for k in ("ATEN_CPU_CAPABILITY", "NUMBA_CPU_NAME") if os.environ.get(k)},
+    }
+
+
+def load_summary(quiet: dict, loaded: dict) -> dict:
+    """Loaded against quiet: the median throughput kept and the slowest loaded update against the
+    quiet median update (the stall measure: the goal is >= 0.4 and <= 3)."""
+    if "error" in quiet or "error" in loaded:
+        return {}
+    q_med = statistics.median(t for r in quiet["runs"] for t in r["update_times_s"])
+    worst = max(t for r in loaded["runs"] for t in r["update_times_s"])
+    return {
+        "kept": round(loaded["steps_per_s_median"] / quiet["steps_per_s_median"], 3),
+        "worst_update_over_quiet_median": round(worst / q_med, 2),
+    }
+
+
 def best_of(runs: list[dict]) -> dict:
     ok = [r for r in runs if "error" not in r]
     if not ok:
@@ -183,6 +253,8 @@ def best_of(runs: list[dict]) -> dict:
     out = dict(best)
     out["steps_per_s_all"] = [r["steps_per_s"] for r in ok]
     out["steps_per_s_median"] = statistics.median(r["steps_per_s_median"] for r in ok)
+    out["robot_steps_per_s_median"] = statistics.median(r.get("robot_steps_per_s_median", 0) for r in ok)
+    out["runs"] = [{"update_times_s": r.get("update_times_s", [])} for r in ok]
     return out
 
 
@@ -243,6 +315,13 @@ def main() -> None:
     p.add_argument("--baseline", metavar="REF", help="also benchmark REF (git worktree), alternating")
     p.add_argument("--timeout", type=float, default=900, help="seconds per case process")
     p.add_argument("--quick", action="store_true", help="small preset only")
+    p.add_argument(
+        "--load",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also run every case beside N busy processes (quiet and loaded alternate)",
+    )
     args = p.parse_args()
     if args.worker:
         print(json.dumps(run_case(json.loads(args.worker))))
@@ -300,13 +379,20 @@ def main() -> None:
     results = []
     try:
         for case in cases:
-            runs = {name: [] for name in trees}
+            loads = (0, args.load) if args.load else (0,)
+            runs = {(name, n): [] for name in trees for n in loads}
             for _ in range(args.repeats):
-                for name, tree in trees.items():  # alternating: baseline, current, baseline, ...
-                    runs[name].append(run_in_tree(tree, case, args.timeout))
+                for n in loads:  # quiet, loaded, quiet, ...
+                    with Load(n):
+                        for name, tree in trees.items():  # alternating: baseline, current, ...
+                            runs[(name, n)].append(run_in_tree(tree, case, args.timeout))
             row = {k: case[k] for k in ("network", "preset", "reward")}
+            row["robots"] = case["robots"]
             for name in trees:
-                row[name] = best_of(runs[name])
+                row[name] = best_of(runs[(name, 0)])
+                if args.load:
+                    row[f"{name}_loaded"] = best_of(runs[(name, args.load)])
+                    row[f"{name}_load"] = load_summary(row[name], row[f"{name}_loaded"])
             if args.baseline and "steps_per_s" in row["current"] and "steps_per_s" in row["baseline"]:
                 row["speedup"] = round(row["current"]["steps_per_s"] / row["baseline"]["steps_per_s"], 2)
             results.append(row)
@@ -334,11 +420,7 @@ def main() -> None:
             if a and b:
                 overhead.setdefault(f"{row['network']}/{row['preset']}", {})[name] = round(1 - b / a, 3)
     out = {
-        "machine": {
-            "cpu": platform.processor() or platform.machine(),
-            "cores": os.cpu_count(),
-            "python": platform.python_version(),
-        },
+        "machine": machine(),
         "settings": {k: v for k, v in vars(args).items() if k != "worker"},
         **info,
         "load_after": loadavg(),

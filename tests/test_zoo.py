@@ -2,12 +2,15 @@
 must not enter it; the zoo files ship in the wheel (a regular, non-editable install)."""
 
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
+import make_zoo_reference
 import numpy as np
 import pytest
 
@@ -19,6 +22,7 @@ from multiprox.mappo.checkpoint import CheckpointError, load_policy
 from multiprox.mappo.trainer import train
 
 ENTRIES = sorted(zoo.entries())
+DATA = Path(__file__).with_name("data")
 
 
 def test_the_zoo_is_not_empty_and_matches_its_index():
@@ -29,16 +33,67 @@ def test_the_zoo_is_not_empty_and_matches_its_index():
         assert e.command.startswith("multiprox ")
 
 
+# Closed-loop evaluation is chaotic: a last-bit difference in a matrix product (torch and numba
+# pick their kernels by CPU) changes the outcome of a few of 100 episodes. Measured (docs/zoo.md,
+# "On another machine"): under ATEN_CPU_CAPABILITY=default 98-100 of 100 episodes keep their
+# outcome, under NUMBA_CPU_NAME=generic 100; the index's numbers, from another machine, differ from
+# this machine's by at most 3 episodes per rate. So: exactly the reference on the machine and
+# library versions that wrote it (tests/make_zoo_reference.py), and elsewhere at least
+# MIN_AGREEMENT of the episodes with the reference's outcome, every rate within 3 binomial standard
+# errors of the index's, MD and SC_0.45 within 3 standard errors of their episode means.
+REFERENCE = json.loads((DATA / "zoo_reference.json").read_text())
+OPEN_LOOP = np.load(DATA / "zoo_open_loop.npz")
+MIN_AGREEMENT = 0.9
+
+
+def _same_kernels() -> bool:
+    return make_zoo_reference.provenance() == REFERENCE["provenance"]
+
+
+def test_the_reference_covers_every_entry_with_its_weights():
+    assert sorted(REFERENCE["entries"]) == ENTRIES
+    for name, e in zoo.entries().items():
+        assert REFERENCE["entries"][name]["sha256"] == e.sha256, (
+            f"rerun tests/make_zoo_reference.py for {name}"
+        )
+
+
+@pytest.mark.repro
 @pytest.mark.parametrize("name", ENTRIES)
 def test_every_zoo_entrys_recorded_evaluation_reproduces_from_its_weights(name):
-    # the shipped weights, on the recorded episode set, give exactly the recorded table row
     e = zoo.entries()[name]
+    ref = REFERENCE["entries"][name]
     _, cfg = load_policy(f"zoo:{name}")
     ev = e.evaluation
-    agg = run_suite(cfg, LearnedPolicy(f"zoo:{name}"), episodes=ev["episodes"], seed=ev["eval_seed"],
-                    record=False)["aggregate"]  # fmt: skip
-    for k in ("SR", "CR", "TO", "MD", "SC_0.45"):
-        assert agg[k] == pytest.approx(ev[k], abs=1e-9), k
+    res = run_suite(cfg, LearnedPolicy(f"zoo:{name}"), episodes=ev["episodes"], seed=ev["eval_seed"],
+                    record=False)  # fmt: skip
+    agg, eps = res["aggregate"], res["episodes"]
+    outcomes = [x["outcome"] for x in eps]
+    if _same_kernels():  # same CPU kernels and library versions: the same bits
+        assert outcomes == ref["outcomes"]
+        for k, v in ref["aggregate"].items():
+            assert agg[k] == pytest.approx(v, abs=1e-12), k
+        return
+    n = len(eps)
+    agree = np.mean([a == b for a, b in zip(outcomes, ref["outcomes"])])
+    assert agree >= MIN_AGREEMENT, f"{agree:.2f} of the episodes keep their outcome"
+    for k in ("SR", "CR", "TO"):
+        p = min(max(ev[k], 1.0 / n), 1.0 - 1.0 / n)
+        assert abs(agg[k] - ev[k]) <= 3.0 * math.sqrt(p * (1.0 - p) / n), (k, agg[k], ev[k])
+    for k in ("MD", "SC_0.45"):
+        vals = np.array([x[k] for x in eps if x["outcome"] == "success"])
+        se = vals.std(ddof=1) / math.sqrt(len(vals))
+        assert abs(agg[k] - ev[k]) <= 3.0 * se, (k, agg[k], ev[k], se)
+
+
+@pytest.mark.repro
+@pytest.mark.parametrize("name", ENTRIES)
+def test_every_zoo_entrys_actions_on_stored_observations_match(name):
+    # open loop: the network alone (no closed-loop chaos), on observations stored with its actions
+    obs = {k.split("/obs/", 1)[1]: OPEN_LOOP[k] for k in OPEN_LOOP.files if k.startswith(f"{name}/obs/")}
+    assert obs
+    got = make_zoo_reference.policy_actions(name, obs)
+    np.testing.assert_allclose(got, OPEN_LOOP[f"{name}/actions"], rtol=0, atol=1e-4)
 
 
 @pytest.mark.parametrize("name", ENTRIES)

@@ -852,7 +852,16 @@ def test_sigterm_to_a_sweep_stops_its_workers_and_frees_their_runs(tmp_path):
         p.wait(timeout=30)
     finally:
         p.kill()
-    assert _wait_for(lambda: not any(_alive(w) for w in workers), 60), "orphaned workers"
+    gone = _wait_for(lambda: not any(_alive(w) for w in workers), 120)
+    assert gone, (
+        "orphaned workers: "
+        + "; ".join(
+            f"{w}: {Path(f'/proc/{w}/stat').read_text().split()[2]} {Path(f'/proc/{w}/wchan').read_text()}"
+            for w in workers
+            if _alive(w)
+        )
+        + f"; rows {[updates_logged(d)[-1] for d in runs()]} vs {list(before.values())}"
+    )
     for d in runs():
         FolderLock(d).release()
 

@@ -83,7 +83,7 @@ def kernel(**options):
 
     def decorate(func):
         dispatcher = numba.njit(**options)(func)
-        if _CACHE_DIR is not None:
+        if _CACHE_DIR is not None and hasattr(dispatcher, "enable_caching"):  # not NUMBA_DISABLE_JIT
             saved = numba.config.CACHE_DIR
             numba.config.CACHE_DIR = str(_CACHE_DIR)  # read once, when the locator is made
             try:

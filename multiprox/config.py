@@ -24,9 +24,12 @@ from multiprox.contract import (
     DEFAULT_ZONES,
     HEADING_SPEED_THRESHOLD,
     HUMAN_MODELS,
+    OBS_BOUND,
     SCENARIOS,
     SOCIAL_TERM_NAMES,
+    ConfigError,
 )
+from multiprox.utils import atomic_write_text
 
 
 #: Config keys that do not change what a run computes (threads, device, logging): a run may be
@@ -42,10 +45,6 @@ RUNTIME_KEYS = (
     "train.numba_threads",
     "train.snapshot_every",
 )
-
-
-class ConfigError(ValueError):
-    """A configuration key is unknown or its value is invalid."""
 
 
 #: The longest excerpt of a bad value an error message shows (a value may be huge: a long
@@ -320,8 +319,6 @@ class EnvConfig:
             self.corridor.validate_agents(f"{p}.corridor", max(self.robots.radius, r_human), self.spawn_gap)
         limit = max_dt(self)
         if self.dt > limit:
-            from multiprox.env.sensing import OBS_BOUND
-
             v = _max_speed(self)
             far = _scene_extent(self) + v * self.dt * self.time_limit
             raise ConfigError(
@@ -337,6 +334,8 @@ class EnvConfig:
                 f"{steps:.3g} steps of {p}.dt = {_show(self.dt)}: at most 2**53 steps"
             )
         if self.human_model != "orca":
+            # env modules are imported here, not at the top: importing any of them runs
+            # multiprox/env/__init__.py, which builds the envs, which import this module
             from multiprox.env.social_force import check_force_bound
 
             try:
@@ -349,7 +348,7 @@ class EnvConfig:
                 )
             except ValueError as e:
                 raise ConfigError(f"{p}.social_force.{e}") from None
-        from multiprox.env.scenarios import check_capacity
+        from multiprox.env.scenarios import check_capacity  # (lazy: see check_force_bound above)
 
         check_capacity(self, p)
 
@@ -377,8 +376,6 @@ def max_dt(e: EnvConfig) -> float:
     most 2 (E + v dt T)), a velocity or a bounded constant, so ``2 (E + v dt T) <= OBS_BOUND``
     keeps all of them inside.
     """
-    from multiprox.env.sensing import OBS_BOUND
-
     return (OBS_BOUND / 2.0 - _scene_extent(e)) / (_max_speed(e) * e.time_limit)
 
 
@@ -1045,8 +1042,6 @@ def _to_plain(x):
 
 def save_config(cfg: Config, path: str | os.PathLike) -> None:
     """Write the resolved config as YAML, atomically."""
-    from multiprox.utils import atomic_write_text
-
     atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
 
 

@@ -70,6 +70,12 @@ DEFAULT_ZONES = {
 }
 
 
+class ConfigError(ValueError):
+    """A configuration key is unknown or its value is invalid (re-exported by
+    :mod:`multiprox.config`; here so that modules below the config, e.g. the scenarios' capacity
+    check, raise it without importing the config)."""
+
+
 class Outcome(IntEnum):
     """How a robot's episode ended (``StepResult.outcome``, ``infos["outcome"]``)."""
 

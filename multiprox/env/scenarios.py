@@ -38,12 +38,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from multiprox.contract import ConfigError
 from multiprox.jit import kernel, run
 
-from multiprox.config import EnvConfig
+if TYPE_CHECKING:  # annotations only: the config validates capacities through this module
+    from multiprox.config import EnvConfig
 
 _BATCH = 16
 _MAX_BATCHES = 200
@@ -241,8 +244,6 @@ class _Exhausted(Exception):
 def check_capacity(cfg: EnvConfig, p: str = "env") -> None:
     """Raise :class:`multiprox.config.ConfigError` if ``cfg`` holds more robots or humans than
     its scenario's fallback layout (the limit and its geometry are in the message)."""
-    from multiprox.config import ConfigError
-
     sc = make_scenario(cfg)
     kmax = sc.max_robots()
     if cfg.num_robots > kmax:

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import math
 import os
 import re
 import socket
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 
 def _umask() -> int:
@@ -265,3 +268,23 @@ def set_numba_threads(n: int) -> int:
     n = max(1, min(int(n), int(numba.config.NUMBA_NUM_THREADS)))
     numba.set_num_threads(n)
     return n
+
+
+def jsonable(x):
+    """Plain JSON types (dicts with string keys, lists, numbers, strings, None); numpy scalars and
+    arrays become Python ones, non-finite floats become None, anything else its ``str``."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(float(x)) else None
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if x is None or isinstance(x, (int, str)):
+        return x
+    return str(x)

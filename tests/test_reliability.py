@@ -1090,13 +1090,14 @@ def test_complex_actions_are_refused():
 
 
 def test_non_object_json_in_caches_and_sweep_json(tmp_path, trained_run):
+    from multiprox.eval import cache as eval_cache
     from multiprox.experiments import sweep
     from multiprox.experiments.grid import expand, load_experiment
 
     cache = tmp_path / "cache.json"
     for text in ("null", "[]", "3"):
         cache.write_text(text)
-        assert sweep.cached_checkpoint_evaluation(trained_run / "final.pt", cache, 4, 7) is None
+        assert eval_cache.cached_checkpoint_evaluation(trained_run / "final.pt", cache, 4, 7) is None
     exp_file = tmp_path / "e.yaml"
     exp_file.write_text(yaml.safe_dump({**SWEEP_EXP, "output": {"dir": str(tmp_path / "sw")}}))
     exp = load_experiment(exp_file)

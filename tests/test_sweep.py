@@ -15,6 +15,7 @@ import yaml
 
 from multiprox.config import RUNTIME_KEYS, ConfigError
 from multiprox.mappo.trainer import config_differences
+from multiprox.eval import cache as eval_cache
 from multiprox.experiments import sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment
 from multiprox.cli import main_sweep
@@ -252,8 +253,8 @@ class Fake:
 def fake(monkeypatch):
     f = Fake()
     monkeypatch.setattr(sweep, "_trainer", lambda: f.train)
-    monkeypatch.setattr(sweep, "_suite", f.suite)
-    monkeypatch.setattr(sweep, "_policy_for", lambda run_dir, device: None)
+    monkeypatch.setattr(eval_cache, "_suite", f.suite)
+    monkeypatch.setattr(eval_cache, "_policy_for", lambda run_dir, device: None)
     return f
 
 
@@ -819,7 +820,7 @@ def test_snapshot_curves_evaluate_every_snapshot_once_and_match_direct_evaluatio
     sr = np.array(data["cc-base"]["metrics"]["SR"]["per_seed"])
     assert data["cc-base"]["metrics"]["SR"]["mean"] == pytest.approx(sr.mean(0).tolist())
     # a second call evaluates nothing (caches keyed by the files' bytes)
-    monkeypatch.setattr(sweep, "_suite", lambda *a, **k: pytest.fail("re-evaluated a cached snapshot"))
+    monkeypatch.setattr(eval_cache, "_suite", lambda *a, **k: pytest.fail("re-evaluated a cached snapshot"))
     capsys.readouterr()
     again = snapshot_curves(runs, 6, 7, ("SR",))
     assert again["cc-base"]["metrics"]["SR"]["per_seed"] == data["cc-base"]["metrics"]["SR"]["per_seed"]

@@ -36,7 +36,7 @@ from multiprox.eval.metrics import (
     episode_metrics,
     summarise_collisions,
 )
-from multiprox.utils import atomic_write_text
+from multiprox.utils import atomic_write_text, jsonable
 
 # ----------------------------------------------------------------------------------------------
 # policies: callables (obs, world, first) -> actions (B, K, 2) in the observation frame
@@ -318,18 +318,6 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
 # ----------------------------------------------------------------------------------------------
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def crowd_label(cfg: Config) -> str:
     """The crowd a config's humans make: their model, whether they see the robots and whether they
     change goals at random, e.g. ``orca, blind to robots``, ``social_force, sees robots``,
@@ -436,7 +424,7 @@ def evaluate(
         atomic_write_text(
             os.path.join(out_dir, "results.json"),
             json.dumps(
-                _jsonable(
+                jsonable(
                     {
                         "episodes": episodes,
                         "seed": seed,

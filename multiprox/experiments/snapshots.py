@@ -19,7 +19,8 @@ from typing import Sequence
 import numpy as np
 
 from multiprox.contract import run_group
-from multiprox.experiments.sweep import FINAL, eval_cache_path, evaluate_checkpoint
+from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint
+from multiprox.mappo.checkpoint import FINAL
 from multiprox.mappo.trainer import SNAPSHOTS
 
 _SNAP = re.compile(r"update_(\d+)\.pt")

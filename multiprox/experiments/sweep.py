@@ -44,11 +44,11 @@ from multiprox.experiments.grid import (
     Run,
     format_value,
 )
-from multiprox.utils import FolderBusyError, FolderLock, atomic_write_text, file_sha256
+from multiprox.eval.cache import cached_evaluation, eval_cache_path, evaluate_run  # noqa: F401 (re-exported)
+from multiprox.utils import FolderBusyError, FolderLock, atomic_write_text, jsonable
 
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
-EVAL_FORMAT = "multiprox-sweep-eval"
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
 TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
 
@@ -80,18 +80,6 @@ def _trainer() -> Callable:
     return train
 
 
-def _policy_for(run_dir: str, device: str):
-    from multiprox.eval.runner import LearnedPolicy
-
-    return LearnedPolicy(run_dir, device=device)
-
-
-def _suite(cfg, policy, episodes: int, seed: int) -> dict:
-    from multiprox.eval.runner import run_suite
-
-    return run_suite(cfg, policy, episodes=episodes, seed=seed, record=False)
-
-
 def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
     """Differences ``key: saved -> requested`` between a run folder's ``config.yaml`` and the
     requested config, ignoring :data:`RUNTIME_KEYS` and ``eval.*``; [] if none or no file."""
@@ -109,128 +97,6 @@ def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
         if k not in RUNTIME_KEYS and not k.startswith("eval.") and a.get(k) != b.get(k)
     )
     return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys]
-
-
-def _stamp(path: Path) -> dict:
-    """What an evaluation cache records of the checkpoint it evaluated: its content hash, so the
-    cache stays valid in a fresh clone (where every file's mtime is the checkout time)."""
-    return {"file": path.name, "size": path.stat().st_size, "sha256": file_sha256(path)}
-
-
-def _stamp_matches(recorded, path: Path) -> bool:
-    """True when ``recorded`` (a cache's ``checkpoint`` field) names the bytes of ``path``. Caches
-    written before content hashes (size + mtime) are accepted while the file is untouched."""
-    st = path.stat()
-    if not isinstance(recorded, dict) or recorded.get("size") != st.st_size:
-        return False
-    if "sha256" in recorded:
-        return recorded["sha256"] == file_sha256(path)
-    return recorded.get("mtime_ns") == st.st_mtime_ns
-
-
-def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:
-    return Path(run_dir) / "eval" / f"sweep-e{episodes}-s{seed}.json"
-
-
-def cached_checkpoint_evaluation(
-    ckpt: str | os.PathLike, cache: str | os.PathLike, episodes: int, seed: int
-) -> dict | None:
-    """The evaluation of checkpoint file ``ckpt`` on (episodes, seed) cached in ``cache``, or None
-    when missing or stale (``ckpt`` rewritten since)."""
-    p, ckpt = Path(cache), Path(ckpt)
-    if not p.is_file() or not ckpt.is_file():
-        return None
-    try:
-        data = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-    if (
-        not isinstance(data, dict)  # valid JSON, but not a cache (null, a list): absent
-        or data.get("format") != EVAL_FORMAT
-        or data.get("episodes") != episodes
-        or data.get("seed") != seed
-        or not _stamp_matches(data.get("checkpoint"), ckpt)
-    ):
-        return None
-    return data
-
-
-def evaluate_checkpoint(
-    ckpt: str | os.PathLike,
-    cache: str | os.PathLike | None,
-    cfg,
-    episodes: int,
-    seed: int,
-    device: str = "cpu",
-    fresh: bool = False,
-) -> tuple[dict, bool]:
-    """Evaluate checkpoint file ``ckpt`` (a run's final.pt, a snapshot) on the seeded episode set,
-    through the cache file ``cache`` (None: no cache); returns (data, was_cached). ``fresh``:
-    evaluate with the current code even if the cache matches, and leave the cache as it is."""
-    hit = None if fresh or cache is None else cached_checkpoint_evaluation(ckpt, cache, episodes, seed)
-    if hit is not None:
-        return hit, True
-    ckpt = Path(ckpt)
-    stamp = _stamp(ckpt)
-    policy = _policy_for(str(ckpt), device)
-    t0 = time.perf_counter()
-    out = _suite(cfg, policy, episodes, seed)
-    data = {
-        "format": EVAL_FORMAT,
-        "episodes": episodes,
-        "seed": seed,
-        "checkpoint": stamp,
-        "seconds": round(time.perf_counter() - t0, 2),
-        "aggregate": jsonable(out["aggregate"]),
-        "per_episode": jsonable(out["episodes"]),
-        "collisions": jsonable(out.get("collisions", [])),
-    }
-    if not fresh and cache is not None:
-        atomic_write_text(cache, json.dumps(data, indent=1))
-    return data, False
-
-
-def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> dict | None:
-    """The cached evaluation of ``run_dir/final.pt`` on (episodes, seed), or None when missing or
-    stale (final.pt rewritten since)."""
-    return cached_checkpoint_evaluation(
-        Path(run_dir) / FINAL, eval_cache_path(run_dir, episodes, seed), episodes, seed
-    )
-
-
-def evaluate_run(
-    run_dir: str | os.PathLike,
-    cfg,
-    episodes: int,
-    seed: int,
-    device: str = "cpu",
-    fresh: bool = False,
-) -> tuple[dict, bool]:
-    """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached).
-    ``fresh``: evaluate with the current code even if a cache matches, and leave the cache as it
-    is (the numbers a sweep's tables were made from)."""
-    return evaluate_checkpoint(
-        Path(run_dir) / FINAL, eval_cache_path(run_dir, episodes, seed), cfg, episodes, seed, device, fresh
-    )
-
-
-def jsonable(x):
-    """Plain JSON types; non-finite floats become None."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if x is None or isinstance(x, (int, str)):
-        return x
-    return str(x)
 
 
 def make_task(run: Run, run_dir: Path, episodes: int, seed: int, device: str, quiet: bool) -> dict:

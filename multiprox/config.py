@@ -398,8 +398,16 @@ class ProxemicConfig:
         default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()}
     )
     aniso_speed_threshold: float = 0.05
+    # C_{t-1} of r = -lam (C_t - C_{t-1}): "state" (the previous state, the default), "pose" (the
+    # robot's previous pose on this step's humans) or "shaping" (exact potential-based shaping,
+    # r = -lam (gamma C_t - C_{t-1}), gamma = train.gamma, Phi(terminal) = 0); docs/rewards.md
+    difference: str = "state"
 
     def validate(self, p: str) -> None:
+        if self.difference not in ("state", "pose", "shaping"):
+            raise ConfigError(
+                f"{p}.difference must be 'state', 'pose' or 'shaping', got {_show(self.difference)}"
+            )
         _nonneg(self.lam, f"{p}.lam")
         _positive(self.resolution, f"{p}.resolution")
         if self.kernel_sigma is not None:

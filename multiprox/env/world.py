@@ -64,7 +64,9 @@ class WorldState:
     human_vpref: np.ndarray  # (B, H)
     t: np.ndarray  # (B,) steps taken in the current episode
     d_goal: np.ndarray  # (B, K) goal distance after the last step
-    social_carry: np.ndarray  # (B, K) the social term's carry (C_{t-1} for R_p)
+    # (B, K, *social.carry_shape) the social term's carry (C_{t-1} for R_p; [C_{t-1}, x, y,
+    # heading] of the previous step for its 'pose' reading)
+    social_carry: np.ndarray
     # (B, H) bool: the human follows social force (else ORCA), fixed for an episode; None (a
     # state saved before human models existed) means ORCA for all
     human_sf: np.ndarray | None = field(default=None)
@@ -129,7 +131,7 @@ class World:
         self.fov_angle = math.radians(e.sensing.fov_angle)
         self.robot_range = e.sensing.robot_range if e.sensing.robot_range is not None else self.fov_range
         self._others = other_robot_index(self.K)
-        self.social = make_social_term(cfg.reward.social, social_params(cfg))
+        self.social = make_social_term(cfg.reward.social, social_params(cfg), **social_options(cfg))
         self.frame = e.observation.frame
         gc = e.humans.random_goal_change  # period in whole steps, 0 = off
         self._goal_change_steps = max(1, round(gc.period / self.dt)) if gc.enabled else 0
@@ -167,7 +169,7 @@ class World:
             human_vpref=np.zeros((B, H)),
             t=np.zeros(B, dtype=np.int64),
             d_goal=np.zeros((B, K)),
-            social_carry=np.zeros((B, K)),
+            social_carry=np.zeros((B, K, *self.social.carry_shape)),
             human_sf=np.zeros((B, H), dtype=bool),
         )
         self._commit_rows(state, np.arange(B), spawns)
@@ -216,7 +218,8 @@ class World:
         sensed = self._sense(s)
         if self.social.needs_inputs:
             inputs = self._social_inputs(s, sensed, rows)
-            s.social_carry[rows] = self.social.init(inputs).reshape(len(rows), self.K)
+            init = self.social.init(inputs)
+            s.social_carry[rows] = init.reshape(len(rows), self.K, *self.social.carry_shape)
         else:
             s.social_carry[rows] = 0.0
         self.sensed = sensed
@@ -233,9 +236,10 @@ class World:
             s.robot_frame = self._reset_frame(s.robot_theta)
         self.sensed = self._sense(s)
         if self.social.needs_inputs:
-            s.social_carry = self.social.init(self._social_inputs(s, self.sensed)).reshape(self.B, self.K)
+            init = self.social.init(self._social_inputs(s, self.sensed))
+            s.social_carry = init.reshape(self.B, self.K, *self.social.carry_shape)
         else:
-            s.social_carry = np.zeros((self.B, self.K))
+            s.social_carry = np.zeros((self.B, self.K, *self.social.carry_shape))
 
     # ------------------------------------------------------------------------------------------
     # step
@@ -300,7 +304,8 @@ class World:
         visible = acting
         self.sensed = self._sense(s, visible)
         r_social, carry = self._social_step(s, acting)
-        s.social_carry = np.where(acting, carry, s.social_carry)
+        carry_before = s.social_carry
+        s.social_carry = np.where(_per_row(acting, carry), carry, carry_before)
         rc = self.cfg.reward
         r_base = base_reward(
             collided.reshape(-1),
@@ -312,6 +317,9 @@ class World:
             potential_weight=rc.potential_weight,
         ).reshape(B, K)
         r_social = np.where(acting & ~terminated, r_social, 0.0)
+        if self.social.pays_terminal:  # exact shaping: Phi(terminal) = 0 on a terminating step
+            end = self.social.terminal_reward(carry_before.reshape(B * K, *self.social.carry_shape))
+            r_social = np.where(acting & terminated, end.reshape(B, K), r_social)
         reward = np.where(acting, r_base + r_social, 0.0)
         potential = np.where(acting & ~terminated, rc.potential_weight * (d_prev - d_goal), 0.0)
         outcome = np.zeros((B, K), dtype=np.int64)
@@ -325,7 +333,7 @@ class World:
             "social": r_social,
         }
         if self.cfg.reward.social.startswith("proxemic"):
-            terms["proxemic_cost"] = np.where(acting, carry, 0.0)
+            terms["proxemic_cost"] = np.where(acting, self.social.current_cost(carry), 0.0)
         return StepResult(
             reward=reward,
             terminated=terminated,
@@ -510,12 +518,13 @@ class World:
         if not self.social.needs_inputs:
             return np.zeros((B, K)), s.social_carry.copy()
         reward = np.zeros(B * K)
-        carry = s.social_carry.reshape(-1).copy()
+        shape = self.social.carry_shape
+        carry = s.social_carry.reshape(B * K, *shape).copy()
         rows = np.flatnonzero(acting.reshape(-1))
         if rows.size:
             r, c = self.social(self._social_inputs(s, self.sensed, robot_rows=rows), carry[rows])
             reward[rows], carry[rows] = r, c
-        return reward.reshape(B, K), carry.reshape(B, K)
+        return reward.reshape(B, K), carry.reshape(B, K, *shape)
 
     def _social_inputs(
         self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None, robot_rows: np.ndarray | None = None
@@ -534,12 +543,14 @@ class World:
         th = take(s.robot_theta)
         hv = rotate_to_frame(s.human_vel[robot_rows // K], th[:, None])
         rv = rotate_to_frame(take(s.robot_vel), th)
+        pose = np.concatenate([take(s.robot_pos), th[:, None]], axis=1) if self.social.needs_pose else None
         return SocialInputs(
             human_rel_pos=take(sen.human_rel),
             human_rel_vel=hv,
             robot_vel=rv,
             surface_dist=take(sen.human_surface),
             detected=take(sen.human_detected),
+            robot_pose=pose,
         )
 
     # ------------------------------------------------------------------------------------------
@@ -630,6 +641,20 @@ def social_params(cfg: Config):
     if name.startswith("proxemic"):
         return proxemic_params(cfg)
     return None
+
+
+def social_options(cfg: Config) -> dict:
+    """The social term's keyword options from the config: for R_p the reading of its difference
+    (``reward.proxemic.difference``) and the discount it needs for exact shaping
+    (``train.gamma``, the trainer's own); none for the other terms."""
+    if cfg.reward.social.startswith("proxemic"):
+        return {"difference": cfg.reward.proxemic.difference, "gamma": cfg.train.gamma}
+    return {}
+
+
+def _per_row(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """``mask`` (B, K) with trailing unit axes to broadcast against ``like`` (B, K, ...)."""
+    return mask.reshape(mask.shape + (1,) * (like.ndim - mask.ndim))
 
 
 def proxemic_params(cfg: Config):

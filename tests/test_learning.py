@@ -7,6 +7,7 @@ import csv
 import tempfile
 
 import numpy as np
+import pytest
 import torch
 
 from multiprox.config import load_config
@@ -37,6 +38,7 @@ EASY = {
 }
 
 
+@pytest.mark.repro
 def test_ppo_learns_to_reach_the_goal():
     # ~30 updates, ~10 s: success goes from ~0 to > 0.7 (a flipped advantage sign, a wrong
     # log-prob or a broken GAE keeps it near 0)
@@ -48,6 +50,49 @@ def test_ppo_learns_to_reach_the_goal():
     ret = [float(r["mean_return"]) for r in rows]
     assert np.mean(sr[:3]) < 0.2 and np.mean(sr[-3:]) > 0.7, sr
     assert np.mean(ret[-3:]) > np.mean(ret[:3]) + 5.0, ret
+
+
+# three robots sharing one MultiSoc policy, no humans, starts and goals within 2 m of the centre:
+# going straight collides robot with robot in a third of the episodes. The collision penalty is 0
+# here (a collision still ends the robot's episode without its success reward): with -10, early
+# random collisions teach standing still for the first 40+ updates, which is too slow for a test.
+MULTI = {
+    **EASY,
+    "env.num_robots": 3,
+    "reward.collision": 0.0,
+    "policy.network": "multisoc",
+    "policy.sizes": {
+        "hidden_size": 32,
+        "head_hidden": 32,
+        "es_hidden": 32,
+        "es_embed": 32,
+        "es_out": 32,
+        "gat_hidden": 32,
+        "gat_embed": 32,
+        "robot_embed": 32,
+        "gru_embed": 16,
+    },  # fmt: skip
+}
+
+
+@pytest.mark.repro
+def test_multisoc_learns_with_three_robots():
+    # 30 updates, 15k env steps (45k robot steps), ~25 s quiet: per robot-episode success goes
+    # from ~0 to > 0.25 (measured 0.37 and 0.47 over the last 3 updates, seeds 0 and 1). Planted
+    # defects it catches: each robot trained on another robot's reward (SR 0.00), each robot
+    # acting on another robot's ego features (0.01). Not caught at this budget (the unit tests of
+    # tests/test_graph.py guard them): the graph context zeroed, the other robots' nodes removed
+    # (also no difference after 40 updates), finished robots' steps counted in the loss.
+    with tempfile.TemporaryDirectory() as d:
+        train(load_config(None, MULTI), d)
+        with open(f"{d}/progress.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    sr = [float(r["success_rate"]) for r in rows]
+    ret = [float(r["mean_return"]) for r in rows]
+    # robot steps count acting robots only (a robot that finished waits for its world's reset)
+    assert int(rows[-1]["robot_steps"]) > 1.5 * int(rows[-1]["env_steps"])
+    assert np.mean(sr[:3]) < 0.1 and np.mean(sr[-3:]) > 0.25, sr
+    assert np.mean(ret[-3:]) > np.mean(ret[:3]) + 3.0, ret
 
 
 def _replay(tr: Trainer):

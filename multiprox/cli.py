@@ -671,7 +671,9 @@ def main_zoo(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     if args.action == "export":
-        e = zoo.export(
+        from multiprox.zoo.publish import export
+
+        e = export(
             args.run, args.name, args.description, args.command, args.zoo_dir, args.replace,
             reevaluate=args.reevaluate,
         )  # fmt: skip

@@ -29,7 +29,7 @@ def provenance() -> dict:
     import torch
 
     from multiprox import jit
-    from multiprox.zoo import provenance as zoo_provenance
+    from multiprox.zoo.publish import provenance as zoo_provenance
 
     return {**zoo_provenance(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "numba_cpu": jit._cpu_name()}  # fmt: skip

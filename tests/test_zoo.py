@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from multiprox import zoo
+from multiprox.zoo import publish
+from multiprox.zoo.publish import export as zoo_export
 from multiprox.cli import main
 from multiprox.config import load_config
 from multiprox.eval.runner import LearnedPolicy, run_suite
@@ -136,7 +138,7 @@ def finished_run(tmp_path_factory):
 
 def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tmp_path, capsys):
     zdir = tmp_path / "zoo"
-    e = zoo.export(finished_run, "tiny-test", "a test", "multiprox train ...", zoo_dir=zdir,
+    e = zoo_export(finished_run, "tiny-test", "a test", "multiprox train ...", zoo_dir=zdir,
                    episodes=3, eval_seed=7)  # fmt: skip
     path = zdir / e.file
     # an unevaluated run is evaluated on export, on the requested set, and the result cached
@@ -156,30 +158,30 @@ def test_export_writes_a_small_model_only_entry_that_eval_reads(finished_run, tm
         assert np.array_equal(a.numpy(), b.numpy()), k
     # refusals: an existing name, a bad name, an unfinished run, a tampered file
     with pytest.raises(zoo.ZooError, match="exists"):
-        zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir)
-    zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
+        zoo_export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir)
+    zoo_export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
     assert zoo.entries(zdir)["tiny-test"].description == "again"
     assert cache.stat().st_mtime_ns == stamp  # not re-evaluated
     # --reevaluate: evaluated with this code (the same numbers here), the sweep's cache untouched
     cached_json = cache.read_text()
     cache.write_text(cached_json.replace('"SR": ', '"SR": 7.0, "_SR": '))  # a planted cached value
-    fresh = zoo.export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True,
+    fresh = zoo_export(finished_run, "tiny-test", "again", "x", zoo_dir=zdir, replace=True,
                        episodes=3, eval_seed=7, reevaluate=True)  # fmt: skip
     assert fresh.evaluation["SR"] == e.evaluation["SR"] != 7.0
     assert '"SR": 7.0' in cache.read_text()
     cache.write_text(cached_json)
     with pytest.raises(zoo.ZooError, match="lower-case"):
-        zoo.export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
+        zoo_export(finished_run, "Bad Name", "d", "x", zoo_dir=zdir)
     from multiprox.utils import FolderBusyError, FolderLock
 
     with FolderLock(finished_run):  # a trainer extending the run: the export waits for it
         with pytest.raises(FolderBusyError, match="is in use by another process"):
-            zoo.export(finished_run, "tiny-busy", "d", "x", zoo_dir=zdir, episodes=3, eval_seed=7)
+            zoo_export(finished_run, "tiny-busy", "d", "x", zoo_dir=zdir, episodes=3, eval_seed=7)
     assert "tiny-busy" not in zoo.entries(zdir) and not (zdir / "tiny-busy.pt").exists()
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     with pytest.raises(zoo.ZooError, match="no final.pt"):
-        zoo.export(unfinished, "u", "d", "x", zoo_dir=zdir)
+        zoo_export(unfinished, "u", "d", "x", zoo_dir=zdir)
     raw = bytearray(path.read_bytes())
     raw[-100] ^= 0xFF
     path.write_bytes(bytes(raw))
@@ -228,22 +230,22 @@ def _zoo_state(zdir):
 
 def test_a_failed_export_leaves_the_zoo_as_it_was(finished_run, tmp_path, monkeypatch):
     zdir = tmp_path / "zoo"
-    e = zoo.export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
+    e = zoo_export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
     before = _zoo_state(zdir)
     assert sorted(before) == ["index.json", "t1.pt"]
     monkeypatch.setattr(zoo, "MAX_BYTES", 1000)  # an oversized model: refused before any write
     with pytest.raises(zoo.ZooError, match="over 1000 bytes"):
-        zoo.export(finished_run, "t1", "big", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
+        zoo_export(finished_run, "t1", "big", "x", zoo_dir=zdir, replace=True, episodes=3, eval_seed=7)
     assert _zoo_state(zdir) == before
     monkeypatch.undo()
 
     def broken(*a, **k):
         raise OSError("read-only RUN/eval")
 
-    monkeypatch.setattr(zoo, "_run_evaluation", broken)  # the evaluation fails (or is killed)
+    monkeypatch.setattr(publish, "_run_evaluation", broken)  # the evaluation fails (or is killed)
     for name, replace in (("t1", True), ("t2", False)):
         with pytest.raises(OSError, match="read-only"):
-            zoo.export(
+            zoo_export(
                 finished_run, name, "again", "x", zoo_dir=zdir, replace=replace, episodes=3, eval_seed=7
             )
         assert _zoo_state(zdir) == before  # neither the weights, nor the index, nor a stray file
@@ -252,7 +254,7 @@ def test_a_failed_export_leaves_the_zoo_as_it_was(finished_run, tmp_path, monkey
 
 def test_a_zoo_file_that_does_not_match_its_index_is_refused(finished_run, tmp_path, monkeypatch, capsys):
     zdir = tmp_path / "zoo"
-    e = zoo.export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
+    e = zoo_export(finished_run, "t1", "first", "multiprox train ...", zoo_dir=zdir, episodes=3, eval_seed=7)
     monkeypatch.setattr(zoo.resolve, "__defaults__", (zdir,))
     load_policy("zoo:t1")
     shutil.copy(finished_run / "final.pt", zdir / "t1.pt")  # another valid checkpoint under the old name

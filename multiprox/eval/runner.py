@@ -36,7 +36,9 @@ from multiprox.eval.metrics import (
     episode_metrics,
     summarise_collisions,
 )
+from multiprox.mappo.checkpoint import load_policy, resolve_checkpoint
 from multiprox.utils import atomic_write_text, jsonable
+from multiprox import zoo
 
 # ----------------------------------------------------------------------------------------------
 # policies: callables (obs, world, first) -> actions (B, K, 2) in the observation frame
@@ -101,8 +103,6 @@ class LearnedPolicy:
 
     def __init__(self, path, device: str = "cpu", deterministic: bool = True):
         import torch
-
-        from multiprox.mappo.checkpoint import load_policy
 
         self.torch = torch
         self.policy, self.cfg = load_policy(path, device=device)
@@ -852,9 +852,6 @@ def _checkpoint_of(run: str) -> dict:
     """``checkpoint``: which weights of a run (``final``, ``checkpoint`` for an unfinished run,
     ``update_000500`` for a snapshot); ``checkpoint_file``: the resolved file, to catch one
     model given twice."""
-    from multiprox import zoo
-    from multiprox.mappo.checkpoint import resolve_checkpoint
-
     try:
         f = resolve_checkpoint(run)
     except (OSError, ValueError):

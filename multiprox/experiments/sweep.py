@@ -37,7 +37,15 @@ from typing import Any
 import numpy as np
 import yaml
 
-from multiprox.config import CONFIG_DIR, RUNTIME_KEYS, ConfigError, flat_config, load_config, parse_overrides
+from multiprox.config import (
+    CONFIG_DIR,
+    RUNTIME_KEYS,
+    ConfigError,
+    flat_config,
+    load_config,
+    parse_overrides,
+    training_settings,
+)
 from multiprox.experiments.grid import (
     Experiment,
     ExperimentError,
@@ -45,7 +53,10 @@ from multiprox.experiments.grid import (
     format_value,
 )
 from multiprox.eval.cache import cached_evaluation, eval_cache_path, evaluate_run  # noqa: F401 (re-exported)
-from multiprox.utils import FolderBusyError, FolderLock, atomic_write_text, jsonable
+from multiprox.eval.runner import crowd_label, training_variants
+from multiprox.eval.tables import _NAMES_MD, summarise_seeds, write_tables
+from multiprox.mappo.trainer import request_stop, signal_name, stop_requested, train
+from multiprox.utils import MAX_THREADS_ENV, FolderBusyError, FolderLock, atomic_write_text, jsonable
 
 FINAL = "final.pt"
 LATEST = "checkpoint.pt"
@@ -75,8 +86,6 @@ def _trainer() -> Callable:
 
         mod, _, fn = spec.partition(":")
         return getattr(importlib.import_module(mod), fn or "train")
-    from multiprox.mappo.trainer import train
-
     return train
 
 
@@ -150,8 +159,6 @@ def execute_run(task: dict) -> dict:
     refused config, which leaves the folder untouched). A run another process is training (its
     folder locked, :class:`~multiprox.utils.FolderLock`) is left to it: status "busy", and its
     folder is not touched."""
-    from multiprox.mappo.trainer import signal_name, stop_requested
-
     run_dir = Path(task["run_dir"])
     stage = "config"
     t_train = None
@@ -246,9 +253,6 @@ def _init_worker(threads: int, parent: int | None = None) -> None:
 
     import torch
 
-    from multiprox.mappo.trainer import request_stop, stop_requested
-    from multiprox.utils import MAX_THREADS_ENV
-
     torch.set_num_threads(threads)
     os.environ[MAX_THREADS_ENV] = str(threads)  # "all cores" (update_threads = 0) means its share
     global _PARENT_PID
@@ -317,8 +321,6 @@ def run_local(
     and the pool is shut down with its queued runs cancelled; a second signal sends the workers
     SIGINT (they stop at once) and interrupts the sweep. Workers get SIGTERM from the
     kernel if the sweep process dies, so none is orphaned."""
-    from multiprox.mappo.trainer import request_stop, stop_requested
-
     if workers <= 1 or len(tasks) <= 1:
         for t in tasks:
             if stop_requested() is not None:
@@ -491,10 +493,6 @@ class Manifest:
 
 
 def _display(v) -> str:
-    try:
-        from multiprox.eval.tables import _NAMES_MD
-    except ImportError:  # pragma: no cover
-        _NAMES_MD = {}
     return _NAMES_MD.get(v, format_value(v)) if isinstance(v, str) else format_value(v)
 
 
@@ -502,9 +500,6 @@ def _row_variants(runs: list[Run]) -> dict[str, str]:
     """Each run's ``variant``: what sets its training apart from the sweep's other runs of the
     same scenario, network and reward (:func:`multiprox.eval.runner.training_variants`, as
     ``multiprox eval`` labels rows: ``lam=3``, ``num_humans=10``)."""
-    from multiprox.config import training_settings
-    from multiprox.eval.runner import crowd_label, training_variants
-
     idents = [
         {"scenario": r.config.env.scenario, "method": r.config.policy.network,
          "reward": r.config.reward.social, "crowd": crowd_label(r.config), "seed": r.seed,
@@ -656,8 +651,6 @@ def write_outputs(
     exp: Experiment, runs: list[Run], results: dict[str, dict], out_dir: Path, episodes: int, seed: int
 ) -> dict:
     """results.json, table.{csv,md,tex} and figures from the runs that have an aggregate."""
-    from multiprox.eval.tables import summarise_seeds, write_tables
-
     aggs = {n: r["aggregate"] for n, r in results.items() if r.get("aggregate") is not None}
     groups: OrderedDict[str, list[Run]] = OrderedDict()
     for r in runs:

@@ -37,7 +37,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from multiprox.utils import atomic_write_bytes
+from multiprox import zoo
+from multiprox.config import ConfigError, load_config
+from multiprox.graph import make_network
+from multiprox.mappo.policy import Policy
+from multiprox.utils import atomic_write_bytes, resolve_torch_device
 
 FORMAT = "multiprox-checkpoint"
 VERSION = 2  # 2: with a checksum; 1 (no checksum) still loads, with a warning
@@ -162,8 +166,6 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu") -> dict[str, An
 def resolve_checkpoint(run_dir_or_ckpt: str | os.PathLike, prefer: str = FINAL) -> Path:
     """A .pt file as given, in a run folder ``prefer`` (final.pt) else checkpoint.pt, or the file
     of a zoo entry ``zoo:NAME`` (:mod:`multiprox.zoo`)."""
-    from multiprox import zoo
-
     if zoo.is_zoo_spec(run_dir_or_ckpt):
         return zoo.resolve(run_dir_or_ckpt)
     p = Path(run_dir_or_ckpt)
@@ -197,8 +199,6 @@ def checkpoint_config(ckpt: dict, path: str | os.PathLike):
     """The :class:`~multiprox.config.Config` a checkpoint was written with; a config this code
     does not accept (an unknown key from another version, an invalid value) is a ConfigError
     naming the checkpoint file."""
-    from multiprox.config import ConfigError, load_config
-
     try:
         return load_config(ckpt["config"])
     except ConfigError as e:
@@ -214,11 +214,6 @@ def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device =
     ``policy.act(obs, h, reset, deterministic=True)``; a centralised critic's state argument
     may be omitted for acting.
     """
-    from multiprox.config import ConfigError
-    from multiprox.graph import make_network
-    from multiprox.mappo.policy import Policy
-    from multiprox.utils import resolve_torch_device
-
     try:  # before reading: a missing CUDA is not a corrupt checkpoint
         device = resolve_torch_device(str(device), "device")
     except ValueError as e:

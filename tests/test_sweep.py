@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from multiprox.config import RUNTIME_KEYS, ConfigError
-from multiprox.mappo.trainer import config_differences
+from multiprox.mappo.run_folder import config_differences
 from multiprox.eval import cache as eval_cache
 from multiprox.experiments import sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from multiprox.eval.runner import LearnedPolicy, run_suite
-from multiprox.mappo.checkpoint import FINAL
+from multiprox.mappo.run_folder import EVAL, FINAL
 from multiprox.utils import atomic_write_text, file_sha256, jsonable
 
 EVAL_FORMAT = "multiprox-sweep-eval"
@@ -44,7 +44,7 @@ def _stamp_matches(recorded, path: Path) -> bool:
 
 
 def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:
-    return Path(run_dir) / "eval" / f"sweep-e{episodes}-s{seed}.json"
+    return Path(run_dir) / EVAL / f"sweep-e{episodes}-s{seed}.json"
 
 
 def cached_checkpoint_evaluation(

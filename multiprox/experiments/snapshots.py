@@ -11,7 +11,6 @@ reruns, sweeps and fresh clones reuse them.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -20,25 +19,22 @@ import numpy as np
 
 from multiprox.contract import run_group
 from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint
-from multiprox.mappo.checkpoint import FINAL
-from multiprox.mappo.trainer import SNAPSHOTS
-
-_SNAP = re.compile(r"update_(\d+)\.pt")
+from multiprox.config import load_config
+from multiprox.mappo.checkpoint import load_checkpoint
+from multiprox.mappo.run_folder import CONFIG, EVAL, FINAL, SNAPSHOTS, snapshot_update
 
 
 def snapshot_files(run_dir: str | os.PathLike) -> list[tuple[int, Path]]:
     """``(update, path)`` of a run's snapshots in update order, then final.pt when it is newer
     than the last snapshot (its update read from the checkpoint)."""
-    from multiprox.mappo.checkpoint import load_checkpoint
-
     run = Path(run_dir)
     snaps = []
     folder = run / SNAPSHOTS
     if folder.is_dir():
         for p in folder.iterdir():
-            m = _SNAP.fullmatch(p.name)
-            if m:
-                snaps.append((int(m.group(1)), p))
+            u = snapshot_update(p.name)
+            if u is not None:
+                snaps.append((u, p))
     snaps.sort()
     final = run / FINAL
     if final.is_file():
@@ -53,24 +49,20 @@ def evaluate_snapshots(
 ) -> list[dict]:
     """Per snapshot of ``run_dir`` (:func:`snapshot_files`): ``update``, ``env_steps``, ``file``,
     ``cached`` and the ``aggregate`` of its evaluation on (episodes, seed)."""
-    from multiprox.config import load_config
-
     run = Path(run_dir)
     files = snapshot_files(run)
     if not files:
         raise FileNotFoundError(
             f"{run} has no snapshots (train.snapshot_every) and no {FINAL}: nothing to evaluate"
         )
-    cfg = load_config(run / "config.yaml") if (run / "config.yaml").is_file() else None
+    cfg = load_config(run / CONFIG) if (run / CONFIG).is_file() else None
     out = []
     for update, path in files:
         if path.name == FINAL:
             cache = eval_cache_path(run, episodes, seed)
         else:
-            cache = path.parent / "eval" / f"{path.stem}-e{episodes}-s{seed}.json"
+            cache = path.parent / EVAL / f"{path.stem}-e{episodes}-s{seed}.json"
         if cfg is None:
-            from multiprox.mappo.checkpoint import load_checkpoint
-
             cfg = load_config(load_checkpoint(path)["config"])
         data, cached = evaluate_checkpoint(path, cache, cfg, episodes, seed, device)
         steps = update * cfg.train.num_worlds * cfg.train.rollout_steps

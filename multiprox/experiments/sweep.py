@@ -35,13 +35,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from multiprox.config import (
     CONFIG_DIR,
-    RUNTIME_KEYS,
     ConfigError,
-    flat_config,
     load_config,
     parse_overrides,
     training_settings,
@@ -55,28 +52,16 @@ from multiprox.experiments.grid import (
 from multiprox.eval.cache import cached_evaluation, eval_cache_path, evaluate_run  # noqa: F401 (re-exported)
 from multiprox.eval.runner import crowd_label, training_variants
 from multiprox.eval.tables import _NAMES_MD, summarise_seeds, write_tables
+from multiprox.mappo.run_folder import ERROR, FINAL, config_mismatch, run_state  # noqa: F401 (re-exported)
 from multiprox.mappo.trainer import request_stop, signal_name, stop_requested, train
 from multiprox.utils import MAX_THREADS_ENV, FolderBusyError, FolderLock, atomic_write_text, jsonable
 
-FINAL = "final.pt"
-LATEST = "checkpoint.pt"
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
 TRAINER_ENV = "MULTIPROX_SWEEP_TRAINER"  # "module:function" to train with something else
 
 # ----------------------------------------------------------------------------------------------
 # one run: train (or resume, or skip), then evaluate (or reuse the cached evaluation)
 # ----------------------------------------------------------------------------------------------
-
-
-def run_state(run_dir: str | os.PathLike) -> str:
-    """``complete`` (final.pt), ``interrupted`` (a checkpoint, or the output of a run killed
-    before its first one: config.yaml, progress.csv; the trainer restarts those) or ``new``."""
-    d = Path(run_dir)
-    if (d / FINAL).is_file():
-        return "complete"
-    if any((d / n).exists() for n in (LATEST, "checkpoint.prev.pt", "config.yaml", "progress.csv")):
-        return "interrupted"
-    return "new"
 
 
 def _trainer() -> Callable:
@@ -87,25 +72,6 @@ def _trainer() -> Callable:
         mod, _, fn = spec.partition(":")
         return getattr(importlib.import_module(mod), fn or "train")
     return train
-
-
-def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
-    """Differences ``key: saved -> requested`` between a run folder's ``config.yaml`` and the
-    requested config, ignoring :data:`RUNTIME_KEYS` and ``eval.*``; [] if none or no file."""
-    path = Path(run_dir) / "config.yaml"
-    if not path.is_file():
-        return []
-    try:
-        saved = load_config(path).to_dict()
-    except (ConfigError, yaml.YAMLError) as e:
-        return [f"config.yaml unreadable ({e})"]
-    a, b = flat_config(saved), flat_config(load_config(cfg_dict).to_dict())
-    keys = sorted(
-        k
-        for k in set(a) | set(b)
-        if k not in RUNTIME_KEYS and not k.startswith("eval.") and a.get(k) != b.get(k)
-    )
-    return [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys]
 
 
 def make_task(run: Run, run_dir: Path, episodes: int, seed: int, device: str, quiet: bool) -> dict:
@@ -204,7 +170,7 @@ def execute_run(task: dict) -> dict:
         data, was_cached = evaluate_run(
             run_dir, cfg, task["episodes"], task["eval_seed"], task.get("eval_device", "cpu")
         )
-        (run_dir / "error.txt").unlink(missing_ok=True)
+        (run_dir / ERROR).unlink(missing_ok=True)
         return _result(
             task,
             status="done",
@@ -222,7 +188,7 @@ def execute_run(task: dict) -> dict:
         if stage != "config":  # a refused run's folder (maybe a finished run) is left untouched
             try:
                 run_dir.mkdir(parents=True, exist_ok=True)
-                atomic_write_text(run_dir / "error.txt", f"stage: {stage}\n{tb}")
+                atomic_write_text(run_dir / ERROR, f"stage: {stage}\n{tb}")
             except OSError:
                 pass
         return _result(

@@ -41,13 +41,18 @@ from multiprox import zoo
 from multiprox.config import ConfigError, load_config
 from multiprox.graph import make_network
 from multiprox.mappo.policy import Policy
+from multiprox.mappo.run_folder import (  # noqa: F401 (FINAL, LATEST, PREVIOUS re-exported)
+    FINAL,
+    LATEST,
+    PREVIOUS,
+    keep_corrupt,
+    restart_without_checkpoint,
+    run_outputs,
+)
 from multiprox.utils import atomic_write_bytes, resolve_torch_device
 
 FORMAT = "multiprox-checkpoint"
 VERSION = 2  # 2: with a checksum; 1 (no checksum) still loads, with a warning
-LATEST = "checkpoint.pt"
-PREVIOUS = "checkpoint.prev.pt"
-FINAL = "final.pt"
 
 
 class CheckpointError(RuntimeError):
@@ -177,6 +182,52 @@ def resolve_checkpoint(run_dir_or_ckpt: str | os.PathLike, prefer: str = FINAL) 
     if not p.exists():
         raise CheckpointError(f"run folder or checkpoint not found: {p}")
     return p
+
+
+def checkpoint_update(path: Path) -> int | None:
+    """The update a checkpoint file was written at, None when it cannot be read."""
+    try:
+        return int(load_checkpoint(path)["update"])
+    except (CheckpointError, KeyError, TypeError, ValueError):
+        return None
+
+
+def load_resume_checkpoint(out_dir: Path, cfg_dict: dict) -> tuple[dict | None, Path]:
+    """The checkpoint a run folder resumes from and its file: ``checkpoint.pt``, else
+    ``checkpoint.prev.pt`` with a warning (the bad file kept as ``checkpoint.pt.corrupt``); or
+    ``(None, ...)`` for a run that never reached one, restarted from update 0 after its
+    ``config.yaml`` was checked against ``cfg_dict``
+    (:func:`~multiprox.mappo.run_folder.restart_without_checkpoint`)."""
+    latest, prev = out_dir / LATEST, out_dir / PREVIOUS
+    if not out_dir.is_dir():
+        raise CheckpointError(f"cannot resume: run folder {out_dir} does not exist")
+    if not latest.is_file() and not prev.is_file():
+        found = run_outputs(out_dir)
+        if not found:
+            raise CheckpointError(
+                f"cannot resume: no {LATEST} in run folder {out_dir} (and no "
+                "run output: start a fresh run there instead)"
+            )
+        restart_without_checkpoint(out_dir, cfg_dict, found)
+        return None, latest
+    try:
+        return load_checkpoint(latest), latest
+    except CheckpointError as e:
+        if not prev.is_file():
+            raise
+        try:
+            ckpt = load_checkpoint(prev)
+        except CheckpointError as e2:
+            raise CheckpointError(f"{e}; the previous checkpoint is no better: {e2}") from e
+        if latest.is_file():
+            keep_corrupt(latest)
+        warnings.warn(
+            f"cannot resume from {latest} ({e}); resuming from the previous checkpoint "
+            f"{prev} (update {ckpt.get('update')}) instead; the bad file is kept as "
+            f"{latest.name}.corrupt",
+            stacklevel=4,
+        )
+        return ckpt, prev
 
 
 def check_architecture(ckpt: dict, net, path: str | os.PathLike = "checkpoint") -> None:

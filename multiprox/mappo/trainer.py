@@ -40,12 +40,9 @@ from __future__ import annotations
 import collections
 import contextlib
 import csv
-import io
 import json
 import math
 import os
-import re
-import shutil
 import time
 import warnings
 from pathlib import Path
@@ -53,39 +50,49 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from multiprox.config import RUNTIME_KEYS, Config, ConfigError, flat_config, load_config, save_config
+from multiprox.config import Config, ConfigError, flat_config, save_config
 from multiprox.contract import Outcome
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (
-    FINAL,
-    LATEST,
-    PREVIOUS,
     CheckpointError,
     arrays_to_tensors,
     check_architecture,
     checkpoint_config,
-    load_checkpoint,
+    checkpoint_update,
+    load_resume_checkpoint,
     numpy_rng_state,
     save_checkpoint,
     set_numpy_rng_state,
     tensors_to_arrays,
 )
 from multiprox.mappo.policy import Policy, build_network
+from multiprox.mappo.run_folder import (  # noqa: F401 (RESUMABLE_KEYS, run_outputs re-exported)
+    CONFIG,
+    FINAL,
+    LATEST,
+    PROGRESS,
+    RESUMABLE_KEYS,
+    RUN_OUTPUTS,
+    SUMMARY,
+    TENSORBOARD,
+    RunLock,
+    config_differences,
+    refuse_existing_run,
+    run_outputs,
+    snapshot_path,
+    supersede_finished_run,
+    truncate_progress,
+    truncate_snapshots,
+)
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
 from multiprox.mappo.transfer import DeviceBatch, rows
 from multiprox.utils import (
-    FolderBusyError,
-    FolderLock,
     atomic_write_text,
     available_cores,
     remove_stale_temp_files,
     resolve_torch_device,
     set_numba_threads,
 )
-
-# Config keys that may differ between a run and its resumption (they do not change the result,
-# except total_steps, which extends or shortens the run).
-RESUMABLE_KEYS = ("train.total_steps",) + RUNTIME_KEYS
 
 CSV_BASE = [
     "update",
@@ -112,12 +119,6 @@ CSV_BASE = [
     "action_std",
 ]
 WINDOW = 100  # episodes in the progress bar's running means
-# What a run writes into its folder; a fresh run refuses a folder that holds any of them.
-SNAPSHOTS = "snapshots"  # RUN/snapshots/update_NNNNNN.pt (train.snapshot_every)
-RUN_OUTPUTS = ("config.yaml", "progress.csv", "tb", LATEST, PREVIOUS, FINAL, "summary.json", SNAPSHOTS)
-# removed when a run restarts from update 0
-LOG_OUTPUTS = ("progress.csv", "tb", "summary.json", SNAPSHOTS)
-CORRUPT_SUFFIX = ".corrupt"
 
 
 class _StopRequest:
@@ -185,18 +186,6 @@ def resolve_device(name: str) -> torch.device:
         raise ConfigError(str(e)) from None
 
 
-def run_outputs(out_dir: str | os.PathLike) -> list[str]:
-    """The names of :data:`RUN_OUTPUTS` present in ``out_dir``."""
-    out = Path(out_dir)
-    return [n for n in RUN_OUTPUTS if (out / n).exists()]
-
-
-def config_differences(a: dict, b: dict, ignore=RESUMABLE_KEYS) -> list[str]:
-    """Dotted keys whose values differ between two plain config dicts."""
-    fa, fb = flat_config(a), flat_config(b)
-    return sorted(k for k in set(fa) | set(fb) if k not in ignore and fa.get(k) != fb.get(k))
-
-
 class Trainer:
     """Holds the env, the policy and the rollout state; ``run()`` trains until total_steps."""
 
@@ -216,14 +205,10 @@ class Trainer:
         self.numba_threads = set_numba_threads(tc.numba_threads)
         self.device = resolve_device(tc.device)
 
-        # one process per run folder: the lock is held from here to the end of run() (a second
-        # trainer, e.g. a second sweep process, gets FolderBusyError before it touches a file)
-        self._lock = None
-        self._released_stamp: tuple | None = None  # set when run() gave the lock back
+        # one process per run folder: the lock is held from here to the end of run()
         if not resume:
             self.out.mkdir(parents=True, exist_ok=True)
-        if self.out.is_dir():
-            self._lock = FolderLock(self.out)
+        self._lock = RunLock(self.out)
         try:
             self._setup(resume)
         except BaseException:
@@ -232,33 +217,7 @@ class Trainer:
 
     def release(self) -> None:
         """Drop the run folder's lock (``run`` does at its end; idempotent)."""
-        if self._lock is not None and self._lock.held:
-            self._lock.release()
-            self._released_stamp = self._folder_stamp()
-
-    def _folder_stamp(self) -> tuple:
-        """Size and mtime of the files a trainer writes: another process resuming the run in
-        the meantime changes them."""
-        out = []
-        for name in (LATEST, FINAL, "progress.csv"):
-            try:
-                st = (self.out / name).stat()
-                out.append((name, st.st_size, st.st_mtime_ns))
-            except OSError:
-                out.append((name, None, None))
-        return tuple(out)
-
-    def _retake_lock(self) -> None:
-        """run() again after it returned: take the folder back, unless another process has
-        trained there meanwhile (continuing from this trainer's older state would overwrite it)."""
-        lock = FolderLock(self.out)
-        if self._folder_stamp() != self._released_stamp:
-            lock.release()
-            raise FolderBusyError(
-                f"{self.out} was changed by another process since this trainer stopped at update "
-                f"{self.update}; continue it with a new Trainer(cfg, {str(self.out)!r}, resume=True)"
-            )
-        self._lock, self._released_stamp = lock, None
+        self._lock.release()
 
     def _setup(self, resume: bool) -> None:
         from multiprox.env.vector_env import VectorEnv
@@ -266,15 +225,9 @@ class Trainer:
         cfg, tc = self.cfg, self.tc
         ckpt = None
         if resume:
-            ckpt = self._load_for_resume()
+            ckpt, self._ckpt_path = load_resume_checkpoint(self.out, cfg.to_dict())
         else:
-            found = run_outputs(self.out)
-            if found:
-                raise FileExistsError(
-                    f"{self.out} already holds a run ({', '.join(found)}); continue it with "
-                    f"`multiprox train --resume {self.out}` (train(..., resume=True)), choose another "
-                    f"--out folder, or delete {self.out} to start over"
-                )
+            refuse_existing_run(self.out)
         remove_stale_temp_files(self.out, RUN_OUTPUTS)
 
         # seeding: numpy's and torch's global generators, then the network's initialisation
@@ -321,7 +274,7 @@ class Trainer:
         )
         if ckpt is not None:
             self._restore(ckpt)
-        save_config(cfg, self.out / "config.yaml")
+        save_config(cfg, self.out / CONFIG)
 
     # ------------------------------------------------------------------------------------------
     # the loop
@@ -330,15 +283,15 @@ class Trainer:
         """Train until ``num_updates``; ``max_updates`` stops this call earlier *without* the
         final save, exactly as if the process were killed there (used by the resume tests)."""
         tc = self.tc
-        if self._released_stamp is not None:  # run() again after it returned
-            self._retake_lock()
+        if self._lock.released:  # run() again after it returned
+            self._lock.retake(self.update)
         bar = writer = None
         t_log = time.perf_counter()
         steps_log = self.env_steps
         done_here = 0
         try:
             if self.update < self.num_updates:
-                self._supersede_finished_run()
+                supersede_finished_run(self.out, checkpoint_update)
             bar = self._progress_bar()
             writer = self._tensorboard()
             while self.update < self.num_updates:
@@ -388,7 +341,7 @@ class Trainer:
             self.save(self.out / LATEST)
             self.save(self.out / FINAL)
             summary = self.summary(completed=True)
-            atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2))
+            atomic_write_text(self.out / SUMMARY, json.dumps(summary, indent=2))
             return summary
         finally:
             if bar is not None:
@@ -396,28 +349,6 @@ class Trainer:
             if writer is not None:
                 writer.close()
             self.release()
-
-    def _supersede_finished_run(self) -> None:
-        """A finished run extended (``--resume`` with a larger ``total_steps``): before its first
-        new update the folder stops looking complete. ``summary.json`` is removed, then
-        ``final.pt`` moves (one rename) to ``snapshots/update_NNNNNN.pt`` (its update), where it
-        is kept and ``multiprox snapshots`` finds it; so a kill during the extension leaves an
-        interrupted run (checkpoint.pt, no final.pt) that evaluation, ``load_policy`` and the
-        sweep do not mistake for a finished one."""
-        final = self.out / FINAL
-        if not final.is_file():
-            return
-        (self.out / "summary.json").unlink(missing_ok=True)
-        try:
-            update = int(load_checkpoint(final)["update"])
-        except (CheckpointError, KeyError, TypeError, ValueError):
-            update = None
-        if update is None:  # unreadable: keep its bytes beside the run, out of the way
-            os.replace(final, final.with_name(final.name + CORRUPT_SUFFIX))
-            return
-        dest = self.snapshot_path(update)
-        dest.parent.mkdir(exist_ok=True)
-        os.replace(final, dest)
 
     def update_policy(self) -> dict[str, float]:
         """The PPO update on the collected rollout, with ``update_threads`` torch threads."""
@@ -594,7 +525,7 @@ class Trainer:
         return CSV_BASE + [f"r_{n}" for n in (self.term_names or [])]
 
     def _write_csv(self, row: dict) -> None:
-        path = self.out / "progress.csv"
+        path = self.out / PROGRESS
         new = not path.exists()
         if new:
             cols = self._csv_columns()
@@ -614,52 +545,6 @@ class Trainer:
             if e.filename is not None or e.errno is None:
                 raise
             raise type(e)(e.errno, e.strerror or str(e), str(path)) from e  # a full disk: name the file
-
-    def _truncate_csv(self, update: int) -> None:
-        """Drop log rows written after the checkpoint (by a run that was killed later), and lines
-        that are not log rows (a half-written line, garbage), with a warning saying which."""
-        path = self.out / "progress.csv"
-        if not path.exists():
-            return
-        try:
-            with open(path, newline="", encoding="utf-8", errors="replace") as f:
-                rows = list(csv.reader(f))
-        except csv.Error as e:
-            rows, bad_file = [], f"{type(e).__name__}: {e}"
-        else:
-            bad_file = None if rows and rows[0] and rows[0][0] == "update" else "no update header"
-        if bad_file is not None:  # not a log at all: kept aside, the run starts a new one
-            os.replace(path, path.with_name(path.name + CORRUPT_SUFFIX))
-            warnings.warn(
-                f"{path} is not a progress log ({bad_file[:80]}); kept as {path.name + CORRUPT_SUFFIX}, "
-                "the resumed run starts a new one",
-                stacklevel=3,
-            )
-            self._csv_header = None
-            return
-        header, keep, dropped = rows[0], [rows[0]], []
-        for i, r in enumerate(rows[1:], start=2):
-            if not r:
-                continue
-            try:
-                u = int(r[0])
-            except ValueError:
-                u = None
-            if u is None or len(r) != len(header):
-                dropped.append(i)
-            elif u <= update:
-                keep.append(r)
-        if dropped:
-            first = ",".join(rows[dropped[0] - 1])
-            warnings.warn(
-                f"{path}: dropped {len(dropped)} line(s) that are not log rows (line "
-                f"{', '.join(map(str, dropped[:5]))}{', ...' if len(dropped) > 5 else ''}; "
-                f"line {dropped[0]}: {first[:60]!r})",
-                stacklevel=3,
-            )
-        buf = io.StringIO()
-        csv.writer(buf).writerows(keep)
-        atomic_write_text(path, buf.getvalue())
 
     def _progress_bar(self):
         from tqdm import tqdm
@@ -685,7 +570,9 @@ class Trainer:
                 stacklevel=2,
             )
             return None
-        return SummaryWriter(str(self.out / "tb"), purge_step=self.env_steps + 1 if self.update else None)
+        return SummaryWriter(
+            str(self.out / TENSORBOARD), purge_step=self.env_steps + 1 if self.update else None
+        )
 
     def summary(self, completed: bool) -> dict:
         rets = [r for r, _ in self.window]
@@ -707,7 +594,7 @@ class Trainer:
     # checkpoints
     # ------------------------------------------------------------------------------------------
     def snapshot_path(self, update: int) -> Path:
-        return self.out / SNAPSHOTS / f"update_{update:06d}.pt"
+        return snapshot_path(self.out, update)
 
     def save_snapshot(self) -> Path:
         """The model-only snapshot of the current update (atomic, checksummed)."""
@@ -755,63 +642,6 @@ class Trainer:
             },
         }
         save_checkpoint(path, payload, keep_previous=path.name == LATEST)
-
-    def _load_for_resume(self) -> dict | None:
-        """The checkpoint to resume from (``checkpoint.pt``, else ``checkpoint.prev.pt`` with a
-        warning), or None for a run that never reached one (restarted from update 0)."""
-        self._ckpt_path = self.out / LATEST
-        if not self.out.is_dir():
-            raise CheckpointError(f"cannot resume: run folder {self.out} does not exist")
-        latest, prev = self.out / LATEST, self.out / PREVIOUS
-        if not latest.is_file() and not prev.is_file():
-            found = run_outputs(self.out)
-            if not found:
-                raise CheckpointError(
-                    f"cannot resume: no {LATEST} in run folder {self.out} (and no "
-                    "run output: start a fresh run there instead)"
-                )
-            self._restart_without_checkpoint(found)
-            return None
-        try:
-            return load_checkpoint(latest)
-        except CheckpointError as e:
-            if not prev.is_file():
-                raise
-            try:
-                ckpt = load_checkpoint(prev)
-            except CheckpointError as e2:
-                raise CheckpointError(f"{e}; the previous checkpoint is no better: {e2}") from e
-            if latest.is_file():
-                os.replace(latest, latest.with_name(latest.name + CORRUPT_SUFFIX))
-            warnings.warn(
-                f"cannot resume from {latest} ({e}); resuming from the previous checkpoint "
-                f"{prev} (update {ckpt.get('update')}) instead; the bad file is kept as "
-                f"{latest.name + CORRUPT_SUFFIX}",
-                stacklevel=3,
-            )
-            self._ckpt_path = prev
-            return ckpt
-
-    def _restart_without_checkpoint(self, found: list[str]) -> None:
-        """A run killed before its first checkpoint: check its config, drop its log."""
-        saved = self.out / "config.yaml"
-        if saved.is_file():
-            diff = config_differences(load_config(saved).to_dict(), self.cfg.to_dict())
-            if diff:
-                raise ConfigError(
-                    f"cannot resume {self.out}: config differs from its config.yaml ({', '.join(diff)})"
-                )
-        for name in LOG_OUTPUTS:
-            p = self.out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-        warnings.warn(
-            f"{self.out}: the run never reached a checkpoint; restarting it from update 0 "
-            f"(its log {', '.join(n for n in found if n in LOG_OUTPUTS) or '-'} discarded)",
-            stacklevel=3,
-        )
 
     def _restore(self, ckpt: dict) -> None:
         from multiprox.env.world import Sensed, WorldState
@@ -863,19 +693,8 @@ class Trainer:
             raise CheckpointError(
                 f"{path}: incomplete or inconsistent checkpoint ({type(e).__name__}: {e})"
             ) from e
-        self._truncate_csv(self.update)
-        self._truncate_snapshots(self.update)
-
-    def _truncate_snapshots(self, update: int) -> None:
-        """Drop snapshots written after the checkpoint (by a run that was killed later; the
-        resumed run writes its own), and temporary files a kill left in the folder."""
-        snap = self.out / SNAPSHOTS
-        if not snap.is_dir():
-            return
-        for p in snap.iterdir():
-            m = re.fullmatch(r"update_(\d+)\.pt", p.name)
-            if (m and int(m.group(1)) > update) or re.fullmatch(r"\.update_\d+\.pt\.\w+\.tmp", p.name):
-                p.unlink(missing_ok=True)
+        truncate_progress(self.out, self.update)
+        truncate_snapshots(self.out, self.update)
 
 
 def train(

@@ -3,24 +3,33 @@
 Structure of TorchRL's multi-agent PPO tutorial: a parameter-shared MultiAgentMLP actor with a
 TanhNormal head (actions inside the velocity box), a centralised MultiAgentMLP critic (one value
 head per robot, as rewards and episode ends are per robot; ``--ippo``: a shared local critic),
-``Collector`` (named ``SyncDataCollector`` before torchrl 0.11), GAE and ``ClipPPOLoss``. The env
-is ``multiprox.env.parallel_env`` in its default mode (PettingZoo agent removal: a robot that
-collided or arrived leaves ``agents``, the episode goes on for the others).
+``Collector`` (named ``SyncDataCollector`` before torchrl 0.11), GAE and ``ClipPPOLoss``.
 
-``PettingZooWrapper(use_mask=True, done_on_any=False)``:
+Two envs, the same per-robot layout (a group of robots with ``mask``, per-robot ``done`` /
+``terminated`` / ``truncated`` set in the robot's finishing step and kept until its episode ends,
+a root ``done`` when every robot is done, zero observation and reward 0 for robots that finished):
 
-* ``done_on_any=False``: the root ``done`` is True only when every robot is done, so the
-  collector resets when the episode is really over; each robot's own ``done`` / ``terminated`` /
+* ``--env batched`` (default): ``multiprox.env.MultiproxTorchRLEnv``, ``--worlds`` worlds stepped
+  at once by ``VectorEnv`` as one TorchRL env with ``batch_size=[worlds]`` (group ``"robots"``),
+  each world reset on its own when its episode ends. Batches are [worlds, time].
+* ``--env pettingzoo``: ``multiprox.env.parallel_env`` in its default mode (PettingZoo agent
+  removal) under ``PettingZooWrapper(use_mask=True, done_on_any=False)``, one world (group
+  ``"robot"``), batches [time]. About 100x slower to collect (docs/integrations.md).
+
+How the losses read the layout (both envs):
+
+* the root ``done`` is True only when every robot of a world is done, so the collector resets a
+  world when its episode is really over; each robot's own ``done`` / ``terminated`` /
   ``truncated`` stay under ``(group, ...)`` and GAE reads those (value estimator keys set to the
   group's), so a robot's return stops at its own finishing step, and a robot cut by the time limit
   (truncated, not terminated) is bootstrapped from its real final observation.
-* ``use_mask=True``: ``(group, "mask")`` of a transition says whether the robot acted in it. After
-  a robot finished the wrapper still gives it a zero observation, reward 0 and ``done=True`` and
-  the policy still picks an action for it (the env ignores it): these transitions are not data.
-  The losses use ``reduction="none"`` and are averaged over mask-True entries only, and the
-  advantage is normalised with statistics over mask-True entries only (``masked_mean``,
-  ``add_advantage``, ``ppo_loss``; tests/test_examples_torchrl.py checks that changing the data of
-  mask-False entries leaves the loss unchanged).
+* ``(group, "mask")`` of a transition says whether the robot acted in it. After a robot finished
+  the env still gives it a zero observation, reward 0 and ``done=True`` and the policy still picks
+  an action for it (the env ignores it): these transitions are not data. The losses use
+  ``reduction="none"`` and are averaged over mask-True entries only, and the advantage is
+  normalised with statistics over mask-True entries only (``masked_mean``, ``add_advantage``,
+  ``ppo_loss``; tests/test_examples_torchrl.py checks that changing the data of mask-False
+  entries leaves the loss unchanged).
 
 Per iteration it prints the robot episodes that ended in the batch, their mean return and the
 success rate, read from ``("next", group, "info", "episode_return" / "episode_outcome")`` at the
@@ -30,9 +39,11 @@ Run with torch 2.13.0, torchrl 0.11.1, tensordict 0.11.0, pettingzoo 1.28.0 (mul
 install, Python 3.11, CPU)::
 
     python examples/torchrl_mappo.py --steps 200000 --robots 4 --humans 10 --seed 0
+    python examples/torchrl_mappo.py --env pettingzoo --steps 200000 --robots 4 --humans 10 --seed 0
 
-(a few-second smoke run: ``python examples/torchrl_mappo.py --steps 600 --frames-per-batch 200
---minibatch 100 --epochs 2 --time-limit 24``).
+(a few-second smoke run: ``python examples/torchrl_mappo.py --steps 640 --worlds 8
+--frames-per-batch 320 --minibatch 160 --epochs 2 --time-limit 24``). ``--collect-only``
+measures collection alone (frames/s of the collector with this policy, no training).
 """
 
 from __future__ import annotations
@@ -48,24 +59,31 @@ from torchrl.collectors import Collector  # SyncDataCollector's name since torch
 from torchrl.data.replay_buffers import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.data.replay_buffers.storages import LazyTensorStorage
-from torchrl.envs import PettingZooWrapper
+from torchrl.envs import EnvBase, PettingZooWrapper
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from multiprox.env import parallel_env
+from multiprox.env import MultiproxTorchRLEnv, parallel_env
 from multiprox.env.world import Outcome
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--steps", type=int, default=200_000, help="total env steps (collector frames)")
+    ap.add_argument("--steps", type=int, default=200_000, help="total collector frames (world steps)")
+    ap.add_argument("--env", default="batched", choices=["batched", "pettingzoo"], help="module docstring")
+    ap.add_argument("--worlds", type=int, default=64, help="worlds of the batched env")
     ap.add_argument("--robots", type=int, default=4)
     ap.add_argument("--humans", type=int, default=10)
     ap.add_argument("--scenario", default="circle_crossing", choices=["circle_crossing", "corridor"])
     ap.add_argument("--social", default="base", help="reward.social of the env (base, proxemic, ...)")
     ap.add_argument("--time-limit", type=int, default=100, help="robot steps per episode")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--frames-per-batch", type=int, default=4000, help="env steps per iteration")
+    ap.add_argument(
+        "--frames-per-batch",
+        type=int,
+        default=4096,
+        help="world steps per iteration (batched: rounded down to a multiple of --worlds)",
+    )
     ap.add_argument("--minibatch", type=int, default=1000, help="env steps (x robots) per minibatch")
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--lr", type=float, default=3e-4)
@@ -76,10 +94,23 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--max-grad-norm", type=float, default=1.0)
     ap.add_argument("--hidden", type=int, default=256)
     ap.add_argument("--ippo", action="store_true", help="decentralised critic (IPPO) instead of MAPPO's")
+    ap.add_argument("--collect-only", action="store_true", help="collection only: frames/s, no training")
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's)")
     return ap.parse_args(argv)
 
 
-def make_env(args: argparse.Namespace) -> PettingZooWrapper:
+def make_env(args: argparse.Namespace) -> EnvBase:
+    if args.env == "batched":
+        return MultiproxTorchRLEnv(
+            args.worlds,
+            scenario=args.scenario,
+            num_robots=args.robots,
+            num_humans=args.humans,
+            time_limit=args.time_limit,
+            social=args.social,
+            seed=args.seed,
+            observation="flat",  # the flat vector only: what the networks read, fewest entries per step
+        )
     base = parallel_env(
         scenario=args.scenario,
         num_robots=args.robots,
@@ -90,7 +121,7 @@ def make_env(args: argparse.Namespace) -> PettingZooWrapper:
     return PettingZooWrapper(base, use_mask=True, done_on_any=False, seed=args.seed)
 
 
-def make_policy_and_critic(env: PettingZooWrapper, group: str, hidden: int = 256, centralised_critic=True):
+def make_policy_and_critic(env: EnvBase, group: str, hidden: int = 256, centralised_critic=True):
     """Parameter-shared MultiAgentMLP actor (TanhNormal inside the velocity box); critic on every
     robot's observation (MAPPO, one head per robot) or, ``centralised_critic=False``, on its own
     (IPPO, shared)."""
@@ -172,7 +203,8 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 def add_advantage(loss: ClipPPOLoss, data: TensorDictBase, group: str) -> TensorDictBase:
-    """GAE over the batch (time along dim 0), then advantage normalisation over acting robots only.
+    """GAE over the batch (time along the last batch dim), then advantage normalisation over acting
+    robots only.
 
     A robot's GAE recursion stops at its own finishing step (its ``done``), so the junk transitions
     after it never enter the advantage of a real one; they are zeroed, and excluded from the mean/std.
@@ -181,8 +213,8 @@ def add_advantage(loss: ClipPPOLoss, data: TensorDictBase, group: str) -> Tensor
         loss.value_estimator(
             data, params=loss.critic_network_params, target_params=loss.target_critic_network_params
         )
-        adv = data.get((group, "advantage"))  # (T, n, 1)
-        mask = data.get((group, "mask")).unsqueeze(-1)  # (T, n, 1): the robot acted in this step
+        adv = data.get((group, "advantage"))  # (..., T, n, 1)
+        mask = data.get((group, "mask")).unsqueeze(-1)  # (..., T, n, 1): the robot acted in this step
         mean = masked_mean(adv, mask)
         std = masked_mean((adv - mean) ** 2, mask).sqrt()
         data.set((group, "advantage"), torch.where(mask, (adv - mean) / (std + 1e-8), torch.zeros_like(adv)))
@@ -215,8 +247,12 @@ def episode_stats(data: TensorDictBase, group: str) -> dict:
 
 
 def main(argv=None) -> list[dict]:
-    """Train; return one stats dict per iteration (also printed)."""
+    """Train; return one stats dict per iteration (also printed). ``collect_s`` / ``collect_cpu_s``:
+    the wall-clock / process CPU seconds the collector took for the batch (``--collect-only``:
+    collection alone, no training)."""
     args = parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     env = make_env(args)
     (group,) = env.group_map  # one group: every robot shares the policy
@@ -224,7 +260,8 @@ def main(argv=None) -> list[dict]:
     loss = make_loss(policy, critic, group, args.clip, args.entropy, args.gamma, args.lmbda)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
 
-    fpb = min(args.frames_per_batch, args.steps)
+    n_env = env.batch_size.numel()  # worlds stepped per env step
+    fpb = max(n_env, min(args.frames_per_batch, args.steps) // n_env * n_env)
     collector = Collector(env, policy, frames_per_batch=fpb, total_frames=args.steps, device="cpu")
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(fpb),
@@ -232,28 +269,36 @@ def main(argv=None) -> list[dict]:
         batch_size=min(args.minibatch, fpb),
     )
     history, frames, t0 = [], 0, time.perf_counter()
+    tc, cc = time.perf_counter(), time.process_time()
     for it, data in enumerate(collector):
+        collect_s, collect_cpu_s = time.perf_counter() - tc, time.process_time() - cc
         frames += data.numel()
-        stats = {"iter": it, "frames": frames, **episode_stats(data, group)}
-        add_advantage(loss, data, group)
-        buffer.extend(data)
-        for _ in range(args.epochs):
-            for _ in range(max(1, fpb // buffer.batch_size)):
-                total, parts = ppo_loss(loss, buffer.sample(), group)
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(loss.parameters(), args.max_grad_norm)
-                optim.step()
-                optim.zero_grad()
-        collector.update_policy_weights_()
+        stats = {"iter": it, "frames": frames, "collect_s": collect_s, "collect_cpu_s": collect_cpu_s}
+        stats.update(episode_stats(data, group))
+        parts = {"loss_objective": math.nan, "loss_critic": math.nan, "loss_entropy": math.nan}
+        if not args.collect_only:
+            add_advantage(loss, data, group)  # over [worlds, time] (batched) or [time]
+            buffer.extend(data.reshape(-1))
+            for _ in range(args.epochs):
+                for _ in range(max(1, fpb // buffer.batch_size)):
+                    total, parts = ppo_loss(loss, buffer.sample(), group)
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(loss.parameters(), args.max_grad_norm)
+                    optim.step()
+                    optim.zero_grad()
+            collector.update_policy_weights_()
         stats.update(parts, seconds=time.perf_counter() - t0)
         history.append(stats)
         print(
             f"iter {it:3d}  frames {frames:7d}  episodes {stats['episodes']:4d}  "
             f"return {stats['mean_return']:8.3f}  success {stats['success_rate']:.3f}  "
             f"collision {stats['collision_rate']:.3f}  critic {parts['loss_critic']:.3f}  "
+            f"collect {data.numel() / collect_s:6.0f} frames/s "
+            f"({data.numel() / collect_cpu_s:6.0f} per CPU s)  "
             f"{stats['seconds']:.1f}s",
             flush=True,
         )
+        tc, cc = time.perf_counter(), time.process_time()
     collector.shutdown()
     env.close()
     return history

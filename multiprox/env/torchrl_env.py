@@ -12,9 +12,10 @@ Layout (``G = "robots"``, K robots, H humans, R = K - 1; shapes with the batch d
 
 * observation, per robot, under ``(G, ...)`` with batch shape [B, K]: the contract's keys
   (:data:`multiprox.contract.OBS_KEYS`) ``ego`` [B, K, 12], ``humans`` [B, K, H, 2],
-  ``human_mask`` [B, K, H], ``robots`` [B, K, R, 4], ``robot_mask`` [B, K, R], and (``flat=True``,
-  default) ``observation`` [B, K, F], the flat vector of the PettingZoo shell
-  (:func:`multiprox.env.sensing.flatten_obs`, F = :func:`multiprox.contract.flat_obs_dim`);
+  ``human_mask`` [B, K, H], ``robots`` [B, K, R, 4], ``robot_mask`` [B, K, R]
+  (``observation="dict"``), and/or ``observation`` [B, K, F], the flat vector of the PettingZoo
+  shell (:func:`multiprox.env.sensing.flatten_obs`, F = :func:`multiprox.contract.flat_obs_dim`;
+  ``observation="flat"``); ``observation="both"`` (default) gives both;
 * ``(G, "mask")`` [B, K] bool: the robot is active, i.e. it acts in the step taken from this
   observation (PettingZooWrapper's ``use_mask=True`` key). A robot that finished stays in the
   group with ``mask=False``, the zero observation and reward 0 until its world restarts (as
@@ -64,6 +65,10 @@ from multiprox.env.sensing import flatten_obs
 from multiprox.env.vector_env import VectorEnv
 
 GROUP = "robots"
+# TensorDict without per-entry validation (the entries are built here with the spec's shapes and
+# dtypes, and checked by check_env_specs in tests/test_torchrl_env.py): the step path builds a
+# few nested tensordicts per step and the validating constructor costs more than VectorEnv.step
+_new_td = getattr(TensorDict, "_new_unsafe", TensorDict)
 _INT_INFO = ("outcome", "num_detected_humans", "episode_outcome", "episode_length")
 
 
@@ -78,8 +83,10 @@ class MultiproxTorchRLEnv(EnvBase):
 
     ``num_worlds``: B, or an existing :class:`VectorEnv` (then ``config`` and overrides must be
     empty). ``config`` / ``**overrides``: as :class:`VectorEnv` (``num_robots=3``,
-    ``num_humans=15``, ``time_limit=50``, ``social="proxemic"``, dotted keys ...). ``flat``: add
-    the flat ``(G, "observation")``. ``return_state``: add the global ``state``."""
+    ``num_humans=15``, ``time_limit=50``, ``social="proxemic"``, dotted keys ...).
+    ``observation``: ``"dict"`` (the contract's keys), ``"flat"`` (``(G, "observation")`` only:
+    fewer entries per step, the fastest), ``"both"``. ``return_state``: add the global ``state``.
+    ``fast_reset=False``: TorchRL's generic ``maybe_reset`` (:meth:`maybe_reset`)."""
 
     group = GROUP
 
@@ -89,8 +96,9 @@ class MultiproxTorchRLEnv(EnvBase):
         config: ConfigLike = None,
         *,
         seed: int | None = None,
-        flat: bool = True,
+        observation: str = "both",
         return_state: bool = True,
+        fast_reset: bool = True,
         device="cpu",
         **overrides,
     ):
@@ -104,13 +112,22 @@ class MultiproxTorchRLEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([B]))
         self.venv = venv
         self.num_worlds, self.num_robots, self.num_humans = B, K, H
-        self.flat, self.return_state = flat, return_state
+        if observation not in ("dict", "flat", "both"):
+            raise ValueError(f"observation must be 'dict', 'flat' or 'both', got {observation!r}")
+        self.flat = observation in ("flat", "both")
+        self._obs_keys = OBS_KEYS if observation in ("dict", "both") else ()
+        self.return_state = return_state
         self.group_map = {GROUP: [f"robot_{k}" for k in range(K)]}
         self.time_limit = int(venv.cfg.env.time_limit)
         self._terms = tuple(venv.world.reward_term_names)
         self._info_keys = info_keys(venv.world)
         self._cpu = self.device is None or self.device.type == "cpu"
         self._make_specs()
+        self.fast_reset = fast_reset
+        # the leaves _reset returns (observation and done entries, state)
+        self._reset_out_keys = list(self.full_observation_spec.keys(True, True)) + list(
+            self.full_done_spec.keys(True, True)
+        )
         z = lambda dtype: np.zeros((B, K), dtype=dtype)  # noqa: E731
         self._pending = np.zeros(B, dtype=bool)  # worlds VectorEnv restarted, not yet handed out
         self._term, self._trunc = z(bool), z(bool)  # sticky per-robot flags of the running episode
@@ -141,6 +158,7 @@ class MultiproxTorchRLEnv(EnvBase):
             "robot_mask": flag(*bk, R),
         }
         assert tuple(obs) == OBS_KEYS
+        obs = {k: obs[k] for k in self._obs_keys}
         if self.flat:
             obs["observation"] = Unbounded(shape=(*bk, flat_obs_dim(H, R)), dtype=f32)
         obs["mask"] = flag(*bk)
@@ -179,13 +197,13 @@ class MultiproxTorchRLEnv(EnvBase):
     def _group_td(self, obs: dict, mask: np.ndarray, info: dict, extra: dict) -> TensorDict:
         """The (G, ...) entries: obs (already zeroed where needed), mask, info, and ``extra``."""
         bk = (self.num_worlds, self.num_robots)
-        src = {k: self._t(obs[k]) for k in OBS_KEYS}
+        src = {k: self._t(obs[k]) for k in self._obs_keys}
         if self.flat:
             src["observation"] = self._t(flatten_obs(obs))
         src["mask"] = self._t(mask)
-        src["info"] = TensorDict({k: self._t(v) for k, v in info.items()}, batch_size=bk)
+        src["info"] = _new_td({k: self._t(v) for k, v in info.items()}, batch_size=bk, device=self.device)
         src.update({k: self._t(v) for k, v in extra.items()})
-        return TensorDict(src, batch_size=bk)
+        return _new_td(src, batch_size=bk, device=self.device)
 
     def _info(self, active, outcome, detected, terms: dict | None) -> dict:
         info = {"active": active, "outcome": outcome, "num_detected_humans": detected}
@@ -246,7 +264,31 @@ class MultiproxTorchRLEnv(EnvBase):
         out.update(done=self._t(nb), terminated=self._t(nb), truncated=self._t(nb))
         if self.return_state:
             out["state"] = self._t(state)
-        return TensorDict(out, batch_size=(B,), device=self.device)
+        return _new_td(out, batch_size=(B,), device=self.device)
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """``EnvBase.maybe_reset`` (the reset inside ``step_and_maybe_reset``), same result (tested
+        against ``EnvBase.maybe_reset``), faster: the worlds whose root ``done`` is set get the
+        entries of ``_reset`` row by row, one ``torch.where`` per entry, instead of TorchRL's
+        generic merge and done checks (which cost about as much as a step of 64 worlds). New
+        tensors, never in-place writes: the collector keeps the step's ``"next"`` entries."""
+        done = tensordict.get("done", None) if self.fast_reset else None
+        if done is None or tensordict.batch_size != self.batch_size:
+            return super().maybe_reset(tensordict)
+        rows = done.reshape(self.num_worlds)
+        if not bool(rows.any()):
+            return tensordict
+        keys = self._reset_out_keys
+        olds = [tensordict.get(k, None) for k in keys]
+        if any(o is None for o in olds):
+            return super().maybe_reset(tensordict)  # entries the generic merge pads: leave it to it
+        new = self._reset(_new_td({"_reset": done}, batch_size=self.batch_size, device=self.device))
+        B = self.num_worlds
+        for key, old in zip(keys, olds):
+            val = new.get(key)
+            r = rows.reshape((B,) + (1,) * (val.ndim - 1))
+            tensordict.set(key, torch.where(r, val, old))
+        return tensordict
 
     # ------------------------------------------------------------------------------------------
     # step
@@ -302,4 +344,4 @@ class MultiproxTorchRLEnv(EnvBase):
             self._post_obs = obs_next
             self._post_state = infos["state"]
             self._clear(wd)
-        return TensorDict(out, batch_size=(B,), device=self.device)
+        return _new_td(out, batch_size=(B,), device=self.device)

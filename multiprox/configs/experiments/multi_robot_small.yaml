@@ -5,7 +5,7 @@
 # environment step), 3 seeds. Each robot has its own field-of-view R_p. Evaluation:
 # per robot-episode rates over the 100 shared episodes (eval seed 10000); collisions split into
 # human and robot-robot ones. The 1-robot point is multisoc_single.yaml's MultiSoc runs, whose
-# settings are these with env.num_robots = 1 (tests/test_experiments_multisoc.py pins it), so it
+# settings are these with env.num_robots = 1 (tests/test_experiment_reuse.py pins it), so it
 # is not trained twice: 4 robot settings x 2 rewards x 3 seeds = 24 runs here.
 #
 #   multiprox sweep configs/experiments/multi_robot_small.yaml --workers 2 --out results/multi_robot_small \

@@ -2,7 +2,7 @@
 # circle crossing, 15 humans, the `small` presets with the CPU settings of cpu_repro.yaml,
 # progress weight 2 (repro_1e7.yaml), 2e6 environment steps, base vs R_p, 3 seeds = 6 runs.
 # The AttnGraph rows are the weight-2 runs of potential_weight.yaml (results/potential_weight):
-# their settings are these but for policy.network (tests/test_experiments_multisoc.py pins it),
+# their settings are these but for policy.network (tests/test_experiment_reuse.py pins it),
 # so both networks meet the same 100 shared evaluation episodes (eval seed 10000).
 # One torch and one numba thread per run: two runs share a 2-core machine.
 #

@@ -224,6 +224,28 @@ class World:
             s.social_carry[rows] = 0.0
         self.sensed = sensed
 
+    def state_dict(self) -> dict:
+        """Everything the next step depends on besides the config: the state of every world,
+        what the robots sensed last and every world's generator state (arrays and plain
+        values; :meth:`restore` takes it back)."""
+        return {
+            "state": dict(vars(self.state)),
+            "sensed": dict(vars(self.sensed)),
+            "rngs": [g.bit_generator.state for g in self.rngs],
+        }
+
+    def restore(self, state_dict: dict) -> None:
+        """Continue from a :meth:`state_dict` of a world of the same config and world count
+        (a ``ValueError`` names a generator count that does not match; missing or unknown
+        fields are a ``TypeError``)."""
+        rngs = state_dict["rngs"]
+        if len(rngs) != len(self.rngs):
+            raise ValueError(f"{len(rngs)} world generators saved, {len(self.rngs)} worlds now")
+        self.state = WorldState(**state_dict["state"])
+        self.sensed = Sensed(**state_dict["sensed"])
+        for g, st in zip(self.rngs, rngs):
+            g.bit_generator.state = st
+
     def refresh(self) -> None:
         """Recompute derived quantities (sensing, goal distances, the social carry) after the
         state arrays were edited by hand, as if the current state were an episode start."""

@@ -96,6 +96,16 @@ def config_differences(a: dict, b: dict, ignore=RESUMABLE_KEYS) -> list[str]:
     return sorted(k for k in set(fa) | set(fb) if k not in ignore and fa.get(k) != fb.get(k))
 
 
+def check_resume_config(out_dir: Path, saved: dict, now: dict) -> None:
+    """A resumed run's config must equal its checkpoint's (``saved``) but for
+    :data:`RESUMABLE_KEYS`; the error lists every difference with both values."""
+    diff = config_differences(saved, now)
+    if diff:
+        fa, fb = flat_config(saved), flat_config(now)
+        desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
+        raise ConfigError(f"cannot resume {out_dir}: config differs from the checkpoint's ({desc})")
+
+
 def config_mismatch(run_dir: str | os.PathLike, cfg_dict: dict) -> list[str]:
     """Differences ``key: saved -> requested`` between a run folder's ``config.yaml`` and the
     requested config, ignoring :data:`RUNTIME_KEYS` and ``eval.*``; [] if none or no file."""

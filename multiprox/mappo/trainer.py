@@ -37,21 +37,17 @@ change the computation (``train.total_steps`` to extend a run, ``train.progress_
 
 from __future__ import annotations
 
-import collections
-import contextlib
-import csv
 import json
 import math
 import os
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from multiprox.config import Config, ConfigError, flat_config, save_config
-from multiprox.contract import Outcome
+from multiprox.env.vector_env import VectorEnv
+from multiprox.config import Config, ConfigError, save_config
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (
     CheckpointError,
@@ -76,6 +72,7 @@ from multiprox.mappo.run_folder import (  # noqa: F401 (RESUMABLE_KEYS, run_outp
     SUMMARY,
     TENSORBOARD,
     RunLock,
+    check_resume_config,
     config_differences,
     refuse_existing_run,
     run_outputs,
@@ -85,6 +82,13 @@ from multiprox.mappo.run_folder import (  # noqa: F401 (RESUMABLE_KEYS, run_outp
     truncate_snapshots,
 )
 from multiprox.mappo.ppo import ValueNormalizer, ppo_update
+from multiprox.mappo.stop import (  # noqa: F401 (re-exported)
+    request_stop,
+    signal_name,
+    stop_on_signals,
+    stop_requested,
+)
+from multiprox.mappo.train_log import TrainLog
 from multiprox.mappo.transfer import DeviceBatch, rows
 from multiprox.utils import (
     atomic_write_text,
@@ -93,90 +97,6 @@ from multiprox.utils import (
     resolve_torch_device,
     set_numba_threads,
 )
-
-CSV_BASE = [
-    "update",
-    "env_steps",
-    "robot_steps",
-    "time_s",
-    "steps_per_s",
-    "episodes",
-    "mean_return",
-    "success_rate",
-    "collision_rate",
-    "timeout_rate",
-    "episode_length",
-    "loss",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clip_frac",
-    "grad_norm",
-    "explained_variance",
-    "ppo_steps",
-    "lr",
-    "action_std",
-]
-WINDOW = 100  # episodes in the progress bar's running means
-
-
-class _StopRequest:
-    """A request to stop training at the end of the current update (a signal arrived)."""
-
-    signum: int | None = None
-
-
-STOP = _StopRequest()
-
-
-def request_stop(signum: int) -> None:
-    """Ask every trainer of this process to stop after its current update: it writes its
-    checkpoint and returns an unfinished summary with ``stopped_by`` (what a handled SIGTERM or
-    SIGINT does)."""
-    STOP.signum = int(signum)
-
-
-def stop_requested() -> int | None:
-    return STOP.signum
-
-
-@contextlib.contextmanager
-def stop_on_signals(signals=("SIGINT", "SIGTERM")):
-    """Within the block the first of ``signals`` asks the trainers to stop after their current
-    update (:func:`request_stop`: a checkpoint, then they return), a second one interrupts at
-    once (``KeyboardInterrupt``). Handlers are installed only in the main thread and restored
-    on exit; the stop request is cleared on entry and exit."""
-    import signal
-    import threading
-
-    STOP.signum = None
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    nums = [getattr(signal, s) if isinstance(s, str) else s for s in signals]
-
-    def handler(signum, frame):
-        if STOP.signum is not None:
-            raise KeyboardInterrupt
-        request_stop(signum)
-
-    old = {n: signal.signal(n, handler) for n in nums}
-    try:
-        yield
-    finally:
-        for n, h in old.items():
-            signal.signal(n, h)
-        STOP.signum = None
-
-
-def signal_name(signum: int) -> str:
-    import signal
-
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
 
 
 def resolve_device(name: str) -> torch.device:
@@ -220,8 +140,6 @@ class Trainer:
         self._lock.release()
 
     def _setup(self, resume: bool) -> None:
-        from multiprox.env.vector_env import VectorEnv
-
         cfg, tc = self.cfg, self.tc
         ckpt = None
         if resume:
@@ -250,16 +168,11 @@ class Trainer:
         self.obs = self.env.reset(seed=cfg.seed)
         self.h = self.policy.initial_hidden(self.N, self.device)
         self.reset = torch.ones(self.N, dtype=torch.bool, device=self.device)
-        self.ep_return = np.zeros(self.N)
-        self.ep_len = np.zeros(self.N, dtype=np.int64)
         self.update = 0
         self.env_steps = 0
         self.robot_steps = 0
         self.elapsed = 0.0
-        self.window = collections.deque(maxlen=WINDOW)  # (return, success) of recent episodes
-        self._reset_log_stats()
-        self.term_names: list[str] | None = None
-        self._csv_header: list[str] | None = None  # progress.csv's columns once known
+        self.log = TrainLog(self.out, self.N, tc)
 
         obs_spec = {k: (v.shape[2:], torch.from_numpy(np.asarray(v[:0])).dtype) for k, v in self.obs.items()}
         obs_spec.update(self.net.extra_obs_spec(self.env.num_humans, self.K - 1))
@@ -285,15 +198,18 @@ class Trainer:
         tc = self.tc
         if self._lock.released:  # run() again after it returned
             self._lock.retake(self.update)
-        bar = writer = None
         t_log = time.perf_counter()
         steps_log = self.env_steps
         done_here = 0
         try:
             if self.update < self.num_updates:
                 supersede_finished_run(self.out, checkpoint_update)
-            bar = self._progress_bar()
-            writer = self._tensorboard()
+            self.log.open(
+                self.num_updates * self.steps_per_update,
+                self.update * self.steps_per_update,
+                self.env_steps,
+                resumed=bool(self.update),
+            )
             while self.update < self.num_updates:
                 if max_updates is not None and done_here >= max_updates:
                     return self.summary(completed=False)
@@ -312,24 +228,24 @@ class Trainer:
                 self.update += 1
                 done_here += 1
                 self.elapsed += time.perf_counter() - t0
-                bar.update(self.steps_per_update)
+                self.log.advance(self.steps_per_update)
 
                 if self.update % tc.log_every == 0 or self.update == self.num_updates:
                     now = time.perf_counter()
                     sps = (self.env_steps - steps_log) / max(now - t_log, 1e-9)
                     t_log, steps_log = now, self.env_steps
-                    row = self._log_row(losses, lr, sps)
-                    self._write_csv(row)
-                    if writer is not None:
-                        for k, v in row.items():
-                            if k != "update" and isinstance(v, float) and math.isfinite(v):
-                                writer.add_scalar(f"train/{k}", v, self.env_steps)
-                    rets = [r for r, _ in self.window]
-                    bar.set_postfix(
-                        sps=f"{sps:.0f}",
-                        ret=f"{np.mean(rets):.2f}" if rets else "-",
-                        succ=f"{np.mean([s for _, s in self.window]):.2f}" if rets else "-",
+                    action_std = float(self.net.log_std.detach().exp().mean())
+                    row = self.log.row(
+                        self.update,
+                        self.env_steps,
+                        self.robot_steps,
+                        self.elapsed,
+                        sps,
+                        lr,
+                        action_std,
+                        losses,
                     )
+                    self.log.emit(row, sps)
                 if tc.snapshot_every and self.update % tc.snapshot_every == 0:
                     self.save_snapshot()
                 if self.update % tc.checkpoint_every == 0 and self.update < self.num_updates:
@@ -344,10 +260,7 @@ class Trainer:
             atomic_write_text(self.out / SUMMARY, json.dumps(summary, indent=2))
             return summary
         finally:
-            if bar is not None:
-                bar.close()
-            if writer is not None:
-                writer.close()
+            self.log.close()
             self.release()
 
     def update_policy(self) -> dict[str, float]:
@@ -434,7 +347,7 @@ class Trainer:
             self.reset = sent["step/reset"]
             self.env_steps += B
             self.robot_steps += int(acting.sum())
-            self._record(rew, acting, term | trunc, infos["outcome"].reshape(-1), infos["reward_terms"])
+            self.log.record(rew, acting, term | trunc, infos["outcome"].reshape(-1), infos["reward_terms"])
 
         next_value = self._denorm(policy.value(obs_t, self.h, self.reset, state_t))
         buf.compute_returns(next_value, self.tc.gamma, self.tc.gae_lambda)
@@ -459,123 +372,8 @@ class Trainer:
     def _denorm(self, v: torch.Tensor) -> torch.Tensor:
         return v if self.value_norm is None else self.value_norm.denormalize(v)
 
-    def _reset_log_stats(self) -> None:
-        self.stats = {
-            "episodes": 0,
-            "return": 0.0,
-            "length": 0,
-            "success": 0,
-            "collision": 0,
-            "timeout": 0,
-            "term_sums": {},
-            "term_count": 0,
-        }
-
-    def _record(self, rew, acting, done, outcome, terms) -> None:
-        s = self.stats
-        self.ep_return += rew
-        self.ep_len += acting
-        if self.term_names is None:
-            self.term_names = sorted(terms)
-        s["term_count"] += int(acting.sum())
-        for name in self.term_names:
-            s["term_sums"][name] = s["term_sums"].get(name, 0.0) + float(
-                np.asarray(terms[name]).reshape(-1)[acting].sum()
-            )
-        for n in np.flatnonzero(done):
-            ret, success = float(self.ep_return[n]), int(outcome[n] == Outcome.SUCCESS)
-            s["episodes"] += 1
-            s["return"] += ret
-            s["length"] += int(self.ep_len[n])
-            s["success"] += success
-            s["collision"] += int(outcome[n] == Outcome.COLLISION)
-            s["timeout"] += int(outcome[n] == Outcome.TIMEOUT)
-            self.window.append((ret, success))
-            self.ep_return[n] = 0.0
-            self.ep_len[n] = 0
-
-    def _log_row(self, losses: dict, lr: float, sps: float) -> dict:
-        s = self.stats
-        n = s["episodes"]
-        nan = float("nan")
-        row = {
-            "update": self.update,
-            "env_steps": self.env_steps,
-            "robot_steps": self.robot_steps,
-            "time_s": round(self.elapsed, 3),
-            "steps_per_s": round(sps, 1),
-            "episodes": n,
-            "mean_return": s["return"] / n if n else nan,
-            "success_rate": s["success"] / n if n else nan,
-            "collision_rate": s["collision"] / n if n else nan,
-            "timeout_rate": s["timeout"] / n if n else nan,
-            "episode_length": s["length"] / n if n else nan,
-            "lr": lr,
-            "action_std": float(self.net.log_std.detach().exp().mean()),
-        }
-        for k in CSV_BASE:
-            if k in losses:
-                row[k] = float(losses[k])
-        for name in self.term_names or []:
-            row[f"r_{name}"] = s["term_sums"].get(name, 0.0) / max(s["term_count"], 1)
-        self._reset_log_stats()
-        return row
-
-    def _csv_columns(self) -> list[str]:
-        return CSV_BASE + [f"r_{n}" for n in (self.term_names or [])]
-
-    def _write_csv(self, row: dict) -> None:
-        path = self.out / PROGRESS
-        new = not path.exists()
-        if new:
-            cols = self._csv_columns()
-        else:  # the file's own header: a run resumed by a newer version keeps its columns
-            cols = self._csv_header
-            if cols is None:
-                with open(path, newline="") as f:
-                    cols = next(csv.reader(f), None) or self._csv_columns()
-        self._csv_header = cols
-        try:
-            with open(path, "a", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-                if new:
-                    w.writeheader()
-                w.writerow({k: row.get(k, "") for k in cols})
-        except OSError as e:
-            if e.filename is not None or e.errno is None:
-                raise
-            raise type(e)(e.errno, e.strerror or str(e), str(path)) from e  # a full disk: name the file
-
-    def _progress_bar(self):
-        from tqdm import tqdm
-
-        return tqdm(
-            total=self.num_updates * self.steps_per_update,
-            initial=self.update * self.steps_per_update,
-            unit="step",
-            unit_scale=True,
-            disable=not self.tc.progress_bar,
-            dynamic_ncols=True,
-            mininterval=2.0,
-        )
-
-    def _tensorboard(self):
-        if not self.tc.tensorboard:
-            return None
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except Exception:  # tensorboard not installed
-            warnings.warn(
-                "train.tensorboard is on but tensorboard is not installed; logging to progress.csv only",
-                stacklevel=2,
-            )
-            return None
-        return SummaryWriter(
-            str(self.out / TENSORBOARD), purge_step=self.env_steps + 1 if self.update else None
-        )
-
     def summary(self, completed: bool) -> dict:
-        rets = [r for r, _ in self.window]
+        ret, succ = self.log.recent()
         return {
             "out_dir": str(self.out),
             "completed": completed,
@@ -585,8 +383,8 @@ class Trainer:
             "robot_steps": self.robot_steps,
             "time_s": round(self.elapsed, 2),
             "steps_per_s": round(self.env_steps / max(self.elapsed, 1e-9), 1),
-            "recent_mean_return": float(np.mean(rets)) if rets else None,
-            "recent_success_rate": float(np.mean([s for _, s in self.window])) if rets else None,
+            "recent_mean_return": ret,
+            "recent_success_rate": succ,
             "checkpoint": str(self.out / (FINAL if completed else LATEST)),
         }
 
@@ -612,7 +410,8 @@ class Trainer:
         }
 
     def save(self, path: Path) -> None:
-        w = self.env.world
+        world = self.env.world.state_dict()
+        log_rollout, log_stats = self.log.state()
         payload = {
             **self._model_payload(),
             "optimizer": self.optimizer.state_dict(),
@@ -625,37 +424,25 @@ class Trainer:
                 "numpy": numpy_rng_state(),
                 "torch": torch.get_rng_state(),
                 "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-                "env": [g.bit_generator.state for g in w.rngs],
+                "env": world["rngs"],
             },
-            "env": {"state": arrays_to_tensors(vars(w.state)), "sensed": arrays_to_tensors(vars(w.sensed))},
+            "env": {"state": arrays_to_tensors(world["state"]), "sensed": arrays_to_tensors(world["sensed"])},
             "rollout": {
                 "obs": arrays_to_tensors(self.obs),
                 "h": self.h.cpu(),
                 "reset": self.reset.cpu(),
-                "ep_return": torch.from_numpy(self.ep_return.copy()),
-                "ep_len": torch.from_numpy(self.ep_len.copy()),
+                **log_rollout,
             },
-            "stats": {
-                "log": self.stats,
-                "window": [list(x) for x in self.window],
-                "term_names": self.term_names,
-            },
+            "stats": log_stats,
         }
         save_checkpoint(path, payload, keep_previous=path.name == LATEST)
 
     def _restore(self, ckpt: dict) -> None:
-        from multiprox.env.world import Sensed, WorldState
-
         path = self._ckpt_path
         check_architecture(ckpt, self.net, path)
         # the saved config through today's loader: keys added since the run was started take
         # their defaults instead of counting as differences
-        saved = checkpoint_config(ckpt, path).to_dict()
-        diff = config_differences(saved, self.cfg.to_dict())
-        if diff:
-            fa, fb = flat_config(saved), flat_config(self.cfg.to_dict())
-            desc = "; ".join(f"{k}: run {fa.get(k)!r} vs now {fb.get(k)!r}" for k in diff)
-            raise ConfigError(f"cannot resume {self.out}: config differs from the checkpoint's ({desc})")
+        check_resume_config(self.out, checkpoint_config(ckpt, path).to_dict(), self.cfg.to_dict())
         try:
             self.net.load_state_dict(ckpt["model"])
             self.optimizer.load_state_dict(ckpt["optimizer"])
@@ -663,16 +450,14 @@ class Trainer:
                 self.value_norm.load_state_dict(ckpt["value_normalizer"])
             self.update, self.env_steps = int(ckpt["update"]), int(ckpt["env_steps"])
             self.robot_steps, self.elapsed = int(ckpt["robot_steps"]), float(ckpt["elapsed"])
-            w = self.env.world
-            w.state = WorldState(**tensors_to_arrays(ckpt["env"]["state"]))
-            w.sensed = Sensed(**tensors_to_arrays(ckpt["env"]["sensed"]))
             rng = ckpt["rng"]
-            if len(rng["env"]) != len(w.rngs):
-                raise CheckpointError(
-                    f"{path}: {len(rng['env'])} world generators saved, {len(w.rngs)} worlds now"
-                )
-            for g, s in zip(w.rngs, rng["env"]):
-                g.bit_generator.state = s
+            env = {k: tensors_to_arrays(v) for k, v in ckpt["env"].items()}
+            try:
+                self.env.world.restore({**env, "rngs": rng["env"]})
+            except ValueError as e:
+                if "world generators saved" not in str(e):
+                    raise
+                raise CheckpointError(f"{path}: {e}") from None
             set_numpy_rng_state(rng["numpy"])
             torch.set_rng_state(rng["torch"])
             if rng["cuda"] and torch.cuda.is_available():
@@ -681,12 +466,7 @@ class Trainer:
             self.obs = tensors_to_arrays(ro["obs"])
             self.h = ro["h"].to(self.device)
             self.reset = ro["reset"].to(self.device)
-            self.ep_return = ro["ep_return"].numpy().copy()
-            self.ep_len = ro["ep_len"].numpy().copy()
-            st = ckpt["stats"]
-            self.stats = st["log"]
-            self.window.extend(tuple(x) for x in st["window"])
-            self.term_names = st["term_names"]
+            self.log.load_state(ro, ckpt["stats"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
             if isinstance(e, CheckpointError):
                 raise

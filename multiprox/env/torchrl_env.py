@@ -343,5 +343,4 @@ class MultiproxTorchRLEnv(EnvBase):
             self._pending = wd.copy()
             self._post_obs = obs_next
             self._post_state = infos["state"]
-            self._clear(wd)
         return _new_td(out, batch_size=(B,), device=self.device)

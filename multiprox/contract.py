@@ -70,6 +70,50 @@ DEFAULT_ZONES = {
 }
 
 
+# Evaluation metrics, one spelling (the keys of :func:`multiprox.eval.metrics.aggregate`): the
+# outcome rates, then the per-episode values (means over the successful episodes). Table columns
+# and file names spell the dotted ones without the dot (:data:`METRIC_FILE_NAMES`: the CSV columns
+# of the paper's Table I, ``SC045``); display names are in :data:`METRIC_DISPLAY`.
+RATE_METRICS = ("SR", "CR", "TO")
+VALUE_METRICS = ("TL", "TT", "MD", "SC_0.25", "SC_0.45", "SC_0.45_front", "SC_0.45_back", "TTC", "JE")
+AGGREGATE_METRICS = RATE_METRICS + VALUE_METRICS
+METRIC_FILE_NAMES = {
+    "SC_0.25": "SC025",
+    "SC_0.45": "SC045",
+    "SC_0.45_front": "SC045_front",
+    "SC_0.45_back": "SC045_back",
+}
+#: metric -> (Markdown, LaTeX) column head, where it is not the metric's name
+METRIC_DISPLAY = {
+    "SC_0.25": ("SC0.25", "SC$_{0.25}$"),
+    "SC_0.45": ("SC0.45", "SC$_{0.45}$"),
+    "SC_0.45_front": ("SC0.45 F", "SC$^{F}_{0.45}$"),
+    "SC_0.45_back": ("SC0.45 B", "SC$^{B}_{0.45}$"),
+}
+#: the metrics of the paper's Table I, in order, and the two shown only when a row has them
+TABLE_METRICS = ("SR", "CR", "TO", "TL", "TT", "MD", "SC_0.25", "SC_0.45", "TTC", "JE")
+OPTIONAL_TABLE_METRICS = ("SC_0.45_front", "SC_0.45_back")
+#: the metrics a one-line summary shows (the sweep's progress lines, the zoo table)
+HEADLINE_METRICS = ("SR", "MD", "SC_0.45")
+#: the default metrics of snapshot curves, of experiment curves, and a zoo entry's evaluation
+SNAPSHOT_METRICS = ("SR", "CR", "TO", "MD", "SC_0.45")
+CURVE_METRICS = ("SR", "MD", "SC_0.45", "TTC")
+ZOO_METRICS = ("SR", "CR", "TO", "TT", "MD", "SC_0.45", "TTC", "JE")
+
+
+def metric_file_name(metric: str) -> str:
+    """The table-column / file-name spelling of a metric (``SC_0.45`` -> ``SC045``)."""
+    return METRIC_FILE_NAMES.get(metric, metric)
+
+
+def metric_key(name: str) -> str:
+    """A metric given in either spelling, as its key (``SC045`` -> ``SC_0.45``)."""
+    for key, file_name in METRIC_FILE_NAMES.items():
+        if name == file_name:
+            return key
+    return name
+
+
 class ConfigError(ValueError):
     """A configuration key is unknown or its value is invalid (re-exported by
     :mod:`multiprox.config`; here so that modules below the config, e.g. the scenarios' capacity

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from multiprox.config import CONFIG_DIR, load_config
-from multiprox.experiments.sweep import _resolve_experiment_path
+from multiprox.experiments.driver import resolve_experiment_path as _resolve_experiment_path
 
 
 def test_shipped_configs_are_in_the_package_and_load():

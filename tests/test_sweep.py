@@ -16,7 +16,7 @@ import yaml
 from multiprox.config import RUNTIME_KEYS, ConfigError
 from multiprox.mappo.run_folder import config_differences
 from multiprox.eval import cache as eval_cache
-from multiprox.experiments import sweep
+from multiprox.experiments import driver, sweep
 from multiprox.experiments.grid import ExperimentError, expand, load_experiment
 from multiprox.cli import main_sweep
 from multiprox.utils import FolderLock
@@ -685,10 +685,10 @@ def test_one_override_parser_for_train_eval_and_sweep():
     items = ["train.lr=3e-4", "env.num_humans=5", "reward.social=proxemic", "train.value_norm=true"]
     want = {"train.lr": 3e-4, "env.num_humans": 5, "reward.social": "proxemic", "train.value_norm": True}
     assert parse_overrides(items) == want
-    assert sweep._parse_set(items) == want
+    assert driver.parse_set(items) == want
     with pytest.raises(ExperimentError, match="key=value"):
-        sweep._parse_set(["train.lr"])
-    runs = expand(load_experiment(EXP / "iso_aniso.yaml"), sweep._parse_set(["train.lr=3e-4"]))
+        driver.parse_set(["train.lr"])
+    runs = expand(load_experiment(EXP / "iso_aniso.yaml"), driver.parse_set(["train.lr=3e-4"]))
     assert {r.config.train.lr for r in runs} == {3e-4}
 
 

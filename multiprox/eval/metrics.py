@@ -24,6 +24,8 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from multiprox.contract import VALUE_METRICS
+
 __all__ = [
     "BOUNDARY_TOL",
     "METRIC_KEYS",
@@ -41,17 +43,7 @@ __all__ = [
 ]
 
 OUTCOMES = ("success", "collision", "timeout")
-VALUE_KEYS = (
-    "TL",
-    "TT",
-    "MD",
-    "SC_0.25",
-    "SC_0.45",
-    "SC_0.45_front",
-    "SC_0.45_back",
-    "TTC",
-    "JE",
-)
+VALUE_KEYS = VALUE_METRICS  # multiprox.contract: the one list of metric names
 METRIC_KEYS = ("outcome",) + VALUE_KEYS
 
 #: A human slower than this (m/s) is "standing": its heading is the last heading it had while
@@ -224,6 +216,15 @@ def episode_metrics(
     if h == 0:
         return {k: out[k] for k in METRIC_KEYS}
 
+    _heading_and_ttc_metrics(out, robot, humans, human_vel, dt, v_r, dmin, nearest, r_r, r_h, ttc_horizon)
+    return {k: out[k] for k in METRIC_KEYS}
+
+
+def _heading_and_ttc_metrics(out, robot, humans, human_vel, dt, v_r, dmin, nearest, r_r, r_h, ttc_horizon):
+    """``SC_0.45_front`` / ``SC_0.45_back`` and ``TTC`` of :func:`episode_metrics` (an episode
+    with humans and at least one step), written into ``out``."""
+    n_steps = robot.shape[0] - 1
+    present = np.isfinite(dmin)
     # --- human velocities at steps 1..T
     if human_vel is not None:
         hv = np.asarray(human_vel, dtype=float)
@@ -260,7 +261,6 @@ def episode_metrics(
             ttc = ttc[ttc <= float(ttc_horizon)]
         if ttc.size:
             out["TTC"] = float(np.mean(ttc))
-    return {k: out[k] for k in METRIC_KEYS}
 
 
 #: Sectors of the colliding human's bearing relative to the robot's heading at the collision

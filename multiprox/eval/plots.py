@@ -354,45 +354,11 @@ def _Norm(vmin, vmax):
 
 
 # ----------------------------------------------------------------------------- animation
-def animate_episode(
-    episode: Mapping,
-    path_gif: str,
-    fov_range: float = 5.0,
-    fov_angle: float = 2 * math.pi,
-    *,
-    fps: float | None = None,
-    stride: int = 1,
-    human_trail: int = 8,
-    extent=None,
-    figsize=(4.2, 4.2),
-    dpi: int = 70,
-) -> Figure:
-    """GIF of one episode (pillow writer): robot disc(s) with heading tick and FOV sector,
-    humans (orange when detected at that step, white otherwise) with short trails, goal, robot
-    trail. ``fov_range`` is drawn from the robot centre (indicative; the ``detected`` mask is
-    what the simulator reported). ``fps`` defaults to real time (``1 / (dt * stride)``).
-    """
-    from matplotlib.animation import PillowWriter
-
-    if not 0.0 < fov_angle <= 2 * math.pi + 1e-6:
-        raise ValueError(f"fov_angle is in radians, in (0, 2*pi]; got {fov_angle!r}")
-    e = normalise_episode(episode)
-    robot, hum, det, head = e["robot_xy"], e["human_xy"], e["detected"], e["robot_heading"]
-    n, n_r = robot.shape[:2]
-    frames = list(range(0, n, max(int(stride), 1)))
-    if frames[-1] != n - 1:
-        frames.append(n - 1)
-    fps = fps if fps is not None else 1.0 / (e["dt"] * max(int(stride), 1))
-
-    fig = _new_figure(figsize)
-    ax = fig.add_subplot(1, 1, 1)
-    x0, x1, y0, y1 = extent if extent is not None else _extent([e])
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    ax.set_aspect("equal")
-    ax.tick_params(labelsize=7)
-    _draw_walls(ax, e["walls"])
-    full = fov_angle >= 2 * math.pi - 1e-9
+def _animation_artists(ax, e: Mapping, fov_range: float):
+    """The artists :func:`animate_episode` moves: per robot its FOV wedge, body, heading tick and
+    trail (and its goal, fixed), per human its body and trail; at their first-frame places."""
+    robot, hum = e["robot_xy"], e["human_xy"]
+    n_r = robot.shape[1]
     fovs, bodies, ticks, trails = [], [], [], []
     for i in range(n_r):
         w = Wedge(
@@ -438,6 +404,49 @@ def animate_episode(
         humans.append(c)
         (ht,) = ax.plot([], [], color="#8c8c8c", lw=0.8, alpha=0.7, zorder=3)
         htrails.append(ht)
+    return fovs, bodies, ticks, trails, humans, htrails
+
+
+def animate_episode(
+    episode: Mapping,
+    path_gif: str,
+    fov_range: float = 5.0,
+    fov_angle: float = 2 * math.pi,
+    *,
+    fps: float | None = None,
+    stride: int = 1,
+    human_trail: int = 8,
+    extent=None,
+    figsize=(4.2, 4.2),
+    dpi: int = 70,
+) -> Figure:
+    """GIF of one episode (pillow writer): robot disc(s) with heading tick and FOV sector,
+    humans (orange when detected at that step, white otherwise) with short trails, goal, robot
+    trail. ``fov_range`` is drawn from the robot centre (indicative; the ``detected`` mask is
+    what the simulator reported). ``fps`` defaults to real time (``1 / (dt * stride)``).
+    """
+    from matplotlib.animation import PillowWriter
+
+    if not 0.0 < fov_angle <= 2 * math.pi + 1e-6:
+        raise ValueError(f"fov_angle is in radians, in (0, 2*pi]; got {fov_angle!r}")
+    e = normalise_episode(episode)
+    robot, hum, det, head = e["robot_xy"], e["human_xy"], e["detected"], e["robot_heading"]
+    n, n_r = robot.shape[:2]
+    frames = list(range(0, n, max(int(stride), 1)))
+    if frames[-1] != n - 1:
+        frames.append(n - 1)
+    fps = fps if fps is not None else 1.0 / (e["dt"] * max(int(stride), 1))
+
+    fig = _new_figure(figsize)
+    ax = fig.add_subplot(1, 1, 1)
+    x0, x1, y0, y1 = extent if extent is not None else _extent([e])
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    _draw_walls(ax, e["walls"])
+    full = fov_angle >= 2 * math.pi - 1e-9
+    fovs, bodies, ticks, trails, humans, htrails = _animation_artists(ax, e, fov_range)
     txt = ax.set_title("", fontsize=9)
 
     def update(t):

@@ -36,6 +36,7 @@ from multiprox.eval.metrics import (
     episode_metrics,
     summarise_collisions,
 )
+from multiprox.eval.tables import format_markdown, summarise_seeds, write_tables
 from multiprox.mappo.checkpoint import load_policy, resolve_checkpoint
 from multiprox.utils import atomic_write_text, jsonable
 from multiprox import zoo
@@ -357,8 +358,50 @@ def evaluate(
     crowd, seed and other training settings (:func:`_pair_key`), over the episodes both succeeded in
     (:func:`paired_by_seed`); a :class:`PairingError` before any episode runs when no such pair
     exists."""
-    from multiprox.eval.tables import summarise_seeds, write_tables
+    idents = _identities(models, paired_against)
+    results, groups, samples = _run_models(idents, models, episodes, seed, figures)
+    crowds = sorted({k[3] for k in groups})
+    several = len(crowds) > 1  # runs that met other crowds: name the crowd in the method cell
 
+    rows = [
+        {
+            **summarise_seeds(
+                aggs, scenario=k[0], method=f"{k[1]} [meets: {k[3]}]" if several else k[1], reward=k[2]
+            ),
+            "crowd": k[3],
+            "trained_crowd": k[4],
+            **({"variant": k[5]} if k[5] else {}),
+        }
+        for k, aggs in groups.items()
+    ]
+    title = f"{title}; crowd: {' | '.join(crowds)}"
+    common = common_success_groups(results)
+    paired = paired_by_seed(results, paired_against) if paired_against is not None else []
+    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
+    if not out_dir:
+        return rows, format_markdown(rows, title=title) + extra
+    os.makedirs(out_dir, exist_ok=True)
+    doc = {
+        "episodes": episodes,
+        "seed": seed,
+        "crowds": crowds,
+        "runs": results,
+        "rows": rows,
+        "common_success": common,
+        "paired": paired,
+    }
+    atomic_write_text(os.path.join(out_dir, "results.json"), json.dumps(jsonable(doc), indent=1))
+    md = write_tables(rows, out_dir, title=title)
+    if extra:  # table.md holds what is printed: the main table and the extra ones
+        atomic_write_text(os.path.join(out_dir, "table.md"), md + extra)
+    if figures:
+        _figures(samples, out_dir)
+    return rows, md + extra
+
+
+def _identities(models: list[tuple[dict, Config, object]], paired_against: str | None) -> list[dict]:
+    """Every model's identity with its crowd, environment signature and variant label; a
+    :class:`PairingError` when ``paired_against`` pairs nothing."""
     idents = [
         {**ident, "crowd": crowd_label(cfg), "env_signature": env_signature(cfg)} for ident, cfg, _ in models
     ]
@@ -378,6 +421,13 @@ def evaluate(
             f"run with the same evaluation environment, network, seed and other training settings "
             f"(learned rewards here: {have}){_nearest_difference(idents, settings, paired_against)}"
         )
+    return idents
+
+
+def _run_models(idents, models, episodes: int, seed: int, figures: bool):
+    """Run every model's suite: the per-model results, the aggregates grouped into table rows
+    (by scenario, method, reward, crowd met, crowd trained with, variant), and one recorded
+    sample of trajectories per figure row (``figures``)."""
     results = []
     groups: dict[tuple, list] = defaultdict(list)
     samples: dict[tuple, dict] = {}
@@ -400,54 +450,7 @@ def evaluate(
         fig_key = (key[0], key[1], f"{key[2]} [{key[5]}]" if key[5] else key[2])
         if figures and fig_key not in samples and out["trajectories"]:
             samples[fig_key] = out["trajectories"]
-    crowds = sorted({k[3] for k in groups})
-    several = len(crowds) > 1  # runs that met other crowds: name the crowd in the method cell
-
-    rows = [
-        {
-            **summarise_seeds(
-                aggs, scenario=k[0], method=f"{k[1]} [meets: {k[3]}]" if several else k[1], reward=k[2]
-            ),
-            "crowd": k[3],
-            "trained_crowd": k[4],
-            **({"variant": k[5]} if k[5] else {}),
-        }
-        for k, aggs in groups.items()
-    ]
-    title = f"{title}; crowd: {' | '.join(crowds)}"
-    common = common_success_groups(results)
-    paired = paired_by_seed(results, paired_against) if paired_against is not None else []
-    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
-    md = None
-    if out_dir:
-        os.makedirs(out_dir, exist_ok=True)
-        atomic_write_text(
-            os.path.join(out_dir, "results.json"),
-            json.dumps(
-                jsonable(
-                    {
-                        "episodes": episodes,
-                        "seed": seed,
-                        "crowds": crowds,
-                        "runs": results,
-                        "rows": rows,
-                        "common_success": common,
-                        "paired": paired,
-                    }
-                ),
-                indent=1,
-            ),
-        )
-        md = write_tables(rows, out_dir, title=title)
-        if extra:  # table.md holds what is printed: the main table and the extra ones
-            atomic_write_text(os.path.join(out_dir, "table.md"), md + extra)
-        if figures:
-            _figures(samples, out_dir)
-    if md is None:
-        from multiprox.eval.tables import format_markdown
-
-        md = format_markdown(rows, title=title)
-    return rows, md + extra
+    return results, groups, samples
 
 
 def _method_label(method: str, crowd: str, trained_crowd: str | None) -> str:
@@ -830,7 +833,7 @@ def _figures(samples: dict, out_dir: str) -> None:
         )
 
 
-def _run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> dict:
+def run_identity(cfg: Config, run_dir: str, trained: Config | None = None) -> dict:
     """A learned run's identity; ``trained``: its training config (default ``cfg``)."""
     trained = cfg if trained is None else trained
     return {
@@ -884,7 +887,7 @@ def check_run_overrides(overrides: dict) -> None:
             )
 
 
-def _default_scenario_configs():
+def default_scenario_configs():
     return [CONFIG_DIR / "circle_crossing.yaml", CONFIG_DIR / "corridor.yaml"]
 
 

@@ -5,10 +5,10 @@ A *row* is one (scenario, method, reward) model family summarised across trainin
     {"scenario": "corridor", "method": "multisoc", "reward": "proxemic",
      "SR": 0.80, "SR_std": 0.05, ..., "JE": 1.81, "JE_std": 0.02, "n_seeds": 3}
 
-Metric keys use the CSV column names of ``shared/reference/paper_table1.csv`` (``SC025``,
-``SC045``, ``SC045_front``, ``SC045_back``); the metric names of
-:mod:`multiprox.eval.metrics` (``SC_0.25``, ``SC_0.45``, ``SC_0.45_front``, ...) are accepted
-too and mapped. :func:`summarise_seeds` builds a row from per-seed :func:`aggregate` dicts.
+Metric keys use the CSV column names of the paper's Table I (``SC025``, ``SC045``,
+``SC045_front``, ``SC045_back``: :data:`multiprox.contract.METRIC_FILE_NAMES`); the metric names
+of :mod:`multiprox.contract` (``SC_0.25``, ``SC_0.45``, ``SC_0.45_front``, ...) are accepted too
+and mapped. :func:`summarise_seeds` builds a row from per-seed :func:`aggregate` dicts.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from multiprox.contract import SOCIAL_TERM_NAMES
+from multiprox import contract
+from multiprox.contract import METRIC_DISPLAY, METRIC_FILE_NAMES, SOCIAL_TERM_NAMES, metric_file_name
 from multiprox.utils import atomic_write_text
 
 __all__ = [
@@ -38,9 +39,9 @@ __all__ = [
 ]
 
 #: Metric columns of Table I, in order.
-TABLE_METRICS = ("SR", "CR", "TO", "TL", "TT", "MD", "SC025", "SC045", "TTC", "JE")
+TABLE_METRICS = tuple(metric_file_name(m) for m in contract.TABLE_METRICS)
 #: Columns written only when some row has them (the iso/aniso table), inserted after SC045.
-OPTIONAL_METRICS = ("SC045_front", "SC045_back")
+OPTIONAL_METRICS = tuple(metric_file_name(m) for m in contract.OPTIONAL_TABLE_METRICS)
 #: Direction of "better" for highlighting (the paper's arrows); None = no direction.
 HIGHER_IS_BETTER = {
     "SR": True,
@@ -57,12 +58,7 @@ HIGHER_IS_BETTER = {
     "SC045_back": None,
 }
 #: metrics.py key -> table column
-_ALIASES = {
-    "SC_0.25": "SC025",
-    "SC_0.45": "SC045",
-    "SC_0.45_front": "SC045_front",
-    "SC_0.45_back": "SC045_back",
-}
+_ALIASES = METRIC_FILE_NAMES
 _ID_COLS = ("scenario", "method", "reward")
 _TEXT_COLS = _ID_COLS + ("variant",)  # columns read back as text
 _REWARD_ORDER = SOCIAL_TERM_NAMES
@@ -77,7 +73,7 @@ _NAMES_TEX = {
     "proxemic": "$R_p$",
     "proxemic_anisotropic": "$R_p^{\\mathrm{aniso}}$",
 }
-_NAMES_MD = {
+NAMES_MD = {
     "circle_crossing": "Circle crossing",
     "corridor": "Corridor",
     "attngraph": "AttnGraph",
@@ -88,18 +84,8 @@ _NAMES_MD = {
     "proxemic": "R_p",
     "proxemic_anisotropic": "R_p (aniso)",
 }
-_HEAD_TEX = {
-    "SC025": "SC$_{0.25}$",
-    "SC045": "SC$_{0.45}$",
-    "SC045_front": "SC$^{F}_{0.45}$",
-    "SC045_back": "SC$^{B}_{0.45}$",
-}
-_HEAD_MD = {
-    "SC025": "SC0.25",
-    "SC045": "SC0.45",
-    "SC045_front": "SC0.45 F",
-    "SC045_back": "SC0.45 B",
-}
+_HEAD_MD = {metric_file_name(m): md for m, (md, _) in METRIC_DISPLAY.items()}
+_HEAD_TEX = {metric_file_name(m): tex for m, (_, tex) in METRIC_DISPLAY.items()}
 _NAV = ("SR", "CR", "TO", "TL", "TT")
 
 
@@ -244,7 +230,7 @@ def format_markdown(rows: Sequence[Mapping], title: str | None = None, digits: i
         for me, rs in methods:
             best = {m: _best(rs, m, digits) for m in cols}
             for i, r in enumerate(rs):
-                cells = [_disp(sc, _NAMES_MD), _disp(me, _NAMES_MD), _reward_cell(r, _NAMES_MD)]
+                cells = [_disp(sc, NAMES_MD), _disp(me, NAMES_MD), _reward_cell(r, NAMES_MD)]
                 for m in cols:
                     s = _fmt(r.get(m), digits)
                     if _has_std(r, m):

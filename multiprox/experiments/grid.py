@@ -46,6 +46,7 @@ from typing import Any, get_type_hints
 import yaml
 
 from multiprox.config import Config, ConfigError, load_config, load_yaml
+from multiprox.contract import AGGREGATE_METRICS, CURVE_METRICS, METRIC_FILE_NAMES
 
 __all__ = [
     "Axis",
@@ -85,28 +86,9 @@ FIGURE_KEYS = {
     "heatmaps": ("kind", "title", "rows", "cols", "facet"),
 }
 RESOURCE_KEYS = ("num_cpus", "num_gpus", "memory_gb", "max_retries")
-DEFAULT_CURVE_METRICS = ("SR", "MD", "SC_0.45", "TTC")
-#: metric names accepted in ``figure.metrics`` -> key of :func:`multiprox.eval.metrics.aggregate`
-METRIC_ALIASES = {
-    "SC025": "SC_0.25",
-    "SC045": "SC_0.45",
-    "SC045_front": "SC_0.45_front",
-    "SC045_back": "SC_0.45_back",
-}
-AGGREGATE_METRICS = (
-    "SR",
-    "CR",
-    "TO",
-    "TL",
-    "TT",
-    "MD",
-    "SC_0.25",
-    "SC_0.45",
-    "SC_0.45_front",
-    "SC_0.45_back",
-    "TTC",
-    "JE",
-)
+DEFAULT_CURVE_METRICS = CURVE_METRICS
+#: metric names accepted in ``figure.metrics`` besides the keys: the file spelling (``SC045``)
+METRIC_ALIASES = {file_name: key for key, file_name in METRIC_FILE_NAMES.items()}
 _FIELD = re.compile(r"\{([^{}]*)\}")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 

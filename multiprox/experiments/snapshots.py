@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from multiprox.contract import run_group
+from multiprox.contract import SNAPSHOT_METRICS, run_group
 from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint
 from multiprox.config import load_config
 from multiprox.mappo.checkpoint import load_checkpoint
@@ -84,7 +84,7 @@ def snapshot_curves(
     run_dirs: Sequence[str | os.PathLike],
     episodes: int,
     seed: int,
-    metrics: Sequence[str] = ("SR", "CR", "TO", "MD", "SC_0.45"),
+    metrics: Sequence[str] = SNAPSHOT_METRICS,
     device: str = "cpu",
     progress=None,
 ) -> dict[str, dict]:

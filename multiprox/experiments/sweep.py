@@ -32,28 +32,25 @@ import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from multiprox.config import (
-    CONFIG_DIR,
     ConfigError,
     load_config,
-    parse_overrides,
     training_settings,
 )
 from multiprox.experiments.grid import (
     Experiment,
-    ExperimentError,
     Run,
     format_value,
 )
 from multiprox.eval.cache import cached_evaluation, eval_cache_path, evaluate_run  # noqa: F401 (re-exported)
 from multiprox.eval.runner import crowd_label, training_variants
-from multiprox.eval.tables import _NAMES_MD, summarise_seeds, write_tables
+from multiprox.eval.tables import NAMES_MD, summarise_seeds, write_tables
 from multiprox.mappo.run_folder import ERROR, FINAL, config_mismatch, run_state  # noqa: F401 (re-exported)
-from multiprox.mappo.trainer import request_stop, signal_name, stop_requested, train
+from multiprox.mappo.stop import request_stop, signal_name, stop_requested
+from multiprox.mappo.trainer import train
 from multiprox.utils import MAX_THREADS_ENV, FolderBusyError, FolderLock, atomic_write_text, jsonable
 
 IDENTITY_KEYS = ("env.scenario", "policy.network", "reward.social")
@@ -459,7 +456,7 @@ class Manifest:
 
 
 def _display(v) -> str:
-    return _NAMES_MD.get(v, format_value(v)) if isinstance(v, str) else format_value(v)
+    return NAMES_MD.get(v, format_value(v)) if isinstance(v, str) else format_value(v)
 
 
 def _row_variants(runs: list[Run]) -> dict[str, str]:
@@ -499,118 +496,140 @@ def _axis_name(exp: Experiment, ref: str | None) -> str | None:
     return None if ref is None else exp.axis(ref).name
 
 
+class _Selection:
+    """The aggregates of the runs of one figure: by axis values, the reference runs apart."""
+
+    def __init__(self, runs: list[Run], aggs: dict[str, dict], reference):
+        self.runs, self.aggs, self.ref = runs, aggs, dict(reference or ())
+
+    def is_ref(self, r: Run) -> bool:
+        return bool(self.ref) and all(r.overrides.get(k) == v for k, v in self.ref.items())
+
+    @staticmethod
+    def value(r: Run, k: str):
+        return r.params[k] if k in r.params else r.overrides[k]
+
+    def __call__(self, **want) -> list[dict]:
+        return [
+            self.aggs[r.name]
+            for r in self.runs
+            if r.name in self.aggs
+            and not self.is_ref(r)
+            and all(k is None or self.value(r, k) == v for k, v in want.items())
+        ]
+
+    def reference(self, fk: str | None, fv) -> list[dict]:
+        """The reference runs of facet value ``fv``."""
+        return [
+            self.aggs[r.name]
+            for r in self.runs
+            if r.name in self.aggs and self.is_ref(r) and (fk is None or self.value(r, fk) == fv)
+        ]
+
+
 def make_figures(exp: Experiment, runs: list[Run], aggs: dict[str, dict], out_dir: Path) -> dict:
     """Draw the experiment's figure (curves or heatmaps) from per-run aggregates; returns the
     plotted numbers (for results.json) keyed by figure file."""
     fig = exp.figure
     if fig.kind == "table":
         return {}
-    from multiprox.eval import plots  # matplotlib Figure objects, no pyplot state
+    from multiprox.eval import plots  # matplotlib Figure objects, no pyplot state (import time)
 
     fdir = out_dir / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
-
-    ref = dict(fig.reference or ())
-
-    def is_ref(r: Run) -> bool:
-        return bool(ref) and all(r.overrides.get(k) == v for k, v in ref.items())
-
-    def value(r: Run, k: str):
-        return r.params[k] if k in r.params else r.overrides[k]
-
-    def select(**want) -> list[dict]:
-        return [
-            aggs[r.name]
-            for r in runs
-            if r.name in aggs
-            and not is_ref(r)
-            and all(k is None or value(r, k) == v for k, v in want.items())
-        ]
-
+    select = _Selection(runs, aggs, fig.reference)
     data = {}
     if fig.kind == "curves":
-        sk, fk = _axis_name(exp, fig.series), _axis_name(exp, fig.facet)
-        try:
-            xk = _axis_name(exp, fig.x)
-            xs = _axis_labels(exp, xk)
-        except KeyError:  # a key inside a zip group: the values the curve runs have, in grid order
-            xk = fig.x
-            xs = list(dict.fromkeys(r.overrides[xk] for r in runs if not is_ref(r)))
-        series = _facets(exp, sk)
-        curve_label = None
-        if ref:
-            ref_label = ", ".join(_display(v) for v in ref.values())
-            others = {tuple(r.overrides.get(k) for k in ref) for r in runs if not is_ref(r)}
-            if len(others) == 1:
-                curve_label = ", ".join(_display(v) for v in next(iter(others)))
-        for fv in _facets(exp, fk):
-            metric_curves = {}
-            for m in fig.metrics:
-                curves = {}
-                for sv in series:
-                    st = [
-                        _metric_stats(
-                            select(**{xk: x, **({sk: sv} if sk else {}), **({fk: fv} if fk else {})}), m
-                        )
-                        for x in xs
-                    ]
-                    label = _display(sv) if sk else (curve_label or m)
-                    curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
-                if ref:  # the reference runs (of this facet): one flat band
-                    ref_aggs = [
-                        aggs[r.name]
-                        for r in runs
-                        if r.name in aggs and is_ref(r) and (fk is None or value(r, fk) == fv)
-                    ]
-                    mean, std = _metric_stats(ref_aggs, m)
-                    curves[ref_label] = (np.full(len(xs), mean), np.full(len(xs), std))
-                metric_curves[m] = curves
-            fname = f"curves_{format_value(fv)}.png" if fk else "curves.png"
-            title = fig.title or exp.description or exp.name
-            if fk:
-                title = f"{title} ({_display(fv)})"
-            plots.plot_metrics_vs_param(
-                xs, metric_curves, str(fdir / fname), xlabel=fig.xlabel or xk, title=title
-            )
-            data[f"figures/{fname}"] = {
-                "x": xs,
-                "metrics": {
-                    m: {lab: {"mean": c[0].tolist(), "std": c[1].tolist()} for lab, c in cs.items()}
-                    for m, cs in metric_curves.items()
-                },
-            }
+        data = _curve_figures(exp, runs, select, fdir, plots)
     elif fig.kind == "heatmaps":
-        rk, ck, fk = (_axis_name(exp, fig.rows), _axis_name(exp, fig.cols), _axis_name(exp, fig.facet))
-        rows, cols = _axis_labels(exp, rk), _axis_labels(exp, ck)
-        for fv in _facets(exp, fk):
-            grids = {m: np.full((len(rows), len(cols), 2), np.nan) for m in ("SR", "MD")}
-            for i, rv in enumerate(rows):
-                for j, cv in enumerate(cols):
-                    sel = select(**{rk: rv, ck: cv, **({fk: fv} if fk else {})})
-                    for m, g in grids.items():
-                        g[i, j] = _metric_stats(sel, m)
-            fname = f"heatmaps_{format_value(fv)}.png" if fk else "heatmaps.png"
-            title = fig.title or exp.description or exp.name
-            if fk:
-                title = f"{title} ({_display(fv)})"
-            # rows are FOV apertures in degrees; plot_heatmaps takes radians
-            angles = [math.radians(float(v)) for v in rows]
-            plots.plot_heatmaps(
-                angles,
-                [float(c) for c in cols],
-                grids["SR"][..., 0],
-                grids["MD"][..., 0],
-                str(fdir / fname),
-                sr_std=grids["SR"][..., 1],
-                md_std=grids["MD"][..., 1],
-                title=title,
-            )
-            data[f"figures/{fname}"] = {
-                "rows": rows,
-                "cols": cols,
-                **{m: {"mean": g[..., 0].tolist(), "std": g[..., 1].tolist()} for m, g in grids.items()},
-            }
+        data = _heatmap_figures(exp, select, fdir, plots)
     return jsonable(data)
+
+
+def _figure_title(exp: Experiment, fk: str | None, fv) -> str:
+    title = exp.figure.title or exp.description or exp.name
+    return f"{title} ({_display(fv)})" if fk else title
+
+
+def _curve_figures(exp: Experiment, runs: list[Run], select: _Selection, fdir: Path, plots) -> dict:
+    fig, ref = exp.figure, select.ref
+    sk, fk = _axis_name(exp, fig.series), _axis_name(exp, fig.facet)
+    try:
+        xk = _axis_name(exp, fig.x)
+        xs = _axis_labels(exp, xk)
+    except KeyError:  # a key inside a zip group: the values the curve runs have, in grid order
+        xk = fig.x
+        xs = list(dict.fromkeys(r.overrides[xk] for r in runs if not select.is_ref(r)))
+    series = _facets(exp, sk)
+    curve_label = None
+    if ref:
+        ref_label = ", ".join(_display(v) for v in ref.values())
+        others = {tuple(r.overrides.get(k) for k in ref) for r in runs if not select.is_ref(r)}
+        if len(others) == 1:
+            curve_label = ", ".join(_display(v) for v in next(iter(others)))
+    data = {}
+    for fv in _facets(exp, fk):
+        metric_curves = {}
+        for m in fig.metrics:
+            curves = {}
+            for sv in series:
+                st = [
+                    _metric_stats(
+                        select(**{xk: x, **({sk: sv} if sk else {}), **({fk: fv} if fk else {})}), m
+                    )
+                    for x in xs
+                ]
+                label = _display(sv) if sk else (curve_label or m)
+                curves[label] = (np.array([s[0] for s in st]), np.array([s[1] for s in st]))
+            if ref:  # the reference runs (of this facet): one flat band
+                mean, std = _metric_stats(select.reference(fk, fv), m)
+                curves[ref_label] = (np.full(len(xs), mean), np.full(len(xs), std))
+            metric_curves[m] = curves
+        fname = f"curves_{format_value(fv)}.png" if fk else "curves.png"
+        plots.plot_metrics_vs_param(
+            xs, metric_curves, str(fdir / fname), xlabel=fig.xlabel or xk, title=_figure_title(exp, fk, fv)
+        )
+        data[f"figures/{fname}"] = {
+            "x": xs,
+            "metrics": {
+                m: {lab: {"mean": c[0].tolist(), "std": c[1].tolist()} for lab, c in cs.items()}
+                for m, cs in metric_curves.items()
+            },
+        }
+    return data
+
+
+def _heatmap_figures(exp: Experiment, select: _Selection, fdir: Path, plots) -> dict:
+    fig = exp.figure
+    rk, ck, fk = (_axis_name(exp, fig.rows), _axis_name(exp, fig.cols), _axis_name(exp, fig.facet))
+    rows, cols = _axis_labels(exp, rk), _axis_labels(exp, ck)
+    data = {}
+    for fv in _facets(exp, fk):
+        grids = {m: np.full((len(rows), len(cols), 2), np.nan) for m in ("SR", "MD")}
+        for i, rv in enumerate(rows):
+            for j, cv in enumerate(cols):
+                sel = select(**{rk: rv, ck: cv, **({fk: fv} if fk else {})})
+                for m, g in grids.items():
+                    g[i, j] = _metric_stats(sel, m)
+        fname = f"heatmaps_{format_value(fv)}.png" if fk else "heatmaps.png"
+        # rows are FOV apertures in degrees; plot_heatmaps takes radians
+        angles = [math.radians(float(v)) for v in rows]
+        plots.plot_heatmaps(
+            angles,
+            [float(c) for c in cols],
+            grids["SR"][..., 0],
+            grids["MD"][..., 0],
+            str(fdir / fname),
+            sr_std=grids["SR"][..., 1],
+            md_std=grids["MD"][..., 1],
+            title=_figure_title(exp, fk, fv),
+        )
+        data[f"figures/{fname}"] = {
+            "rows": rows,
+            "cols": cols,
+            **{m: {"mean": g[..., 0].tolist(), "std": g[..., 1].tolist()} for m, g in grids.items()},
+        }
+    return data
 
 
 def write_outputs(
@@ -667,31 +686,3 @@ def write_outputs(
     }
     atomic_write_text(out_dir / "results.json", json.dumps(jsonable(doc), indent=1))
     return {"markdown": md, "rows": rows, "figures": sorted(figs)}
-
-
-# ----------------------------------------------------------------------------------------------
-# the command
-# ----------------------------------------------------------------------------------------------
-
-
-def _resolve_experiment_path(arg: str) -> str:
-    if os.path.exists(arg):
-        return arg
-    root = CONFIG_DIR / "experiments"
-    for cand in (root / arg, root / f"{arg}.yaml"):
-        if cand.is_file():
-            return str(cand)
-    return arg
-
-
-def _parse_set(items: list[str]) -> dict[str, Any]:
-    """``--set key=value`` items, parsed as ``multiprox train`` and ``eval`` parse them
-    (:func:`multiprox.config.parse_overrides`: ``3e-4`` is a number), errors as ExperimentError."""
-    try:
-        return parse_overrides(items)
-    except ConfigError as e:
-        raise ExperimentError(str(e)) from None
-
-
-def _f(v) -> str:
-    return "-" if v is None or not math.isfinite(float(v)) else f"{float(v):.2f}"

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from multiprox.contract import HEADLINE_METRICS, ZOO_METRICS
 from multiprox.utils import file_sha256
 
 ZOO_DIR = Path(__file__).resolve().parent
@@ -34,7 +35,7 @@ INDEX = "index.json"
 PREFIX = "zoo:"
 MAX_BYTES = 1_000_000  # an entry ships with the package: model weights only, at most 1 MB
 NAME_PATTERN = re.compile(r"^[a-z0-9][a-z0-9.+-]*$")
-EVAL_KEYS = ("SR", "CR", "TO", "TT", "MD", "SC_0.45", "TTC", "JE")
+EVAL_KEYS = ZOO_METRICS  # the metrics an entry records of its evaluation
 
 
 class ZooError(LookupError):
@@ -164,8 +165,10 @@ def verify(zoo_dir: str | Path = ZOO_DIR) -> list[str]:
 def table(zoo_dir: str | Path = ZOO_DIR) -> str:
     """The zoo as a markdown table (what ``multiprox zoo`` prints)."""
     rows = [
-        "| name | network | reward | scenario | humans | steps | SR | MD | SC_0.45 | description |",
-        "|:--|:--|:--|:--|--:|--:|--:|--:|--:|:--|",
+        "| name | network | reward | scenario | humans | steps | "
+        + " | ".join(HEADLINE_METRICS)
+        + " | description |",
+        "|:--|:--|:--|:--|--:|--:|" + "--:|" * len(HEADLINE_METRICS) + ":--|",
     ]
     for e in entries(zoo_dir).values():
         ev = e.evaluation
@@ -175,6 +178,6 @@ def table(zoo_dir: str | Path = ZOO_DIR) -> str:
 
         rows.append(
             f"| {e.name} | {e.network} {e.preset} | {e.reward} | {e.scenario} | {e.num_humans} | "
-            f"{e.total_steps:.0e} | {f('SR')} | {f('MD')} | {f('SC_0.45')} | {e.description} |"
+            f"{e.total_steps:.0e} | {' | '.join(f(m) for m in HEADLINE_METRICS)} | {e.description} |"
         )
     return "\n".join(rows)

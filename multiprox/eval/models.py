@@ -1,0 +1,80 @@
+"""The models an evaluation compares, as ``(identity, config, policy)`` triples for
+:func:`multiprox.eval.runner.evaluate`: trained runs (run folders, checkpoint files, ``zoo:NAME``)
+with the evaluation overrides applied to their own configs, and the reference policies
+(``straight``, ``orca``) on given or default scenario configs. What ``multiprox eval`` and
+``multiprox quickstart`` evaluate."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+from multiprox import zoo
+from multiprox.config import Config, ConfigError, load_config
+from multiprox.eval.runner import (
+    REFERENCE_POLICIES,
+    LearnedPolicy,
+    check_episode_count,
+    check_run_overrides,
+    default_scenario_configs,
+    run_identity,
+)
+
+
+def reference_model(name: str, cfg: Config, seed: int | None = None) -> tuple[dict, Config, object]:
+    """A reference policy on ``cfg`` (identity seed: ``seed``, else the config's)."""
+    ident = {
+        "scenario": cfg.env.scenario,
+        "method": name,
+        "reward": "-",
+        "run": name,
+        "seed": cfg.seed if seed is None else seed,
+    }
+    return ident, cfg, REFERENCE_POLICIES[name]()
+
+
+def learned_model(run: str, overrides: Mapping, device: str = "cpu") -> tuple[dict, Config, LearnedPolicy]:
+    """A trained run (folder, checkpoint file or ``zoo:NAME``) evaluated on its own config with
+    ``overrides`` (``env.*`` / ``eval.*`` keys, see :func:`check_run_overrides`)."""
+    pol = LearnedPolicy(run, device=device)
+    cfg = load_config(pol.cfg, dict(overrides))
+    ident = run_identity(cfg, run, trained=pol.cfg)
+    ident["env_overrides"] = {k: v for k, v in overrides.items() if k.startswith("env.")}
+    return ident, cfg, pol
+
+
+def eval_models(
+    runs: Sequence[str],
+    policies: Sequence[str],
+    configs: Sequence[str],
+    overrides: Mapping,
+    device: str = "cpu",
+) -> list[tuple[dict, Config, object]]:
+    """The trained ``runs`` (``zoo:NAME`` among them) and the reference ``policies`` on every
+    config of ``configs`` (a YAML file or a scenario name; default: both scenarios' configs)."""
+    if runs:
+        check_run_overrides(dict(overrides))
+    models = [learned_model(run, overrides, device) for run in runs]
+    if policies:
+        for c in configs or [str(p) for p in default_scenario_configs()]:
+            if os.path.exists(c):
+                base = load_config(c, dict(overrides))
+            else:
+                base = load_config(None, {"env.scenario": c, **overrides})
+            models += [reference_model(name, base) for name in policies]
+    return models
+
+
+def check_episode_counts(models: Sequence[tuple], episodes: int, record: bool = False) -> None:
+    """Before any episode runs: every model's results must fit in memory (a one-line
+    :class:`ConfigError` naming ``--episodes``)."""
+    for _, cfg, _ in models:
+        try:
+            check_episode_count(cfg, episodes, record=record)
+        except ConfigError as e:
+            raise ConfigError(f"--episodes {episodes}: {e}") from None
+
+
+def is_learned_spec(text: str) -> bool:
+    """Whether a ``--policy`` value names a trained policy (``zoo:NAME``)."""
+    return zoo.is_zoo_spec(text)

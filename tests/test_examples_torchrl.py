@@ -12,7 +12,7 @@ import torch
 from test_env_api import MIXED_ENDS
 from torchrl.envs import PettingZooWrapper
 
-from multiprox.env import parallel_env
+from multiprox.env import MultiproxTorchRLEnv, parallel_env
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -33,36 +33,23 @@ mappo = load_example("torchrl_mappo")
 # ----------------------------------------------------------------------------------------------
 
 
-def test_torchrl_mappo_runs_through_episode_ends(capsys):
+@pytest.mark.parametrize("env", ["batched", "pettingzoo"])
+def test_torchrl_mappo_runs_through_episode_ends(capsys, env):
+    # batched: 8 worlds x 75 steps; pettingzoo: one world x 600 steps
+    worlds, steps = (8, 600) if env == "batched" else (1, 600)
     history = mappo.main(
-        [
-            "--steps",
-            "600",
-            "--frames-per-batch",
-            "200",
-            "--minibatch",
-            "100",
-            "--epochs",
-            "2",
-            "--robots",
-            "4",
-            "--humans",
-            "10",
-            "--time-limit",
-            "24",
-            "--hidden",
-            "64",
-            "--seed",
-            "1",
-        ]
+        ["--env", env, "--worlds", str(worlds), "--steps", str(steps), "--frames-per-batch", "200"]
+        + ["--minibatch", "100", "--epochs", "2", "--robots", "4", "--humans", "10"]
+        + ["--time-limit", "24", "--hidden", "64", "--seed", "1"]
     )
     out = capsys.readouterr().out
     assert [h["frames"] for h in history] == [200, 400, 600]  # exactly the requested budget
     env_eps, robot_eps = sum(h["env_episodes"] for h in history), sum(h["episodes"] for h in history)
     assert env_eps >= 20  # 24-step episodes: many resets
-    # every env episode is 4 robot episodes, each counted once at its robot's own end (the last
-    # episode may be unfinished)
-    assert 4 * env_eps <= robot_eps <= 4 * (env_eps + 1)
+    # every world episode is 4 robot episodes, each counted once at its robot's own end (the last
+    # episode of each world may be unfinished)
+    assert 4 * env_eps <= robot_eps <= 4 * (env_eps + worlds)
+    assert all(h["collect_s"] > 0 and h["collect_cpu_s"] > 0 for h in history)
     for h in history:
         assert math.isfinite(h["mean_return"]) and 0.0 <= h["success_rate"] <= 1.0
         assert all(math.isfinite(h[k]) for k in ("loss_objective", "loss_critic", "loss_entropy"))
@@ -70,9 +57,14 @@ def test_torchrl_mappo_runs_through_episode_ends(capsys):
     assert len(lines) == 3 and "return" in lines[0] and "success" in lines[0]
 
 
-def rollout_with_finished_robots(centralised_critic, frames=300):
-    """A real batch (policy rollout, episodes mixing early finishes and time-limit cuts), the loss."""
-    env = PettingZooWrapper(parallel_env(**MIXED_ENDS), use_mask=True, done_on_any=False, seed=0)
+def rollout_with_finished_robots(centralised_critic, env_kind="pettingzoo", frames=300):
+    """A real batch (policy rollout, episodes mixing early finishes and time-limit cuts), the loss.
+    ``env_kind="batched"``: 4 worlds of the batched env, a [4, frames // 4] batch."""
+    if env_kind == "batched":
+        env = MultiproxTorchRLEnv(4, seed=0, observation="flat", **MIXED_ENDS)
+        frames //= 4
+    else:
+        env = PettingZooWrapper(parallel_env(**MIXED_ENDS), use_mask=True, done_on_any=False, seed=0)
     (group,) = env.group_map
     torch.manual_seed(0)
     policy, critic = mappo.make_policy_and_critic(
@@ -117,9 +109,10 @@ def perturb(data, group, where, with_obs):
     return d
 
 
+@pytest.mark.parametrize("env_kind", ["batched", "pettingzoo"])
 @pytest.mark.parametrize("centralised_critic", [True, False])
-def test_torchrl_mappo_loss_ignores_finished_robots(centralised_critic):
-    data, loss, group = rollout_with_finished_robots(centralised_critic)
+def test_torchrl_mappo_loss_ignores_finished_robots(centralised_critic, env_kind):
+    data, loss, group = rollout_with_finished_robots(centralised_critic, env_kind)
     mask = data.get((group, "mask"))
     assert int((~mask).sum()) >= 50 and int(data.get(("next", "done")).sum()) >= 3  # finished robots, resets
     base, adv = masked_loss(data, loss, group)
@@ -138,10 +131,11 @@ def test_torchrl_mappo_loss_ignores_finished_robots(centralised_critic):
     assert not torch.allclose(live_junk, base, rtol=1e-3)
 
 
-def test_torchrl_mappo_gae_stops_at_each_robots_own_end():
+@pytest.mark.parametrize("env_kind", ["batched", "pettingzoo"])
+def test_torchrl_mappo_gae_stops_at_each_robots_own_end(env_kind):
     """GAE reads the per-robot flags: a robot's advantage in its finishing step is its own TD error,
     whatever the (masked) steps after it hold."""
-    data, loss, group = rollout_with_finished_robots(True)
+    data, loss, group = rollout_with_finished_robots(True, env_kind)
     d = data.clone()
     with torch.no_grad():
         loss.value_estimator(

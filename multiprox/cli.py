@@ -106,11 +106,7 @@ def main_train(argv: list[str] | None = None) -> int:
     p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
     p.add_argument("--out", help="run folder to create, e.g. runs/NAME")
-    p.add_argument(
-        "--resume",
-        metavar="RUN_DIR",
-        help="continue the run in RUN_DIR (uses its config.yaml)",
-    )
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
     add_set(p, "dotted config overrides, e.g. train.lr=3e-4")
     args = p.parse_args(argv)
     try:
@@ -168,11 +164,7 @@ def _eval_parser() -> ArgParser:
         description="Evaluate trained runs or reference "
         "policies on a fixed, seeded episode set and print the paper's Table I.",
     )
-    ap.add_argument(
-        "runs",
-        nargs="*",
-        help="run directories (or checkpoint files) from multiprox train",
-    )
+    ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
     ap.add_argument(
         "--policy",
         type=_policy_name,
@@ -194,10 +186,7 @@ def _eval_parser() -> ArgParser:
         help="episodes per model, >= 1 (default: eval.episodes)",
     )
     ap.add_argument(
-        "--seed",
-        type=nonneg_int,
-        default=None,
-        help="seed of the episode set (default: eval.seed)",
+        "--seed", type=nonneg_int, default=None, help="seed of the episode set (default: eval.seed)"
     )
     ap.add_argument(
         "--set",
@@ -209,9 +198,7 @@ def _eval_parser() -> ArgParser:
         "env.num_humans / env.num_robots)",
     )
     ap.add_argument(
-        "--out",
-        default=None,
-        help="output folder (default: eval_out/ or the single run's eval/)",
+        "--out", default=None, help="output folder (default: eval_out/ or the single run's eval/)"
     )
     ap.add_argument("--figures", action="store_true", help="also write trajectory figures and a GIF")
     ap.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto")
@@ -268,9 +255,9 @@ def main_eval(argv=None) -> int:
 
 
 def main_render(argv=None) -> int:
+    """``multiprox render [CONFIG] ...``: :mod:`multiprox.eval.scene`."""
     from multiprox.config import load_config
-    from multiprox.env.world import World
-    from multiprox.eval.runner import StraightPolicy, run_suite
+    from multiprox.eval.scene import render_episode_gif, render_scene
 
     ap = ArgParser(
         prog="multiprox render",
@@ -281,64 +268,23 @@ def main_render(argv=None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--seed", type=nonneg_int, default=0)
     ap.add_argument(
-        "--steps",
-        type=nonneg_int,
-        default=20,
-        help="steps of the straight policy before the picture",
+        "--steps", type=nonneg_int, default=20, help="steps of the straight policy before the picture"
     )
-    ap.add_argument(
-        "--costmap",
-        action="store_true",
-        help="the cost map M_t, kernel and FOV of robot 0",
-    )
-    ap.add_argument(
-        "--gif",
-        default=None,
-        help="write an animated GIF of one episode (straight policy)",
-    )
+    ap.add_argument("--costmap", action="store_true", help="the cost map M_t, kernel and FOV of robot 0")
+    ap.add_argument("--gif", default=None, help="write an animated GIF of one episode (straight policy)")
     ap.add_argument("--out", default="render.png")
     args = ap.parse_args(argv)
     cfg = load_config(args.config, args.overrides)
     if args.gif:
-        from multiprox.eval.plots import animate_episode
-
-        out = run_suite(cfg, StraightPolicy(), episodes=1, seed=args.seed, record=True)
-        ep = out["trajectories"][0]
-        animate_episode(ep, args.gif, fov_range=ep["fov_range"], fov_angle=ep["fov_angle"])
-        print(f"wrote {args.gif}")
-        return 0
-    world = World(cfg, 1)
-    world.reset(args.seed)
-    pol = StraightPolicy()
-    for _ in range(args.steps):
-        world.step(pol(world.observations(), world, None))
-        if world.episode_done()[0]:
-            break
-    if args.costmap:
-        from multiprox.env.render import save_costmap_figure
-
-        maps = save_costmap_figure(world, args.out)
-        print(f"wrote {args.out} (C_t = {float(maps['C']):.4f})")
+        print(f"wrote {render_episode_gif(cfg, args.gif, args.seed)}")
     else:
-        from PIL import Image
-
-        from multiprox.env.render import render_frame
-
-        Image.fromarray(render_frame(world, 0)).save(args.out)
-        print(f"wrote {args.out}")
+        print(f"wrote {render_scene(cfg, args.out, args.seed, args.steps, args.costmap)}")
     return 0
 
 
 def main_quickstart(argv=None) -> int:
-    """Train a small AttnGraph with R_p on circle crossing (5 humans) for a short budget, then
-    evaluate it beside the straight and ORCA reference policies and print the table."""
-    import os
-
-    from multiprox.config import CONFIG_DIR, load_config
-    from multiprox.eval.models import reference_model
-    from multiprox.eval.runner import LearnedPolicy, evaluate, run_identity
-    from multiprox.mappo.run_folder import run_outputs
-    from multiprox.mappo.trainer import train
+    """``multiprox quickstart``: :func:`multiprox.experiments.quickstart.quickstart`."""
+    from multiprox.experiments.quickstart import quickstart
 
     ap = ArgParser(prog="multiprox quickstart")
     ap.add_argument(
@@ -350,24 +296,8 @@ def main_quickstart(argv=None) -> int:
     ap.add_argument("--episodes", type=positive_int, default=50)
     ap.add_argument("--out", default="runs/quickstart")
     args = ap.parse_args(argv)
-    src = CONFIG_DIR / "quickstart.yaml"
-    if not src.exists():
-        raise FileNotFoundError(
-            f"{src} not found: the package's configs are missing (a broken install?); reinstall multiprox"
-        )
     ov = {} if args.steps is None else {"train.total_steps": args.steps}
-    cfg = load_config(src, ov)
-    train(cfg, args.out, resume=bool(run_outputs(args.out)))  # a rerun continues (or restarts) its run
-    models = [(run_identity(cfg, args.out), cfg, LearnedPolicy(args.out))]
-    models += [reference_model(name, cfg, seed=0) for name in ("straight", "orca")]
-    rows, md = evaluate(
-        models,
-        args.episodes,
-        cfg.eval.seed,
-        os.path.join(args.out, "eval"),
-        title=f"quickstart: {cfg.train.total_steps} training steps, {args.episodes} episodes",
-    )
-    print(md)
+    print(quickstart(args.out, args.episodes, ov))
     return 0
 
 
@@ -381,10 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
         "process is training are left to it. Exit code 0: all selected runs done; 1: a run "
         "failed; 2: bad input; 3: some runs were busy in another process.",
     )
-    ap.add_argument(
-        "experiment",
-        help="experiment YAML (or the name of one in configs/experiments/)",
-    )
+    ap.add_argument("experiment", help="experiment YAML (or the name of one in configs/experiments/)")
     ap.add_argument("--backend", choices=("local", "ray"), default="local")
     ap.add_argument(
         "--address",
@@ -398,23 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="override train.total_steps for every run (the sweep folder gets a "
         "-steps<N> suffix unless --out is given)",
     )
-    ap.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=None,
-        help="evaluation episodes per run",
-    )
-    ap.add_argument(
-        "--eval-seed",
-        type=nonneg_int,
-        default=None,
-        help="seed of the evaluation episode set",
-    )
-    ap.add_argument(
-        "--out",
-        default=None,
-        help="sweep folder (default: the experiment's output.dir)",
-    )
+    ap.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per run")
+    ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
+    ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
     ap.add_argument(
         "--set",
         dest="overrides",
@@ -431,11 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="only the runs whose name contains SUBSTRING (repeatable: any of them); a substring "
         "starting with '-' needs the = form: --only=-s0",
     )
-    ap.add_argument(
-        "--dry-run",
-        action="store_true",
-        help="list the runs (one line each), train nothing",
-    )
+    ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
     ap.add_argument(
         "--workers",
         type=int,
@@ -484,8 +393,7 @@ def main_zoo(argv=None) -> int:
     from multiprox import zoo
 
     ap = ArgParser(
-        prog="multiprox zoo",
-        description="The model zoo: trained policies shipped with the package.",
+        prog="multiprox zoo", description="The model zoo: trained policies shipped with the package."
     )
     sub = ap.add_subparsers(dest="action")
     sub.add_parser("list", help="list the zoo's policies (the default)")
@@ -552,14 +460,9 @@ def main_curves(argv=None) -> int:
 def main_snapshots(argv=None) -> int:
     """``multiprox snapshots RUN_DIR... --out snapshots.png``: every snapshot of the runs
     evaluated on the shared episode set (cached), as curves of the paper's metrics."""
-    import json
-    from pathlib import Path
-
     from multiprox.contract import SNAPSHOT_METRICS
     from multiprox.eval.metrics import aggregate
-    from multiprox.eval.plots import plot_snapshot_curves
-    from multiprox.experiments.snapshots import snapshot_curves
-    from multiprox.utils import atomic_write_text
+    from multiprox.experiments.snapshots import snapshot_report
 
     ap = ArgParser(
         prog="multiprox snapshots",
@@ -570,12 +473,7 @@ def main_snapshots(argv=None) -> int:
     )
     ap.add_argument("runs", nargs="+", help="run folders")
     ap.add_argument("--episodes", type=positive_int, default=100)
-    ap.add_argument(
-        "--eval-seed",
-        type=nonneg_int,
-        default=10_000,
-        help="the shared episode set's seed",
-    )
+    ap.add_argument("--eval-seed", type=nonneg_int, default=10_000, help="the shared episode set's seed")
     ap.add_argument(
         "--metric",
         action="append",
@@ -584,59 +482,38 @@ def main_snapshots(argv=None) -> int:
     )
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--title", default=None)
-    ap.add_argument(
-        "--out",
-        default="snapshots.png",
-        help="the figure (the data go to OUT with .json)",
-    )
+    ap.add_argument("--out", default="snapshots.png", help="the figure (the data go to OUT with .json)")
     args = ap.parse_args(argv)
     metrics = args.metric or list(SNAPSHOT_METRICS)
     known = sorted(aggregate([]))  # the metrics and their counts
     bad = [m for m in metrics if m not in known]
     if bad:
         ap.error(f"--metric {bad[0][:40]!r} is not an aggregate metric (one of {', '.join(known)})")
-
-    def progress(p):
-        state = "cached" if p["cached"] else "evaluated"
-        a = p["aggregate"]
-        print(f"{p['file']}: {state}, update {p['update']}, SR={a.get('SR')}", flush=True)
-
-    data = snapshot_curves(args.runs, args.episodes, args.eval_seed, metrics, args.device, progress)
-    plot_snapshot_curves(data, args.out, metrics, args.title)
-    out_json = str(Path(args.out).with_suffix(".json"))
-    doc = {"episodes": args.episodes, "seed": args.eval_seed, "groups": data}
-    atomic_write_text(out_json, json.dumps(doc, indent=1))
+    out_json = snapshot_report(
+        args.runs,
+        args.out,
+        args.episodes,
+        args.eval_seed,
+        metrics,
+        args.device,
+        args.title,
+    )
     print(f"wrote {args.out} and {out_json}")
     return 0
 
 
 # the commands: name -> (function, usage after the name), in --help order
 COMMANDS = {
-    "train": (
-        main_train,
-        "CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME",
-    ),
+    "train": (main_train, "CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME"),
     "eval": (
         main_eval,
         "RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--out DIR]",
     ),
     "render": (main_render, "[CONFIG] [--costmap] [--gif PATH] [--out PATH]"),
-    "sweep": (
-        main_sweep,
-        "EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]",
-    ),
-    "zoo": (
-        main_zoo,
-        "[list] | zoo export RUN_DIR NAME --description TEXT --command TEXT",
-    ),
-    "curves": (
-        main_curves,
-        "RUN_DIR... [--metric success_rate ...] [--out curves.png]",
-    ),
-    "snapshots": (
-        main_snapshots,
-        "RUN_DIR... [--episodes 100] [--metric SR ...] [--out snapshots.png]",
-    ),
+    "sweep": (main_sweep, "EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]"),
+    "zoo": (main_zoo, "[list] | zoo export RUN_DIR NAME --description TEXT --command TEXT"),
+    "curves": (main_curves, "RUN_DIR... [--metric success_rate ...] [--out curves.png]"),
+    "snapshots": (main_snapshots, "RUN_DIR... [--episodes 100] [--metric SR ...] [--out snapshots.png]"),
     "quickstart": (main_quickstart, "[--steps N] [--out runs/quickstart]"),
 }
 

@@ -6,6 +6,7 @@ curves."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -43,8 +44,19 @@ def _stamp_matches(recorded, path: Path) -> bool:
     return recorded.get("mtime_ns") == st.st_mtime_ns
 
 
-def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int) -> Path:
-    return Path(run_dir) / EVAL / f"sweep-e{episodes}-s{seed}.json"
+def eval_cache_path(run_dir: str | os.PathLike, episodes: int, seed: int, tag: str = "") -> Path:
+    """``RUN/eval/sweep-e<episodes>-s<seed><tag>.json``; ``tag`` tells apart evaluations of one
+    checkpoint under different evaluation overrides (:func:`overrides_tag`)."""
+    return Path(run_dir) / EVAL / f"sweep-e{episodes}-s{seed}{tag}.json"
+
+
+def overrides_tag(overrides: dict) -> str:
+    """``""`` without overrides (the caches a sweep writes), else ``-o`` and 10 hex digits of
+    their sha256: the cache of an evaluation under ``--set`` overrides is its own file."""
+    if not overrides:
+        return ""
+    text = json.dumps(jsonable(overrides), sort_keys=True)
+    return "-o" + hashlib.sha256(text.encode()).hexdigest()[:10]
 
 
 def cached_checkpoint_evaluation(

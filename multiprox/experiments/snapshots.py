@@ -10,6 +10,7 @@ reruns, sweeps and fresh clones reuse them.
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
 from pathlib import Path
@@ -18,9 +19,11 @@ from typing import Sequence
 import numpy as np
 
 from multiprox.contract import SNAPSHOT_METRICS, run_group
-from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint
+from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint, overrides_tag
+from multiprox.eval.runner import check_run_overrides
 from multiprox.config import load_config
 from multiprox.mappo.checkpoint import load_checkpoint
+from multiprox.utils import atomic_write_text
 from multiprox.mappo.run_folder import CONFIG, EVAL, FINAL, SNAPSHOTS, snapshot_update
 
 
@@ -45,10 +48,20 @@ def snapshot_files(run_dir: str | os.PathLike) -> list[tuple[int, Path]]:
 
 
 def evaluate_snapshots(
-    run_dir: str | os.PathLike, episodes: int, seed: int, device: str = "cpu", progress=None
+    run_dir: str | os.PathLike,
+    episodes: int,
+    seed: int,
+    device: str = "cpu",
+    progress=None,
+    overrides: dict | None = None,
 ) -> list[dict]:
     """Per snapshot of ``run_dir`` (:func:`snapshot_files`): ``update``, ``env_steps``, ``file``,
-    ``cached`` and the ``aggregate`` of its evaluation on (episodes, seed)."""
+    ``cached`` and the ``aggregate`` of its evaluation on (episodes, seed), with the run's config
+    and evaluation ``overrides`` (``env.*`` / ``eval.*`` keys as for ``multiprox eval --set``;
+    their evaluations are cached apart, :func:`~multiprox.eval.cache.overrides_tag`)."""
+    overrides = dict(overrides or {})
+    check_run_overrides(overrides)
+    tag = overrides_tag(overrides)
     run = Path(run_dir)
     files = snapshot_files(run)
     if not files:
@@ -59,12 +72,13 @@ def evaluate_snapshots(
     out = []
     for update, path in files:
         if path.name == FINAL:
-            cache = eval_cache_path(run, episodes, seed)
+            cache = eval_cache_path(run, episodes, seed, tag)
         else:
-            cache = path.parent / EVAL / f"{path.stem}-e{episodes}-s{seed}.json"
+            cache = path.parent / EVAL / f"{path.stem}-e{episodes}-s{seed}{tag}.json"
         if cfg is None:
             cfg = load_config(load_checkpoint(path)["config"])
-        data, cached = evaluate_checkpoint(path, cache, cfg, episodes, seed, device)
+        run_cfg = load_config(cfg, overrides) if overrides else cfg
+        data, cached = evaluate_checkpoint(path, cache, run_cfg, episodes, seed, device)
         steps = update * cfg.train.num_worlds * cfg.train.rollout_steps
         out.append(
             {
@@ -87,6 +101,7 @@ def snapshot_curves(
     metrics: Sequence[str] = SNAPSHOT_METRICS,
     device: str = "cpu",
     progress=None,
+    overrides: dict | None = None,
 ) -> dict[str, dict]:
     """Group the runs by name without the seed; per group the env steps every seed has a
     snapshot at (``env_steps``), ``n_seeds``, per metric the per-seed values ``(n_seeds, len)``
@@ -95,7 +110,7 @@ def snapshot_curves(
     for d in run_dirs:
         name = Path(os.path.normpath(os.fspath(d))).name
         groups.setdefault(run_group(name), []).append(
-            (name, evaluate_snapshots(d, episodes, seed, device, progress))
+            (name, evaluate_snapshots(d, episodes, seed, device, progress, overrides))
         )
     out = {}
     for g, runs in groups.items():
@@ -118,3 +133,33 @@ def snapshot_curves(
             "metrics": per_metric,
         }
     return out
+
+
+def print_progress(p: dict) -> None:
+    state = "cached" if p["cached"] else "evaluated"
+    print(f"{p['file']}: {state}, update {p['update']}, SR={p['aggregate'].get('SR')}", flush=True)
+
+
+def snapshot_report(
+    run_dirs: Sequence[str | os.PathLike],
+    out: str,
+    episodes: int,
+    seed: int,
+    metrics: Sequence[str] = SNAPSHOT_METRICS,
+    device: str = "cpu",
+    title: str | None = None,
+    overrides: dict | None = None,
+    progress=print_progress,
+) -> str:
+    """``multiprox snapshots``: :func:`snapshot_curves` drawn into the figure ``out`` and written
+    to ``out`` with ``.json``; returns the JSON file's name."""
+    from multiprox.eval.plots import plot_snapshot_curves  # matplotlib (import time)
+
+    data = snapshot_curves(run_dirs, episodes, seed, metrics, device, progress, overrides)
+    plot_snapshot_curves(data, out, metrics, title)
+    out_json = str(Path(out).with_suffix(".json"))
+    doc = {"episodes": episodes, "seed": seed, "groups": data}
+    if overrides:
+        doc["overrides"] = overrides
+    atomic_write_text(out_json, json.dumps(doc, indent=1))
+    return out_json

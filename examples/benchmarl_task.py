@@ -2,22 +2,32 @@
 
 BenchMARL's documented way to add an environment: a ``Task`` enum (one member per task, here
 the two scenarios) whose ``associated_class()`` is a ``TaskClass`` that builds the TorchRL env
-(``get_env_fun``) and tells BenchMARL its specs, groups and horizon, as BenchMARL's own PettingZoo
-tasks do (``benchmarl/environments/pettingzoo/common.py``). The env is
-``multiprox.env.parallel_env`` under TorchRL's ``PettingZooWrapper``.
+(``get_env_fun``) and tells BenchMARL its specs, groups and horizon, as BenchMARL's own tasks do
+(``benchmarl/environments/vmas/common.py``, ``.../pettingzoo/common.py``).
 
-Mode: ``keep_finished=True`` (fixed agent set), ``use_mask=False``, ``done_on_any=True``. BenchMARL
-1.5's MAPPO (``ClipPPOLoss`` with mean reduction, GAE on ``(group, "done" / "terminated")``) has no
-way to mask its losses by the agent mask (``(group, "mask")``): it only knows action masks for
-discrete actions. In the default agent-removal mode a finished robot would still be in every later
-transition of the episode with a zero observation, reward 0, ``done=True`` and a random action, and
-those transitions would enter the objective, the entropy and the critic loss. In the fixed-agent
-mode a finished robot is in an absorbing state instead (zero observation, reward 0, no flags until
-the episode ends), a consistent MDP that needs no mask, and every robot is done in the same final
-step, so ``done_on_any=True`` is exact (any robot done = all done) and BenchMARL's resets on the
-root ``done`` are right; ``use_mask=False`` also makes the wrapper raise if a robot ever went
-missing. The absorbing transitions still count in the loss averages (they dilute them; their
-advantage is ~0 once the critic values the absorbing state at 0).
+Two envs (``--env``):
+
+* ``batched`` (default): ``multiprox.env.MultiproxTorchRLEnv`` with ``--envs`` worlds, one TorchRL
+  env with ``batch_size=[envs]`` (group ``"robots"``), as BenchMARL's VMAS tasks: BenchMARL sees a
+  batched env and uses it as it is (no ``SerialEnv``). Finished robots stay in the group with the
+  zero observation and reward 0 until their world's episode ends, and their own ``done`` /
+  ``terminated`` are set from their finishing step on; each world resets on its own root ``done``
+  (every robot done, or the time limit).
+* ``pettingzoo``: ``multiprox.env.parallel_env(keep_finished=True)`` under TorchRL's
+  ``PettingZooWrapper(use_mask=False, done_on_any=True)``, ``--envs`` copies run in turn in a
+  ``SerialEnv`` (group ``"robot"``). About 100x slower to collect.
+
+Why no mask is needed: BenchMARL 1.5's MAPPO (``ClipPPOLoss`` with mean reduction, GAE on
+``(group, "done" / "terminated")``) has no way to mask its losses by the agent mask
+(``(group, "mask")``): it only knows action masks for discrete actions. In both envs a finished
+robot is in an absorbing state (zero observation, reward 0, and in the batched env ``terminated``
+set, so its value target is 0), a consistent MDP, and the root ``done`` BenchMARL resets on is the
+end of the whole episode. The absorbing transitions still count in the loss averages (they dilute
+them; their advantage is ~0 once the critic values the absorbing state at 0). The batched env's
+per-robot flags also end each robot's GAE at its own finishing step (the PettingZoo route's
+``keep_finished=True`` reports robots done only when the episode ends, and relies on the critic
+valuing the absorbing state at 0); ``use_mask=False`` makes the wrapper raise if a robot ever went
+missing.
 
 Critic: the task gives no ``state_spec``, so MAPPO's centralised critic reads every robot's
 observation (a finished robot's is the zero absorbing one), and ``share_param_critic=False`` gives
@@ -34,6 +44,7 @@ Run with benchmarl 1.5.2, torch 2.13.0, torchrl 0.11.1, tensordict 0.11.0, petti
 (multiprox editable install, Python 3.11, CPU)::
 
     python examples/benchmarl_task.py --steps 200000 --robots 4 --humans 10 --seed 0
+    python examples/benchmarl_task.py --env pettingzoo --steps 200000 --robots 4 --humans 10 --seed 0
 
 (a few-second smoke run: ``python examples/benchmarl_task.py --steps 600 --frames-per-batch 200
 --envs 2 --minibatch 100 --epochs 2 --time-limit 24``).
@@ -60,14 +71,15 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
 from multiprox.config import load_config
-from multiprox.env import parallel_env
+from multiprox.env import MultiproxTorchRLEnv, parallel_env
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import Outcome
 
 
 def _group_entries(env: EnvBase, keep: str) -> Composite:
-    """The observation spec with only ``keep`` in each group (and no root ``state``)."""
-    spec = env.observation_spec.clone()
+    """The observation spec with only ``keep`` in each group (and no root ``state``), without the
+    env's batch dims (as BenchMARL's VMAS tasks: a no-op for the PettingZoo route's unbatched env)."""
+    spec = env.full_observation_spec_unbatched.clone()
     for group in env.group_map:
         for key in list(spec[group].keys()):
             if key != keep:
@@ -101,13 +113,26 @@ def robot_episode_stats(batch: TensorDictBase) -> Dict[str, float]:
 
 
 class MultiproxClass(TaskClass):
-    """``config``: keyword arguments of ``multiprox.env.parallel_env`` (scenario from the task name)."""
+    """``config``: keyword arguments of the multiprox env (scenario from the task name), and
+    ``env``: ``"batched"`` (default, ``MultiproxTorchRLEnv`` with ``num_envs`` worlds) or
+    ``"pettingzoo"`` (``parallel_env`` under ``PettingZooWrapper``, ``num_envs`` copies)."""
+
+    def _env_config(self) -> tuple[str, dict]:
+        config = copy.deepcopy(self.config)
+        return config.pop("env", "batched"), config
 
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: Optional[int], device
     ) -> Callable[[], EnvBase]:
-        config = copy.deepcopy(self.config)
+        kind, config = self._env_config()
         scenario = self.name.lower()
+        if kind == "batched":
+            # one batched env of num_envs worlds: BenchMARL uses it as it is (batch_size != ())
+            return lambda: MultiproxTorchRLEnv(
+                num_envs, scenario=scenario, seed=seed, device=device, observation="flat", **config
+            )
+        if kind != "pettingzoo":
+            raise ValueError(f"env must be 'batched' or 'pettingzoo', got {kind!r}")
         # BenchMARL runs num_envs copies of a non-vectorised env in a SerialEnv: give each its own
         # seed, or they would all replay the same scenario draws
         offsets = itertools.count()
@@ -135,12 +160,13 @@ class MultiproxClass(TaskClass):
         return False  # the env renders rgb_array frames, but this recipe logs no videos
 
     def max_steps(self, env: EnvBase) -> int:
-        # an episode never runs longer than the time limit; the config as parallel_env resolves it
-        cfg = load_config(None, env_overrides(scenario=self.name.lower(), keep_finished=True, **self.config))
+        # an episode never runs longer than the time limit; the config as the env resolves it
+        _, config = self._env_config()
+        cfg = load_config(None, env_overrides(scenario=self.name.lower(), **config))
         return int(cfg.env.time_limit)
 
     def group_map(self, env: EnvBase) -> Dict[str, List[str]]:
-        return env.group_map  # {"robot": ["robot_0", ...]}: one group, shared policy
+        return env.group_map  # {"robots" (batched) or "robot": ["robot_0", ...]}: one group, shared policy
 
     def observation_spec(self, env: EnvBase) -> Composite:
         return _group_entries(env, "observation")
@@ -155,7 +181,7 @@ class MultiproxClass(TaskClass):
         return None
 
     def action_spec(self, env: EnvBase) -> Composite:
-        return env.full_action_spec
+        return env.full_action_spec_unbatched
 
     @staticmethod
     def env_name() -> str:
@@ -210,6 +236,7 @@ class PrintStats(Callback):
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=200_000, help="total env steps (all envs)")
+    ap.add_argument("--env", default="batched", choices=["batched", "pettingzoo"], help="module docstring")
     ap.add_argument("--robots", type=int, default=4)
     ap.add_argument("--humans", type=int, default=10)
     ap.add_argument("--scenario", default="circle_crossing", choices=["circle_crossing", "corridor"])
@@ -217,7 +244,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--time-limit", type=int, default=100, help="robot steps per episode")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames-per-batch", type=int, default=6000, help="env steps per iteration")
-    ap.add_argument("--envs", type=int, default=10, help="env copies run in turn (SerialEnv)")
+    ap.add_argument(
+        "--envs",
+        type=int,
+        default=10,
+        help="worlds of the batched env, or PettingZoo copies run in a SerialEnv",
+    )
     ap.add_argument("--minibatch", type=int, default=400)
     ap.add_argument(
         "--epochs", type=int, default=45, help="passes over each batch (on_policy_n_minibatch_iters)"
@@ -235,6 +267,7 @@ def make_experiment(args: argparse.Namespace, save_folder: str, callbacks=()) ->
             "num_humans": args.humans,
             "time_limit": args.time_limit,
             "social": args.social,
+            "env": args.env,
         }
     )
     cfg = ExperimentConfig.get_from_yaml()  # BenchMARL's defaults, then a budget and no outputs

@@ -162,11 +162,39 @@ def test_torchrl_mappo_gae_stops_at_each_robots_own_end(env_kind):
 benchmarl_task = load_example("benchmarl_task")
 
 
-def test_benchmarl_task_env_is_a_fixed_agent_set_done_together():
+def test_benchmarl_task_batched_env():
+    """The default task env: one batched env of num_envs worlds, which BenchMARL uses as it is;
+    finished robots stay done until their world's episode ends, and the root done is that end."""
     from torchrl.envs.utils import check_env_specs
 
     task = benchmarl_task.MultiproxTask.CIRCLE_CROSSING.get_task(
         config={k: v for k, v in MIXED_ENDS.items() if k != "scenario"}
+    )
+    env = task.get_env_fun(num_envs=3, continuous_actions=True, seed=0, device="cpu")()
+    assert isinstance(env, MultiproxTorchRLEnv) and env.batch_size == torch.Size([3])
+    check_env_specs(env)
+    (group,) = task.group_map(env)
+    n = len(task.group_map(env)[group])
+    assert list(task.observation_spec(env)[group].keys()) == ["observation"]
+    assert "state" not in task.observation_spec(env).keys()
+    assert set(task.info_spec(env)[group, "info"].keys()) == set(parallel_env(**MIXED_ENDS).info_keys())
+    assert task.state_spec(env) is None and task.action_mask_spec(env) is None
+    assert task.max_steps(env) == MIXED_ENDS["time_limit"]
+    td = env.rollout(4 * task.max_steps(env), break_when_any_done=False)
+    done = td.get(("next", group, "done")).squeeze(-1)  # (3, T, n)
+    root = td.get(("next", "done")).squeeze(-1)  # (3, T)
+    assert bool(done[root].all()) and int(root.sum()) >= 3 * 4
+    assert not bool((done[:, :-1] & ~done[:, 1:] & ~root[:, :-1, None]).any())  # done until the world ends
+    stats = benchmarl_task.robot_episode_stats(td)
+    assert n * stats["env_episodes"] <= stats["episodes"] <= n * (stats["env_episodes"] + 3)
+    env.close()
+
+
+def test_benchmarl_task_pettingzoo_env_is_a_fixed_agent_set_done_together():
+    from torchrl.envs.utils import check_env_specs
+
+    task = benchmarl_task.MultiproxTask.CIRCLE_CROSSING.get_task(
+        config={k: v for k, v in MIXED_ENDS.items() if k != "scenario"} | {"env": "pettingzoo"}
     )
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
     check_env_specs(env)
@@ -186,12 +214,15 @@ def test_benchmarl_task_env_is_a_fixed_agent_set_done_together():
     env.close()
 
 
-def test_benchmarl_mappo_runs_through_episode_ends(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("env", ["batched", "pettingzoo"])
+def test_benchmarl_mappo_runs_through_episode_ends(tmp_path, monkeypatch, capsys, env):
     monkeypatch.chdir(tmp_path)  # nothing may land in the working directory
     out_dir = tmp_path / "given"
     out_dir.mkdir()
     result = benchmarl_task.main(
         [
+            "--env",
+            env,
             "--steps",
             "600",
             "--frames-per-batch",

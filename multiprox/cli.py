@@ -1,7 +1,8 @@
 """Command line: ``multiprox COMMAND ...`` (the commands are listed once, in :data:`COMMANDS`).
 
 Each command parses its arguments and calls a library function; ``multiprox COMMAND --help``
-lists its options.
+lists its options. Every command that takes config overrides takes them the same way: ``--set``
+followed by one or several ``KEY=VALUE``, and ``--set`` may be repeated.
 
 Errors. A bad command line, config, run folder or checkpoint ends in one line on stderr,
 ``multiprox CMD: error: ...``, and exit code 2, without a traceback; ``--debug`` (anywhere on the
@@ -188,14 +189,10 @@ def _eval_parser() -> ArgParser:
     ap.add_argument(
         "--seed", type=nonneg_int, default=None, help="seed of the episode set (default: eval.seed)"
     )
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        help="config override key=value applied to every model, e.g. "
-        "env.human_model=social_force (trained runs: env.* and eval.* keys, not "
-        "env.num_humans / env.num_robots)",
+    add_set(
+        ap,
+        "config overrides applied to every model, e.g. env.human_model=social_force (trained "
+        "runs: env.* and eval.* keys, not env.num_humans / env.num_robots)",
     )
     ap.add_argument(
         "--out", default=None, help="output folder (default: eval_out/ or the single run's eval/)"
@@ -265,7 +262,7 @@ def main_render(argv=None) -> int:
         "the proxemic cost map of the paper's Figure 2, or an episode GIF.",
     )
     ap.add_argument("config", nargs="?", default=None)
-    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    add_set(ap, "dotted config overrides of the scene, e.g. env.num_humans=10")
     ap.add_argument("--seed", type=nonneg_int, default=0)
     ap.add_argument(
         "--steps", type=nonneg_int, default=20, help="steps of the straight policy before the picture"
@@ -284,6 +281,7 @@ def main_render(argv=None) -> int:
 
 def main_quickstart(argv=None) -> int:
     """``multiprox quickstart``: :func:`multiprox.experiments.quickstart.quickstart`."""
+    from multiprox.config import parse_overrides
     from multiprox.experiments.quickstart import quickstart
 
     ap = ArgParser(prog="multiprox quickstart")
@@ -295,8 +293,11 @@ def main_quickstart(argv=None) -> int:
     )
     ap.add_argument("--episodes", type=positive_int, default=50)
     ap.add_argument("--out", default="runs/quickstart")
+    add_set(ap, "config overrides of configs/quickstart.yaml, e.g. env.num_humans=10 (--steps wins)")
     args = ap.parse_args(argv)
-    ov = {} if args.steps is None else {"train.total_steps": args.steps}
+    ov = parse_overrides(args.overrides)
+    if args.steps is not None:
+        ov["train.total_steps"] = args.steps
     print(quickstart(args.out, args.episodes, ov))
     return 0
 
@@ -328,14 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes per run")
     ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
     ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config override for every run (not a grid key), e.g. train.device=cuda",
-    )
+    add_set(ap, "config overrides for every run (not grid keys), e.g. train.device=cuda")
     ap.add_argument(
         "--only",
         action="append",
@@ -460,6 +454,7 @@ def main_curves(argv=None) -> int:
 def main_snapshots(argv=None) -> int:
     """``multiprox snapshots RUN_DIR... --out snapshots.png``: every snapshot of the runs
     evaluated on the shared episode set (cached), as curves of the paper's metrics."""
+    from multiprox.config import parse_overrides
     from multiprox.contract import SNAPSHOT_METRICS
     from multiprox.eval.metrics import aggregate
     from multiprox.experiments.snapshots import snapshot_report
@@ -480,6 +475,11 @@ def main_snapshots(argv=None) -> int:
         default=[],
         help=f"an aggregate metric (repeatable; default: {', '.join(SNAPSHOT_METRICS)})",
     )
+    add_set(
+        ap,
+        "evaluation overrides of every run's config, env.* and eval.* keys as for multiprox eval "
+        "(cached apart from the plain evaluations)",
+    )
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--title", default=None)
     ap.add_argument("--out", default="snapshots.png", help="the figure (the data go to OUT with .json)")
@@ -497,6 +497,7 @@ def main_snapshots(argv=None) -> int:
         metrics,
         args.device,
         args.title,
+        parse_overrides(args.overrides),
     )
     print(f"wrote {args.out} and {out_json}")
     return 0
@@ -504,17 +505,24 @@ def main_snapshots(argv=None) -> int:
 
 # the commands: name -> (function, usage after the name), in --help order
 COMMANDS = {
-    "train": (main_train, "CONFIG --out runs/NAME [--set key=value ...] | train --resume runs/NAME"),
+    "train": (main_train, "CONFIG --out runs/NAME [--set KEY=VALUE ...] | train --resume runs/NAME"),
     "eval": (
         main_eval,
-        "RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--out DIR]",
+        "RUN_DIR... [--episodes 100] [--seed S] [--policy straight|orca|zoo:NAME] [--set KEY=VALUE ...] "
+        "[--out DIR]",
     ),
-    "render": (main_render, "[CONFIG] [--costmap] [--gif PATH] [--out PATH]"),
-    "sweep": (main_sweep, "EXPERIMENT.yaml [--backend local|ray] [--steps N] [--dry-run]"),
+    "render": (main_render, "[CONFIG] [--set KEY=VALUE ...] [--costmap] [--gif PATH] [--out PATH]"),
+    "sweep": (
+        main_sweep,
+        "EXPERIMENT.yaml [--backend local|ray] [--steps N] [--set KEY=VALUE ...] [--dry-run]",
+    ),
     "zoo": (main_zoo, "[list] | zoo export RUN_DIR NAME --description TEXT --command TEXT"),
     "curves": (main_curves, "RUN_DIR... [--metric success_rate ...] [--out curves.png]"),
-    "snapshots": (main_snapshots, "RUN_DIR... [--episodes 100] [--metric SR ...] [--out snapshots.png]"),
-    "quickstart": (main_quickstart, "[--steps N] [--out runs/quickstart]"),
+    "snapshots": (
+        main_snapshots,
+        "RUN_DIR... [--episodes 100] [--metric SR ...] [--set KEY=VALUE ...] [--out snapshots.png]",
+    ),
+    "quickstart": (main_quickstart, "[--steps N] [--set KEY=VALUE ...] [--out runs/quickstart]"),
 }
 
 

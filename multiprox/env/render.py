@@ -8,6 +8,10 @@ import math
 import numpy as np
 from PIL import Image, ImageDraw
 
+from multiprox.env.sensing import rotate_to_frame
+from multiprox.env.world import proxemic_params
+from multiprox.reward.proxemic import proxemic_maps
+
 ROBOT = (31, 119, 180)
 HUMAN_SEEN = (214, 39, 40)
 HUMAN_UNSEEN = (150, 150, 150)
@@ -104,15 +108,12 @@ def save_costmap_figure(world, path, b: int = 0, k: int = 0, anisotropic: bool |
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from multiprox.env.world import proxemic_params
-    from multiprox.reward.plot import plot_costmap
-    from multiprox.reward.proxemic import proxemic_maps
+    from multiprox.reward.plot import plot_costmap  # matplotlib (import time)
 
     params = proxemic_params(world.cfg)
     if anisotropic is None:
         anisotropic = world.cfg.reward.social == "proxemic_anisotropic"
     sen, s = world.sensed, world.state
-    from multiprox.env.sensing import rotate_to_frame
 
     hv = rotate_to_frame(s.human_vel[b], s.robot_theta[b, k])
     maps = proxemic_maps(

@@ -33,7 +33,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from multiprox.contract import HEADING_SPEED_THRESHOLD
+from multiprox.contract import HEADING_SPEED_THRESHOLD, run_group
 from multiprox.utils import atomic_output
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -652,8 +652,6 @@ def plot_heatmaps(
 
 # ----------------------------------------------------------------------------- learning curves
 def _run_group(name: str) -> str:
-    from multiprox.contract import run_group
-
     return run_group(name)
 
 

@@ -24,7 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-from multiprox.config import CONFIG_DIR, Config, training_settings
+from multiprox.config import (
+    CONFIG_DIR,
+    Config,
+    ConfigError,
+    flat_config,
+    inactive_sections,
+    training_settings,
+    without_social_term,
+)
 from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR, run_group
 from multiprox.env.sensing import rotate_to_frame
@@ -173,8 +181,6 @@ def check_episode_count(cfg: Config, episodes: int, record: bool = False) -> Non
     """Refuse (:class:`~multiprox.config.ConfigError`) an episode count whose results cannot fit
     in the memory left: the per-episode metrics are kept for the whole suite (and, with
     ``record``, every trajectory)."""
-    from multiprox.config import ConfigError
-
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ConfigError(f"episodes must be an integer >= 1, got {str(episodes)[:40]}")
     e = cfg.env
@@ -494,8 +500,6 @@ def _eval_settings(cfg: Config, learned: bool) -> dict:
     """The evaluated config's ``eval.*`` settings (not the episode count or seed, which
     :func:`evaluate` sets for all) and, for a reference policy (no training settings), its
     ``env.*`` ones."""
-    from multiprox.config import flat_config, inactive_sections
-
     flat = flat_config(cfg.to_dict())
     skip = inactive_sections(cfg)
     keep = ("eval.",) if learned else ("eval.", "env.")
@@ -510,8 +514,6 @@ def _eval_settings(cfg: Config, learned: bool) -> dict:
 def _nearest_difference(idents: Sequence[Mapping], settings: Sequence, against: str) -> str:
     """``; e.g. X and Y differ in k1, k2``: the shared training settings that keep the first
     learned model from the first ``against`` model of its seed ("" when there is none)."""
-    from multiprox.config import without_social_term
-
     learned = [(r, s) for r, s in zip(idents, settings) if r.get("learned")]
     for r, s in learned:
         if r["reward"] == against:
@@ -871,8 +873,6 @@ def check_run_overrides(overrides: dict) -> None:
     """``--set`` keys allowed when evaluating trained runs: ``env.*`` (another crowd, scenario,
     sensing...) except :data:`SHAPE_KEYS`, and ``eval.*``. Anything else is a one-line
     :class:`~multiprox.config.ConfigError`."""
-    from multiprox.config import ConfigError
-
     for k in overrides:
         if k in SHAPE_KEYS:
             raise ConfigError(

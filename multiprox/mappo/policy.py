@@ -26,7 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from multiprox.config import Config
+from multiprox.config import Config, ConfigError
+from multiprox.graph import make_network
 
 
 def build_network(cfg: Config, state_dim: int = 0) -> nn.Module:
@@ -36,8 +37,6 @@ def build_network(cfg: Config, state_dim: int = 0) -> nn.Module:
     (``critic_state_dim = state_dim``); with ``"local"`` it sees the robot's own observation only.
     ``cfg.policy.log_std_init`` is used unless ``cfg.policy.sizes`` sets ``log_std_init`` itself.
     """
-    from multiprox.graph import make_network
-
     critic_state_dim = int(state_dim) if cfg.train.critic == "centralised" else 0
     if cfg.train.critic == "centralised" and critic_state_dim <= 0:
         raise ValueError("train.critic = 'centralised' needs the environment's state_dim > 0")
@@ -48,8 +47,6 @@ def build_network(cfg: Config, state_dim: int = 0) -> nn.Module:
             cfg.policy.network, preset=cfg.policy.preset, critic_state_dim=critic_state_dim, **sizes
         )
     except (TypeError, ValueError, RuntimeError, AssertionError) as e:  # an unknown or invalid size
-        from multiprox.config import ConfigError
-
         raise ConfigError(f"policy.sizes = {cfg.policy.sizes!r}: {' '.join(str(e).split())}") from e
 
 

@@ -38,24 +38,16 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from multiprox.config import ConfigLike, load_config
+from multiprox.env.actions import check_actions
 from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import Outcome, StepResult, World
 
 
 def check_action(agent: str, action) -> np.ndarray:
-    """Validate one robot's action: shape (2,), real, finite. Returns float64 (2,)."""
-    if np.iscomplexobj(action):  # float64 conversion would drop the imaginary part silently
-        raise ValueError(f"action for {agent} must be real numbers, got a complex {np.asarray(action).dtype}")
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"action for {agent} must be 2 numbers, got {action!r}") from e
-    if a.shape != (2,):
-        raise ValueError(f"action for {agent} must have shape (2,), got {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"non-finite action for {agent}: {a.tolist()}")
-    return a
+    """Validate one robot's action: shape (2,), real, finite (:func:`check_actions`). Returns
+    float64 (2,)."""
+    return check_actions(action, (2,), who=f"action for {agent}")
 
 
 def reward_term_names(world: World) -> tuple[str, ...]:

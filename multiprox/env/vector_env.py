@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from multiprox.config import ConfigLike, load_config
+from multiprox.env.actions import check_actions
 from multiprox.env.world import World, check_num_worlds
 
 
@@ -82,19 +83,12 @@ class VectorEnv:
         if not self._ready:
             raise RuntimeError("call reset() before step() (after a failed reset or auto-reset too)")
         B, K = self.num_worlds, self.num_robots
-        if np.iscomplexobj(actions):  # float64 conversion would drop the imaginary part silently
-            raise ValueError(f"actions must be real numbers, got a complex {np.asarray(actions).dtype} array")
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (B, K, 2):
-            raise ValueError(
-                f"actions must have shape (num_worlds, num_robots, 2) = {(B, K, 2)}, got {a.shape}"
-            )
-        active = self.world.state.robot_active
-        bad = active & ~np.isfinite(a).all(axis=-1)
-        if bad.any():
-            b, k = np.argwhere(bad)[0]
-            raise ValueError(f"non-finite action for robot_{k} in world {b}: {a[b, k].tolist()}")
-        a = np.where(active[..., None], a, 0.0)
+        a = check_actions(
+            actions,
+            (B, K, 2),
+            self.world.state.robot_active,
+            shape_text=f"(num_worlds, num_robots, 2) = {(B, K, 2)}",
+        )
         res = self.world.step(a)
         final_obs = self.world.observations()
         final_state = self.world.global_state()

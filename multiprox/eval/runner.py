@@ -33,6 +33,7 @@ from multiprox.config import (
     training_settings,
     without_social_term,
 )
+from multiprox.env.actions import check_actions
 from multiprox.env.orca import compute_velocities
 from multiprox.contract import EGO_GXR, EGO_GYR, run_group
 from multiprox.env.sensing import rotate_to_frame
@@ -252,12 +253,8 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
     for t in range(1, T + 1):
         obs = world.observations()
         raw = policy(obs, world, first)
-        if np.iscomplexobj(raw):
-            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a complex action")
-        actions = np.asarray(raw, dtype=np.float64)
-        actions = np.where(world.state.robot_active[..., None], actions, 0.0)
-        if not np.isfinite(actions).all():
-            raise ValueError(f"policy {getattr(policy, 'name', policy)!r} produced a non-finite action")
+        who = f"actions of policy {getattr(policy, 'name', policy)!r}"
+        actions = check_actions(raw, None, world.state.robot_active, who=who)
         res = world.step(actions)
         ret += res.reward
         first[:] = False

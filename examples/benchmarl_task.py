@@ -15,7 +15,8 @@ Two envs (``--env``):
   (every robot done, or the time limit).
 * ``pettingzoo``: ``multiprox.env.parallel_env(keep_finished=True)`` under TorchRL's
   ``PettingZooWrapper(use_mask=False, done_on_any=True)``, ``--envs`` copies run in turn in a
-  ``SerialEnv`` (group ``"robot"``). About 100x slower to collect.
+  ``SerialEnv`` (group ``"robot"``), one world at a time: much slower to collect (the TorchRL
+  recipe measures about 50x, docs/integrations.md).
 
 Why no mask is needed: BenchMARL 1.5's MAPPO (``ClipPPOLoss`` with mean reduction, GAE on
 ``(group, "done" / "terminated")``) has no way to mask its losses by the agent mask

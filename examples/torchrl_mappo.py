@@ -14,7 +14,7 @@ a root ``done`` when every robot is done, zero observation and reward 0 for robo
   each world reset on its own when its episode ends. Batches are [worlds, time].
 * ``--env pettingzoo``: ``multiprox.env.parallel_env`` in its default mode (PettingZoo agent
   removal) under ``PettingZooWrapper(use_mask=True, done_on_any=False)``, one world (group
-  ``"robot"``), batches [time]. About 100x slower to collect (docs/integrations.md).
+  ``"robot"``), batches [time]. About 50x slower to collect (docs/integrations.md).
 
 How the losses read the layout (both envs):
 

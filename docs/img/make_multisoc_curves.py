@@ -1,0 +1,61 @@
+"""Training success of the MultiSoc runs against environment steps and against robot steps, beside
+AttnGraph with the same settings (potential_weight's weight-2 runs): docs/img/multisoc_curves.png.
+
+    python docs/img/make_multisoc_curves.py      # from the repository root
+"""
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+RUNS = {
+    "AttnGraph, 1 robot, base (pw2)": sorted((ROOT / "results/potential_weight/runs").glob("*-base-pw2-s*")),
+    "AttnGraph, 1 robot, R_p (pw2)": sorted((ROOT / "results/potential_weight/runs").glob("*-proxemic-pw2-s*")),
+    "MultiSoc, 1 robot, base": sorted((ROOT / "results/multisoc_single/runs").glob("*-base-s*")),
+    "MultiSoc, 1 robot, R_p": sorted((ROOT / "results/multisoc_single/runs").glob("*-proxemic-s*")),
+    "MultiSoc, 3 robots, base": sorted((ROOT / "results/multi_robot_small/runs").glob("*-k3-local-base-s*")),
+    "MultiSoc, 3 robots, R_p": sorted((ROOT / "results/multi_robot_small/runs").glob("*-k3-local-proxemic-s*")),
+}
+
+
+def read(run: Path):
+    with open(run / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    x = np.array([float(r["env_steps"]) for r in rows])
+    xr = np.array([float(r["robot_steps"]) for r in rows])
+    y = np.array([float(r["success_rate"]) for r in rows])
+    k = 25  # moving average over 25 updates (5.1e4 env steps)
+    ys = np.convolve(y, np.ones(k) / k, mode="valid") if len(y) >= k else y
+    return x[len(x) - len(ys) :], xr[len(xr) - len(ys) :], ys
+
+
+def main() -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for i, (label, runs) in enumerate(RUNS.items()):
+        for j, run in enumerate(runs):
+            if not (run / "progress.csv").exists():
+                continue
+            x, xr, y = read(run)
+            kw = dict(color=f"C{i}", lw=1.2, label=label if j == 0 else None)
+            axes[0].plot(x, y, **kw)
+            axes[1].plot(xr, y, **kw)
+    axes[0].set_xlabel("environment steps")
+    axes[1].set_xlabel("robot steps (acting robots)")
+    axes[0].set_ylabel("training success rate (per robot-episode, 25-update mean)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0, 1)
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("circle crossing, 15 humans, small presets, CPU settings; one line per seed")
+    fig.tight_layout()
+    fig.savefig(ROOT / "docs/img/multisoc_curves.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()

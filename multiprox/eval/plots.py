@@ -684,9 +684,12 @@ def learning_curves(
     interpolated onto the grid. A missing metric column is an error naming it and the file."""
     import csv
 
+    # here, not at the top: multiprox.mappo's package imports torch, which a plot does not need
+    from multiprox.mappo.run_folder import PROGRESS
+
     groups: dict[str, list] = {}
     for d in run_dirs:
-        path = os.path.join(os.fspath(d), "progress.csv")
+        path = os.path.join(os.fspath(d), PROGRESS)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"no progress.csv in run folder {d}")
         with open(path, newline="", encoding="utf-8", errors="replace") as f:

@@ -47,6 +47,7 @@ from multiprox.eval.metrics import (
 )
 from multiprox.eval.tables import format_markdown, summarise_seeds, write_tables
 from multiprox.mappo.checkpoint import load_policy, resolve_checkpoint
+from multiprox.mappo.run_folder import SNAPSHOTS
 from multiprox.utils import atomic_write_text, jsonable
 from multiprox import zoo
 
@@ -585,7 +586,7 @@ def run_name(run: str) -> str:
         return text
     p = Path(text)
     if p.suffix == ".pt":
-        p = p.parent.parent if p.parent.name == "snapshots" else p.parent
+        p = p.parent.parent if p.parent.name == SNAPSHOTS else p.parent
     return p.name or Path(os.path.abspath(p)).name
 
 

@@ -216,6 +216,16 @@ class World:
         s.robot_frame[rows] = self._reset_frame(s.robot_theta[rows])
         s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
         sensed = self._sense(s)
+        if self.sensed is not None and rows.size < self.B:
+            # a partial reset: the other worlds keep what their robots sensed in this step (robots
+            # that finished in it stay visible to the others until the next step), so a world's
+            # observation never depends on whether another world reset
+            merged = {}
+            for f in fields(Sensed):
+                a = getattr(self.sensed, f.name).copy()
+                a[rows] = getattr(sensed, f.name)[rows]
+                merged[f.name] = a
+            sensed = Sensed(**merged)
         if self.social.needs_inputs:
             inputs = self._social_inputs(s, sensed, rows)
             init = self.social.init(inputs)

@@ -14,13 +14,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
+PW, MS, MR = (
+    ROOT / "results" / g / "runs" for g in ("potential_weight", "multisoc_single", "multi_robot_small")
+)
 RUNS = {
-    "AttnGraph, 1 robot, base (pw2)": sorted((ROOT / "results/potential_weight/runs").glob("*-base-pw2-s*")),
-    "AttnGraph, 1 robot, R_p (pw2)": sorted((ROOT / "results/potential_weight/runs").glob("*-proxemic-pw2-s*")),
-    "MultiSoc, 1 robot, base": sorted((ROOT / "results/multisoc_single/runs").glob("*-base-s*")),
-    "MultiSoc, 1 robot, R_p": sorted((ROOT / "results/multisoc_single/runs").glob("*-proxemic-s*")),
-    "MultiSoc, 3 robots, base": sorted((ROOT / "results/multi_robot_small/runs").glob("*-k3-local-base-s*")),
-    "MultiSoc, 3 robots, R_p": sorted((ROOT / "results/multi_robot_small/runs").glob("*-k3-local-proxemic-s*")),
+    "AttnGraph, 1 robot, base (pw2)": sorted(PW.glob("*-base-pw2-s*")),
+    "AttnGraph, 1 robot, R_p (pw2)": sorted(PW.glob("*-proxemic-pw2-s*")),
+    "MultiSoc, 1 robot, base": sorted(MS.glob("*-base-s*")),
+    "MultiSoc, 1 robot, R_p": sorted(MS.glob("*-proxemic-s*")),
+    "MultiSoc, 3 robots, base": sorted(MR.glob("*-k3-local-base-s*")),
+    "MultiSoc, 3 robots, R_p": sorted(MR.glob("*-k3-local-proxemic-s*")),
 }
 
 

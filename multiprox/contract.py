@@ -93,6 +93,10 @@ METRIC_DISPLAY = {
 #: the metrics of the paper's Table I, in order, and the two shown only when a row has them
 TABLE_METRICS = ("SR", "CR", "TO", "TL", "TT", "MD", "SC_0.25", "SC_0.45", "TTC", "JE")
 OPTIONAL_TABLE_METRICS = ("SC_0.45_front", "SC_0.45_back")
+#: with several robots (per robot-episode): the collision rate split by what was hit, and the
+#: minimum surface distance to the other robots (mean over successful episodes); recorded only
+#: when a world has more than one robot, shown in the multi-robot table (not in Table I)
+MULTI_ROBOT_METRICS = ("CR_human", "CR_robot", "CR_wall", "MD_robot")
 #: the metrics a one-line summary shows (the sweep's progress lines, the zoo table)
 HEADLINE_METRICS = ("SR", "MD", "SC_0.45")
 #: the default metrics of snapshot curves, of experiment curves, and a zoo entry's evaluation
@@ -130,6 +134,19 @@ class Outcome(IntEnum):
 
 
 OUTCOME_NAMES = {int(o): o.name.lower() for o in Outcome if o is not Outcome.NONE}
+
+
+class Hit(IntEnum):
+    """What a colliding robot hit (``StepResult.hit``); when several, the first of human, robot,
+    wall."""
+
+    NONE = 0
+    HUMAN = 1
+    ROBOT = 2
+    WALL = 3
+
+
+HIT_NAMES = {int(h): h.name.lower() for h in Hit if h is not Hit.NONE}
 
 
 def run_group(run_name: str) -> str:

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from multiprox.config import Config
-from multiprox.contract import OUTCOME_NAMES, Outcome  # noqa: F401  (re-exported)
+from multiprox.contract import OUTCOME_NAMES, Hit, Outcome  # noqa: F401  (re-exported)
 from multiprox.env.orca import OrcaParams, compute_velocities, prepare_obstacles
 from multiprox.env.scenarios import make_scenario
 from multiprox.env.social_force import SocialForceParams, prepare_walls, social_force_velocities
@@ -99,6 +99,7 @@ class StepResult:
     outcome: np.ndarray  # (B, K) int codes OUTCOME_*
     acting: np.ndarray  # (B, K) robots that were active at the start of the step
     reward_terms: dict  # name -> (B, K)
+    hit: np.ndarray | None = None  # (B, K) int codes Hit: what a robot that collided hit
 
 
 class World:
@@ -307,7 +308,7 @@ class World:
         new_human = old_human + v_human * dt
 
         # collisions along the step, goals after it
-        collided = self._collisions(old_robot, new_robot, old_human, new_human, s, acting)
+        collided, hit = self._collisions(old_robot, new_robot, old_human, new_human, s, acting)
         d_goal = np.linalg.norm(s.robot_goal - new_robot, axis=-1)
         reached = acting & ~collided & (d_goal < s.robot_radius)
 
@@ -373,6 +374,7 @@ class World:
             outcome=outcome,
             acting=acting,
             reward_terms=terms,
+            hit=hit,
         )
 
     @property
@@ -479,19 +481,21 @@ class World:
             compute_mask=compute_humans,
         )
 
-    def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray) -> np.ndarray:
+    def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray):
+        """(collided (B, K) bool, hit (B, K) int8 Hit codes: human before robot before wall)."""
         rr = s.robot_radius
-        collided = np.zeros_like(acting)
+        hit = np.zeros(acting.shape, dtype=np.int8)
         if self.H > 0:
             d = _min_dist_along(r0[:, :, None, :] - h0[:, None, :, :], r1[:, :, None, :] - h1[:, None, :, :])
-            collided |= (d < rr[:, :, None] + s.human_radius[:, None, :]).any(axis=2)
+            hit[(d < rr[:, :, None] + s.human_radius[:, None, :]).any(axis=2)] = Hit.HUMAN
         if self.K > 1:
             d = _min_dist_along(r0[:, :, None, :] - r0[:, None, :, :], r1[:, :, None, :] - r1[:, None, :, :])
             pair = acting[:, :, None] & acting[:, None, :] & ~np.eye(self.K, dtype=bool)[None]
-            collided |= (pair & (d < rr[:, :, None] + rr[:, None, :])).any(axis=2)
+            hit[(hit == 0) & (pair & (d < rr[:, :, None] + rr[:, None, :])).any(axis=2)] = Hit.ROBOT
         if self._wall_edges is not None:
-            collided |= _wall_contact(r1, rr, *self._wall_edges)
-        return collided & acting
+            hit[(hit == 0) & _wall_contact(r1, rr, *self._wall_edges)] = Hit.WALL
+        hit[~acting] = Hit.NONE
+        return hit > 0, hit
 
     def _resample_human_goals(self, s: WorldState) -> None:
         if self.H == 0:

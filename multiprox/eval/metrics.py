@@ -434,6 +434,12 @@ def aggregate(
         vals = [float(m[k]) for m in pool if _finite(m.get(k, nan))]
         res[k] = float(np.mean(vals)) if vals else nan
         res[f"n_{k}"] = len(vals)
+    if n and any("collided_with" in m for m in eps):  # several robots (contract.MULTI_ROBOT_METRICS)
+        for what in ("human", "robot", "wall"):
+            res[f"CR_{what}"] = sum(m.get("collided_with") == what for m in eps) / n
+        vals = [float(m["MD_robot"]) for m in pool if _finite(m.get("MD_robot", nan))]
+        res["MD_robot"] = float(np.mean(vals)) if vals else nan
+        res["n_MD_robot"] = len(vals)
     return res
 
 

@@ -35,7 +35,7 @@ from multiprox.config import (
 )
 from multiprox.env.actions import check_actions
 from multiprox.env.orca import compute_velocities
-from multiprox.contract import EGO_GXR, EGO_GYR, run_group
+from multiprox.contract import EGO_GXR, EGO_GYR, HIT_NAMES, run_group
 from multiprox.env.sensing import rotate_to_frame
 from multiprox.env.world import OUTCOME_NAMES, World
 from multiprox.eval.metrics import (
@@ -229,6 +229,20 @@ def run_suite(cfg: Config, policy, episodes: int = 100, seed: int = 10_000, reco
     }
 
 
+def _min_robot_distance(robot_xy, end, radius, k: int) -> float:
+    """Robot ``k``'s minimum surface distance to the other robots of its world over the steps
+    both were in the episode (a robot that finished leaves the world): ``robot_xy (T+1, K, 2)``,
+    ``end (K,)`` the step each robot finished at, ``radius (K,)``. NaN without another robot."""
+    best = math.inf
+    for j in range(robot_xy.shape[1]):
+        if j == k:
+            continue
+        t = int(min(end[k], end[j])) + 1
+        d = np.linalg.norm(robot_xy[:t, k] - robot_xy[:t, j], axis=-1) - radius[k] - radius[j]
+        best = min(best, float(d.min()))
+    return best if math.isfinite(best) else math.nan
+
+
 def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool):
     """Episodes ``start .. start + n - 1`` of the suite seeded ``seed``, as one batch."""
     world = World(cfg, n)
@@ -249,6 +263,7 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
     robot_theta[0] = s.robot_theta
     end = np.full((B, K), T)
     outcome = np.zeros((B, K), dtype=np.int64)
+    hit = np.zeros((B, K), dtype=np.int64)  # what a robot that collided hit (contract.Hit)
     first = np.ones((B, K), dtype=bool)
     ret = np.zeros((B, K))  # undiscounted episode return (0 per step once a robot has finished)
     for t in range(1, T + 1):
@@ -266,6 +281,7 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
         fin = res.outcome > 0
         end[fin] = t
         outcome[fin] = res.outcome[fin]
+        hit[fin] = res.hit[fin]
         if world.episode_done().all():
             break
     per_episode = []
@@ -286,6 +302,9 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
                 ttc_horizon=cfg.eval.ttc_horizon,
             )
             m.update(episode=start + b, robot=k, **{"return": float(ret[b, k])})
+            if K > 1:  # several robots: what a collision hit, the closest other robot
+                m["collided_with"] = HIT_NAMES.get(int(hit[b, k])) if name == "collision" else None
+                m["MD_robot"] = _min_robot_distance(robot_xy[:, b], end[b], s.robot_radius[b], k)
             per_episode.append(m)
             if name == "collision":
                 c = collision_anatomy(
@@ -381,7 +400,12 @@ def evaluate(
     title = f"{title}; crowd: {' | '.join(crowds)}"
     common = common_success_groups(results)
     paired = paired_by_seed(results, paired_against) if paired_against is not None else []
-    extra = paired_markdown(paired) + common_success_markdown(common) + collisions_markdown(results)
+    extra = (
+        multi_robot_markdown(rows)
+        + paired_markdown(paired)
+        + common_success_markdown(common)
+        + collisions_markdown(results)
+    )
     if not out_dir:
         return rows, format_markdown(rows, title=title) + extra
     os.makedirs(out_dir, exist_ok=True)
@@ -781,6 +805,31 @@ def common_success_markdown(groups: list[dict]) -> str:
             cells = [_fmt(m[k]) for k in _COMMON_KEYS]
             out.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n" if out else ""
+
+
+def multi_robot_markdown(rows: list[dict]) -> str:
+    """Rows with several robots per world, per robot-episode: the outcome rates with collisions
+    split by what was hit (human, another robot, a wall), the minimum distances to humans and to
+    the other robots and SC_0.45 (mean ± std over seeds); empty when no row has several robots."""
+    rows = [r for r in rows if math.isfinite(float(r.get("CR_robot", math.nan)))]
+    if not rows:
+        return ""
+
+    def cell(r, m, fmt=".2f"):
+        v, sd = float(r.get(m, math.nan)), float(r.get(m + "_std", math.nan))
+        return _fmt(v, fmt) + (f" ± {_fmt(sd, fmt)}" if r.get("n_seeds", 1) > 1 and math.isfinite(sd) else "")
+
+    out = [
+        "",
+        "Several robots per world (per robot-episode; CR split by what the robot hit):",
+        "",
+        "| method | reward | SR | CR | CR human | CR robot | CR wall | TO | MD (m) | MD robot (m) | SC0.45 |",
+        "|:--|:--|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
+    ]
+    for r in rows:
+        cells = [cell(r, m) for m in ("SR", "CR", "CR_human", "CR_robot", "CR_wall", "TO", "MD", "MD_robot")]
+        out.append(f"| {r['method']} | {r['reward']} | " + " | ".join(cells) + f" | {cell(r, 'SC045')} |")
+    return "\n".join(out) + "\n"
 
 
 def collisions_markdown(results: list[dict]) -> str:

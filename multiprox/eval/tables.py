@@ -135,7 +135,9 @@ def summarise_seeds(
     """
     aggs = [_normalise(a) for a in aggregates]
     row: dict = {"scenario": scenario, "method": method, "reward": reward}
-    for m in TABLE_METRICS + OPTIONAL_METRICS:
+    for m in TABLE_METRICS + OPTIONAL_METRICS + contract.MULTI_ROBOT_METRICS:
+        if m in contract.MULTI_ROBOT_METRICS and not any(m in a for a in aggs):
+            continue  # one robot: no such column
         vals = np.array([_num(a.get(m)) for a in aggs], dtype=float)
         vals = vals[np.isfinite(vals)]
         if vals.size:

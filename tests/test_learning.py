@@ -38,16 +38,21 @@ EASY = {
 }
 
 
+def train_log(overrides: dict):
+    """Train a run of ``overrides`` in a temporary folder; its progress.csv rows, success rates
+    and mean returns per update."""
+    with tempfile.TemporaryDirectory() as d:
+        train(load_config(None, overrides), d)
+        with open(f"{d}/progress.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    return rows, [float(r["success_rate"]) for r in rows], [float(r["mean_return"]) for r in rows]
+
+
 @pytest.mark.repro
 def test_ppo_learns_to_reach_the_goal():
     # ~30 updates, ~10 s: success goes from ~0 to > 0.7 (a flipped advantage sign, a wrong
     # log-prob or a broken GAE keeps it near 0)
-    with tempfile.TemporaryDirectory() as d:
-        train(load_config(None, EASY), d)
-        with open(f"{d}/progress.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-    sr = [float(r["success_rate"]) for r in rows]
-    ret = [float(r["mean_return"]) for r in rows]
+    _, sr, ret = train_log(EASY)
     assert np.mean(sr[:3]) < 0.2 and np.mean(sr[-3:]) > 0.7, sr
     assert np.mean(ret[-3:]) > np.mean(ret[:3]) + 5.0, ret
 
@@ -83,12 +88,7 @@ def test_multisoc_learns_with_three_robots():
     # acting on another robot's ego features (0.01). Not caught at this budget (the unit tests of
     # tests/test_graph.py guard them): the graph context zeroed, the other robots' nodes removed
     # (also no difference after 40 updates), finished robots' steps counted in the loss.
-    with tempfile.TemporaryDirectory() as d:
-        train(load_config(None, MULTI), d)
-        with open(f"{d}/progress.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-    sr = [float(r["success_rate"]) for r in rows]
-    ret = [float(r["mean_return"]) for r in rows]
+    rows, sr, ret = train_log(MULTI)
     # robot steps count acting robots only (a robot that finished waits for its world's reset)
     assert int(rows[-1]["robot_steps"]) > 1.5 * int(rows[-1]["env_steps"])
     assert np.mean(sr[:3]) < 0.1 and np.mean(sr[-3:]) > 0.25, sr

@@ -13,6 +13,7 @@ from multiprox.env.world import World
 from multiprox.eval.metrics import aggregate
 from multiprox.eval.runner import StraightPolicy, _min_robot_distance, multi_robot_markdown, run_suite
 from multiprox.eval.tables import summarise_seeds
+from test_world_events import place as place_agents
 
 
 def world(**ov):
@@ -22,16 +23,8 @@ def world(**ov):
 
 
 def place(w, robot_pos, robot_goal, human_pos=None):
-    s = w.state
-    s.robot_pos[:] = np.asarray(robot_pos, float)
-    s.robot_goal[:] = np.asarray(robot_goal, float)
-    s.robot_vel[:] = 0.0
-    s.robot_theta[:] = 0.0
-    if human_pos is not None:
-        s.human_pos[:] = np.asarray(human_pos, float)
-        s.human_goal[:] = s.human_pos
-        s.human_vel[:] = 0.0
-    w.refresh()
+    """test_world_events' placement, humans standing on their goals."""
+    place_agents(w, robot_pos, robot_goal, human_pos, human_pos)
 
 
 def test_a_collision_names_what_was_hit_human_before_robot():

@@ -1,6 +1,6 @@
 """Benchmark: proxemic cost per robot-step, numba kernel vs the float64 numpy reference.
 
-    /work/venv/bin/python benchmarks/bench_proxemic.py [--rows 256] [--humans 15] [--repeats 15]
+    python benchmarks/bench_proxemic.py [--rows 256] [--humans 15] [--repeats 15]
         [--anisotropic] [--detect P] [--processes N]
 
 15 humans per robot row (uniform in the 5 m disk; all detected, or each with probability

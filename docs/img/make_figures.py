@@ -1,6 +1,6 @@
 """Regenerate the check figures in docs/img/ from synthetic data (no simulator, no training).
 
-/work/venv/bin/python docs/img/make_figures.py
+python docs/img/make_figures.py
 """
 
 import math

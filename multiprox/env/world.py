@@ -7,7 +7,7 @@ sequence of array functions, with no Python loop over worlds, humans or robots o
             -> human goal resampling (arrivals, then random goal changes) -> sensing (FOV)
             -> reward terms -> observations
 
-Order of evaluation (SPEC section 1): every new velocity (robots from their actions, humans from
+Order of evaluation (docs/environment.md): every new velocity (robots from their actions, humans from
 one joint step of their model, ``env.human_model``) is computed from the state *before* the
 step; then all positions advance by ``v * dt``; collisions, goals and rewards are evaluated on
 the state *after* the action.

@@ -1,4 +1,4 @@
-"""Per-episode evaluation metrics and their aggregation (SPEC section 5, paper Table "Evaluation
+"""Per-episode evaluation metrics and their aggregation (paper Table "Evaluation
 metrics").
 
 Pure functions on arrays: nothing here imports the simulator. Every convention (which steps

@@ -1,7 +1,7 @@
 """Proxemic intrusion cost C_t (paper eqs. 1-4) and its batched numba kernel.
 
-Definitions (SPEC section 4)
-----------------------------
+Definitions (the paper's eqs. 1-4)
+----------------------------------
 For a detected human j at p_j (robot frame: robot at the origin, heading +x)::
 
     phi_j(x, y) = sum_k A_k exp(-(d_j(x, y) - mu_k)^2 / (2 sigma_k^2))       (eq. 1)

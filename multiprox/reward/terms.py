@@ -1,4 +1,4 @@
-"""Registry of the social reward terms r_soc (SPEC section 4): base, distance, velocity,
+"""Registry of the social reward terms r_soc (eqs. 1-6, docs/rewards.md): base, distance, velocity,
 proxemic, proxemic_anisotropic.
 
 Interface (the world calls exactly this)::

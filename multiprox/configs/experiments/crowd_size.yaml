@@ -1,4 +1,4 @@
-# Crowd size (SPEC section 8.2): SR, MD, SC_0.45 and TTC versus the number of humans N_h, with and
+# Crowd size (the paper's crowd-size ablation): SR, MD, SC_0.45 and TTC versus the number of humans N_h, with and
 # without the proxemic reward R_p, for both networks on circle crossing.
 # 2 networks x 2 rewards x 5 crowd sizes x 3 seeds = 60 runs.
 name: crowd_size

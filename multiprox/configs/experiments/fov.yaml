@@ -1,4 +1,4 @@
-# Field of view (SPEC section 8.4): SR and MD heatmaps over the FOV aperture x sensing range, with
+# Field of view (the paper's field-of-view ablation): SR and MD heatmaps over the FOV aperture x sensing range, with
 # R_p (its kernel domain and sigma_r = R_FOV / 1.5 follow the FOV), both networks, circle crossing.
 # 2 networks x 4 angles x 4 ranges x 3 seeds = 96 runs.
 name: fov

@@ -1,4 +1,4 @@
-# Isotropic versus anisotropic R_p (SPEC section 8.5): all metrics plus the front/back intrusion
+# Isotropic versus anisotropic R_p (the paper's ablation): all metrics plus the front/back intrusion
 # shares SC^F_0.45 and SC^B_0.45, both networks, circle crossing.
 # 2 networks x 2 rewards x 3 seeds = 12 runs; the 6 isotropic ones are Table I's circle-crossing
 # R_p runs (same names, same configs, same run folders under runs/paper), trained once.

@@ -1,4 +1,4 @@
-# lambda sensitivity (SPEC section 8.3): SR, MD, SC_0.45 and TTC versus the weight lambda of the
+# lambda sensitivity (the paper's ablation): SR, MD, SC_0.45 and TTC versus the weight lambda of the
 # proxemic reward (paper default 15), both networks, circle crossing, N_h = 15.
 # 2 networks x 6 values x 3 seeds = 36 runs.
 name: lambda

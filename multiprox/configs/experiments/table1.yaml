@@ -1,4 +1,4 @@
-# Table I of the paper (SPEC section 8.1): {circle_crossing, corridor} x {AttnGraph (1 robot),
+# Table I of the paper: {circle_crossing, corridor} x {AttnGraph (1 robot),
 # MultiSoc (1 robot, as the paper)} x {base, R_d, R_v, R_p} x 3 training seeds = 48 runs, each evaluated on
 # the same 100 seeded episodes; mean and std across seeds of every metric.
 #

@@ -1,4 +1,4 @@
-# Paper run: circle_crossing x attngraph x velocity (SPEC sections 7-8; paper hyperparameters).
+# Paper run: circle_crossing x attngraph x velocity (the paper's hyperparameters).
 # multiprox config. Every key maps onto multiprox.config; unknown keys are errors.
 seed: 0
 env:

@@ -1,4 +1,4 @@
-# Paper run: corridor x attngraph x base (SPEC sections 7-8; paper hyperparameters).
+# Paper run: corridor x attngraph x base (the paper's hyperparameters).
 # multiprox config. Every key maps onto multiprox.config; unknown keys are errors.
 seed: 0
 env:

@@ -54,6 +54,31 @@ def test_multi_robot_suite_counts_robot_episodes():
     assert out["aggregate"]["n_episodes"] == 12
 
 
+def test_multi_robot_recording_is_one_world_with_every_robot():
+    """A recorded episode of K robots is one world: every robot's path (a finished robot stays
+    where it ended), its own goal and outcome, the humans until the last robot finished."""
+    cfg = load_config(None, {"env.num_humans": 4, "env.num_robots": 3})
+    out = run_suite(cfg, StraightPolicy(), episodes=3, seed=5)
+    assert len(out["trajectories"]) == 3 and len(out["episodes"]) == 9
+    for b, tr in enumerate(out["trajectories"]):
+        rows = [e for e in out["episodes"] if e["episode"] == b]
+        names = [e["outcome"] for e in sorted(rows, key=lambda e: e["robot"])]
+        assert tr["robot_outcomes"] == names
+        assert tr["outcome"] == next((n for n in names if n != "success"), "success")
+        xy = tr["robot_xy"]
+        assert xy.shape[1:] == (3, 2) and tr["goal"].shape == (3, 2) and tr["robot_radius"].shape == (3,)
+        assert tr["human_xy"].shape[0] == xy.shape[0] and tr["detected"].shape == (xy.shape[0], 4)
+        for k, e in enumerate(sorted(rows, key=lambda e: e["robot"])):
+            path = xy[:, k]
+            steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+            assert np.sum(steps) == pytest.approx(e["TL"], abs=1e-9)  # its own path length
+            moved = np.flatnonzero(steps > 0)
+            assert (moved.max() + 1 if moved.size else 0) <= xy.shape[0] - 1
+            if e["outcome"] == "success":
+                assert np.linalg.norm(tr["goal"][k] - path[-1]) < 0.3  # stays at its goal
+        assert xy.shape[0] - 1 == max(round(e["TT"] / tr["dt"]) for e in rows)
+
+
 def test_eval_command_writes_tables(tmp_path, capsys):
     out = tmp_path / "ev"
     rc = main_eval(

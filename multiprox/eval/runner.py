@@ -317,24 +317,34 @@ def _run_chunk(cfg: Config, policy, seed: int, start: int, n: int, record: bool)
                     human_radius=s.human_radius[b],
                 )
                 collisions.append({"episode": start + b, "robot": k, **c})
-            if record:
-                trajs.append(
-                    {
-                        "robot_xy": robot_xy[: te + 1, b, k],
-                        "human_xy": human_xy[: te + 1, b],
-                        "human_vel": human_vel[: te + 1, b],
-                        "detected": detected[: te + 1, b, k],
-                        "goal": s.robot_goal[b, k].copy(),
-                        "robot_radius": float(s.robot_radius[b, k]),
-                        "human_radius": s.human_radius[b].copy(),
-                        "outcome": name,
-                        "walls": [np.asarray(w) for w in world.walls],
-                        "dt": world.dt,
-                        "fov_range": world.fov_range,
-                        "fov_angle": world.fov_angle,
-                    }
-                )
+        if record:
+            trajs.append(_world_record(world, b, robot_xy, human_xy, human_vel, detected, end, outcome))
     return per_episode, collisions, trajs
+
+
+def _world_record(world, b, robot_xy, human_xy, human_vel, detected, end, outcome) -> dict:
+    """World ``b``'s recorded episode for figures: every robot, the humans until the last robot
+    finished, what any robot detected; the outcome is ``success`` when every robot succeeded,
+    else the first other outcome of robots 0 .. K-1 (``robot_outcomes``: each robot's)."""
+    s = world.state
+    te = int(end[b].max())
+    xy = robot_xy[: te + 1, b]  # the world holds a finished robot where it ended
+    names = [OUTCOME_NAMES.get(int(o), "timeout") for o in outcome[b]]
+    return {
+        "robot_xy": xy[:, 0] if world.K == 1 else xy,
+        "human_xy": human_xy[: te + 1, b],
+        "human_vel": human_vel[: te + 1, b],
+        "detected": detected[: te + 1, b].any(axis=1),
+        "goal": s.robot_goal[b, 0].copy() if world.K == 1 else s.robot_goal[b].copy(),
+        "robot_radius": float(s.robot_radius[b, 0]) if world.K == 1 else s.robot_radius[b].copy(),
+        "human_radius": s.human_radius[b].copy(),
+        "outcome": next((n for n in names if n != "success"), "success"),
+        "robot_outcomes": names,
+        "walls": [np.asarray(w) for w in world.walls],
+        "dt": world.dt,
+        "fov_range": world.fov_range,
+        "fov_angle": world.fov_angle,
+    }
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,24 +1,25 @@
 """Typed, validated configuration.
 
-Every YAML file in ``configs/`` (:data:`CONFIG_DIR`) maps one to one onto :class:`Config`.
-Unknown keys and invalid values raise :class:`ConfigError` naming the dotted key
-(``env.num_humans``). Configs are plain dataclasses: they are never mutated at run time by the
-simulator (per-agent random attributes live in the world state arrays, not here).
+Every YAML file in ``configs/`` (:data:`CONFIG_DIR`) maps one to one onto :class:`Config`, a
+tree of pydantic models (:class:`Section`). Unknown keys and invalid values raise a one-line
+:class:`ConfigError` naming the dotted key (``env.num_humans must be an int >= 0, got -1``): each
+field's type coerces and range-checks its value, each section's :meth:`Section.check` checks
+across its fields. Configs are never mutated at run time by the simulator (per-agent random
+attributes live in the world state arrays, not here).
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import os
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Union, get_args, get_origin, get_type_hints
+from typing import Annotated, Any, Optional, Union
 
 import yaml
+from pydantic import BaseModel, ConfigDict, Field, PlainValidator, ValidationError, model_validator
 
 from multiprox.contract import (
     DEFAULT_ZONES,
@@ -29,6 +30,8 @@ from multiprox.contract import (
     SOCIAL_TERM_NAMES,
     ConfigError,
 )
+from multiprox.env.scenarios import check_capacity
+from multiprox.env.social_force import check_force_bound
 from multiprox.utils import atomic_write_text
 
 
@@ -74,6 +77,177 @@ the package, so a regular (non-editable) install has them; a checkout's top-leve
 
 
 # --------------------------------------------------------------------------------------------
+# Field types: one coercion and the range rules of a value, each error one line naming the key
+# --------------------------------------------------------------------------------------------
+
+
+class _Bad(ValueError):
+    """A bad value, its message a template of the dotted key (``{k}``) and the shown value
+    (``{v}``), filled in once pydantic knows where the value sits. ``typed``: a wrong type or
+    an unknown key, reported before any out-of-range value; ``child``: the unknown key below
+    ``{k}``."""
+
+    def __init__(self, msg: str, shown: str = "", typed: bool = False, child: Any = None):
+        super().__init__(msg)
+        self.msg, self.shown, self.typed, self.child = msg, shown, typed, child
+
+    def say(self, key: str) -> str:
+        if self.child is not None:
+            key = _show(_join(key, str(self.child)))
+        return self.msg.replace("{k}", key or "config").replace("{v}", self.shown)
+
+
+def _wrong(v, what: str):
+    raise _Bad(f"{{k}} {what}, got {{v}}", _show(v), typed=True)
+
+
+def _bool(v):
+    return v if isinstance(v, bool) else _wrong(v, "must be true or false")
+
+
+def _int(v):
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    return _wrong(v, "must be an integer") if isinstance(v, bool) or not isinstance(v, int) else v
+
+
+def _float(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _wrong(v, "must be a number")
+    v = float(v)
+    return v if math.isfinite(v) else _wrong(v, "must be finite")
+
+
+def _str(v):
+    return v if isinstance(v, str) else _wrong(v, "must be a string")
+
+
+def _pair(v):
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        _wrong(v, "must be a list of 2 values")
+    out = []
+    for i, x in enumerate(v):
+        try:
+            out.append(_float(x))
+        except _Bad as e:
+            raise _Bad(e.msg.replace("{k}", f"{{k}}[{i}]"), e.shown, typed=True) from None
+    return tuple(out)
+
+
+def _mapping(v):
+    return copy.deepcopy(v) if isinstance(v, dict) else _wrong(v, "must be a mapping")
+
+
+def _value(coerce, *rules, optional: bool = False):
+    """A field's validator: ``coerce`` (None kept if ``optional``), then each ``(test, what)``
+    rule (error ``KEY what, got VALUE``; ``what`` may be a whole template of ``{k}``, ``{v}``)."""
+
+    def check(v):
+        if optional and v is None:
+            return None
+        v = coerce(v)
+        for test, what in rules:
+            if not test(v):
+                raise _Bad(what if "{k}" in what else f"{{k}} {what}, got {{v}}", _show(v))
+        return v
+
+    return PlainValidator(check)
+
+
+_GT0 = (lambda v: v > 0, "must be > 0")
+_GE0 = (lambda v: v >= 0, "must be >= 0")
+_UNIT = (lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]")
+
+Bool = Annotated[bool, _value(_bool)]
+Str = Annotated[str, _value(_str)]
+Float = Annotated[float, _value(_float)]
+Pos = Annotated[float, _value(_float, _GT0)]
+NonNeg = Annotated[float, _value(_float, _GE0)]
+Unit = Annotated[float, _value(_float, _UNIT)]
+OptPos = Annotated[Optional[float], _value(_float, _GT0, optional=True)]
+Pair = Annotated[
+    tuple[float, float], _value(_pair, (lambda v: 0 < v[0] <= v[1], "must be [lo, hi] with 0 < lo <= hi"))
+]
+AnyMapping = Annotated[dict, _value(_mapping)]
+Seed = Annotated[int, _value(_int, (lambda v: 0 <= v < 2**32, "must be an int in [0, 2**32)"))]
+
+
+def _int_from(low: int, note: str = ""):
+    return Annotated[int, _value(_int, (lambda v: v >= low, f"must be an int >= {low}{note}"))]
+
+
+def _one_of(choices: tuple, what: str | None = None):
+    return Annotated[str, _value(_str, (lambda v: v in choices, what or f"must be one of {choices}"))]
+
+
+Int0, Int1 = _int_from(0), _int_from(1)
+
+
+class Section(BaseModel):
+    """A config section: a mapping of known keys only; values through their field types; checks
+    across fields in :meth:`check` (run by :meth:`Config.validate` once every field is valid;
+    building or parsing a section runs the field checks only)."""
+
+    model_config = ConfigDict(protected_namespaces=())
+
+    @classmethod
+    def parse(cls, data: Any) -> "Section":
+        """``data`` (a mapping) as this section, or a one-line :class:`ConfigError` naming the key
+        (relative to the section); the checks across fields are :meth:`check`'s."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as e:
+            raise _config_error(e) from None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if isinstance(data, cls):
+            return data
+        if not isinstance(data, dict):
+            raise _Bad(f"{{k}} must be a mapping, got {type(data).__name__}", typed=True)
+        unknown = set(data) - set(cls.model_fields)
+        if unknown:
+            known = sorted(cls.model_fields)
+            raise _Bad(f"unknown config key {{k}} (known: {known})", typed=True, child=sorted(unknown)[0])
+        return data
+
+    def check(self, p: str) -> None:
+        """Checks across this section's fields (``p``: its dotted key)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return _to_plain(self.model_dump())
+
+
+def sub_section(cls: type, name: str) -> type | None:
+    """The section class of field ``name`` of section ``cls`` (None for a value)."""
+    tp = cls.model_fields[name].annotation
+    return tp if isinstance(tp, type) and issubclass(tp, Section) else None
+
+
+def _section(factory):
+    return Field(default_factory=factory)
+
+
+def _config_error(e: ValidationError) -> ConfigError:
+    """The one-line error of pydantic's first error (a wrong type or key before a wrong range)."""
+    errors = e.errors()
+    typed = [x for x in errors if getattr(x.get("ctx", {}).get("error"), "typed", False)]
+    x = (typed or errors)[0]
+    key = ".".join(str(part) for part in x["loc"])
+    bad = x.get("ctx", {}).get("error")
+    return ConfigError(bad.say(key) if isinstance(bad, _Bad) else f"{key or 'config'}: {x['msg']}")
+
+
+def _check_tree(section: Section, p: str) -> None:
+    for name in type(section).model_fields:
+        sub = getattr(section, name)
+        if isinstance(sub, Section):
+            _check_tree(sub, _join(p, name))
+    section.check(p)
+
+
+# --------------------------------------------------------------------------------------------
 # Environment
 # --------------------------------------------------------------------------------------------
 
@@ -82,146 +256,88 @@ the package, so a regular (non-editable) install has them; a checkout's top-leve
 #: and small enough that the period in steps (period / dt) is an exact integer.
 MAX_GOAL_CHANGE_PERIOD = 3.15e7
 
+_PERIOD_TOO_LONG = (
+    lambda v: v <= MAX_GOAL_CHANGE_PERIOD,
+    f"{{k}} = {{v}} s is too long: at most {MAX_GOAL_CHANGE_PERIOD:g} s (the period is counted in "
+    "whole steps; use enabled: false to turn goal changes off)",
+)
 
-@dataclass
-class RandomGoalChangeConfig:
+
+class RandomGoalChangeConfig(Section):
     # CrowdNav++'s random_goal_changing: every `period` seconds of simulated time (rounded to whole
     # steps) each human, with probability `probability`, takes a new goal drawn like its scenario
     # draws goals (docs/environment.md). Off by default.
-    enabled: bool = False
-    probability: float = 0.5
-    period: float = 5.0
-
-    def validate(self, p: str) -> None:
-        if not (isinstance(self.probability, (int, float)) and 0.0 <= self.probability <= 1.0):
-            raise ConfigError(f"{p}.probability must be in [0, 1], got {_show(self.probability)}")
-        _positive(self.period, f"{p}.period")
-        if self.period > MAX_GOAL_CHANGE_PERIOD:
-            raise ConfigError(
-                f"{p}.period = {_show(self.period)} s is too long: at most {MAX_GOAL_CHANGE_PERIOD:g} s "
-                "(the period is counted in whole steps; use enabled: false to turn goal changes off)"
-            )
+    enabled: Bool = False
+    probability: Unit = 0.5
+    period: Annotated[float, _value(_float, _GT0, _PERIOD_TOO_LONG)] = 5.0
 
 
-@dataclass
-class HumanConfig:
-    radius: float = 0.3
-    v_pref: float = 1.0
+class HumanConfig(Section):
+    radius: Pos = 0.3
+    v_pref: Pos = 1.0
     # Per-human attribute randomisation (CrowdNav++): v_pref ~ U(v_pref_range), radius ~ U(radius_range)
-    randomize_attributes: bool = False
-    v_pref_range: tuple[float, float] = (0.5, 1.5)
-    radius_range: tuple[float, float] = (0.3, 0.5)
+    randomize_attributes: Bool = False
+    v_pref_range: Pair = (0.5, 1.5)
+    radius_range: Pair = (0.3, 0.5)
     # env.human_model = mixed: each human follows social force with this probability (drawn per
     # human at every reset from the world's generator), ORCA otherwise
-    social_force_fraction: float = 0.5
-    random_goal_change: RandomGoalChangeConfig = field(default_factory=RandomGoalChangeConfig)
-
-    def validate(self, p: str) -> None:
-        _positive(self.radius, f"{p}.radius")
-        _positive(self.v_pref, f"{p}.v_pref")
-        _range_pair(self.v_pref_range, f"{p}.v_pref_range")
-        _range_pair(self.radius_range, f"{p}.radius_range")
-        f = self.social_force_fraction
-        if not (isinstance(f, (int, float)) and 0.0 <= f <= 1.0):
-            raise ConfigError(f"{p}.social_force_fraction must be in [0, 1], got {_show(f)}")
+    social_force_fraction: Unit = 0.5
+    random_goal_change: RandomGoalChangeConfig = _section(RandomGoalChangeConfig)
 
 
-@dataclass
-class RobotConfig:
-    radius: float = 0.3
-    v_pref: float = 1.0
+class RobotConfig(Section):
+    radius: Pos = 0.3
+    v_pref: Pos = 1.0
     # Robots are invisible to the humans by default (the CrowdNav++ / MultiSoc setting), whatever
     # env.human_model; visible robots repel social-force humans and are ORCA agents to ORCA ones.
-    visible_to_humans: bool = False
+    visible_to_humans: Bool = False
     # Speed under which the heading is kept (holonomic robots: heading = last non-negligible velocity).
-    heading_speed_threshold: float = HEADING_SPEED_THRESHOLD
-
-    def validate(self, p: str) -> None:
-        _positive(self.radius, f"{p}.radius")
-        _positive(self.v_pref, f"{p}.v_pref")
-        _nonneg(self.heading_speed_threshold, f"{p}.heading_speed_threshold")
+    heading_speed_threshold: NonNeg = HEADING_SPEED_THRESHOLD
 
 
-@dataclass
-class OrcaConfig:
-    neighbor_dist: float = 10.0
-    max_neighbors: int = -1  # -1: all agents of the world
-    time_horizon: float = 5.0
-    time_horizon_obst: float = 5.0
-    safety_space: float = 0.15  # ORCA radius = radius + radius_pad + safety_space
-    radius_pad: float = 0.01
-
-    def validate(self, p: str) -> None:
-        _positive(self.neighbor_dist, f"{p}.neighbor_dist")
-        if not isinstance(self.max_neighbors, int) or self.max_neighbors < -1:
-            raise ConfigError(
-                f"{p}.max_neighbors must be an int >= -1 (-1 = all), got {_show(self.max_neighbors)}"
-            )
-        _positive(self.time_horizon, f"{p}.time_horizon")
-        _positive(self.time_horizon_obst, f"{p}.time_horizon_obst")
-        _nonneg(self.safety_space, f"{p}.safety_space")
-        _nonneg(self.radius_pad, f"{p}.radius_pad")
+class OrcaConfig(Section):
+    neighbor_dist: Pos = 10.0
+    max_neighbors: _int_from(-1, " (-1 = all)") = -1  # -1: all agents of the world
+    time_horizon: Pos = 5.0
+    time_horizon_obst: Pos = 5.0
+    safety_space: NonNeg = 0.15  # ORCA radius = radius + radius_pad + safety_space
+    radius_pad: NonNeg = 0.01
 
 
-@dataclass
-class SocialForceConfig:
+class SocialForceConfig(Section):
     """Social-force humans (docs/humans.md). A, B, KI: CrowdNav's / MultiSoc's ``config.sf``."""
 
-    A: float = 2.0  # m/s^2, repulsion strength between agents
-    B: float = 1.0  # m, repulsion range
-    KI: float = 1.0  # 1/s, inverse relaxation time of the goal attraction
-    wall_A: float = 2.0  # m/s^2, wall repulsion strength
-    wall_B: float = 0.2  # m, wall repulsion range
-
-    def validate(self, p: str) -> None:
-        _nonneg(self.A, f"{p}.A")
-        _positive(self.B, f"{p}.B")
-        _positive(self.KI, f"{p}.KI")
-        _nonneg(self.wall_A, f"{p}.wall_A")
-        _positive(self.wall_B, f"{p}.wall_B")
+    A: NonNeg = 2.0  # m/s^2, repulsion strength between agents
+    B: Pos = 1.0  # m, repulsion range
+    KI: Pos = 1.0  # 1/s, inverse relaxation time of the goal attraction
+    wall_A: NonNeg = 2.0  # m/s^2, wall repulsion strength
+    wall_B: Pos = 0.2  # m, wall repulsion range
 
 
-@dataclass
-class SensingConfig:
-    fov_range: float = 5.0  # m, surface distance
-    fov_angle: float = 360.0  # degrees, full aperture centred on the heading
-    robot_range: float | None = None  # range for seeing other robots; None = fov_range
-
-    def validate(self, p: str) -> None:
-        _positive(self.fov_range, f"{p}.fov_range")
-        if not (0.0 < self.fov_angle <= 360.0):
-            raise ConfigError(f"{p}.fov_angle must be in (0, 360] degrees, got {_show(self.fov_angle)}")
-        if self.robot_range is not None:
-            _positive(self.robot_range, f"{p}.robot_range")
+class SensingConfig(Section):
+    fov_range: Pos = 5.0  # m, surface distance
+    # degrees, full aperture centred on the heading
+    fov_angle: Annotated[float, _value(_float, (lambda v: 0.0 < v <= 360.0, "must be in (0, 360] degrees"))] = 360.0
+    robot_range: OptPos = None  # range for seeing other robots; None = fov_range
 
 
 OBSERVATION_FRAMES = ("heading", "world", "goal")
 
 
-@dataclass
-class ObservationConfig:
+class ObservationConfig(Section):
     # The frame of observations and actions (docs/environment.md): "heading" turns with the
     # robot's heading (last non-negligible velocity), "world" keeps world-aligned axes centred on
     # the robot (CrowdNav++), "goal" points its x axis at the goal, fixed per episode at reset.
-    frame: str = "heading"
-
-    def validate(self, p: str) -> None:
-        if self.frame not in OBSERVATION_FRAMES:
-            raise ConfigError(f"{p}.frame must be one of {OBSERVATION_FRAMES}, got {_show(self.frame)}")
+    frame: _one_of(OBSERVATION_FRAMES) = "heading"
 
 
-@dataclass
-class CircleCrossingConfig:
-    circle_radius: float = 6.0 * math.sqrt(2.0)
-    position_noise: float = 0.5  # humans' spawn/goal noise, U(-noise, noise) per axis (A: v_pref-scaled)
-    robot_square: float = 6.0  # robot start and goal ~ U[-6, 6]^2
-    min_start_goal: float = 8.0
+class CircleCrossingConfig(Section):
+    circle_radius: Pos = 6.0 * math.sqrt(2.0)
+    position_noise: NonNeg = 0.5  # humans' spawn/goal noise, U(-noise, noise) per axis (A: v_pref-scaled)
+    robot_square: Pos = 6.0  # robot start and goal ~ U[-6, 6]^2
+    min_start_goal: NonNeg = 8.0
 
-    def validate(self, p: str) -> None:
-        _positive(self.circle_radius, f"{p}.circle_radius")
-        _nonneg(self.position_noise, f"{p}.position_noise")
-        _positive(self.robot_square, f"{p}.robot_square")
-        _nonneg(self.min_start_goal, f"{p}.min_start_goal")
+    def check(self, p: str) -> None:
         # Robot start and goal are uniform in the square and redrawn until they are this far
         # apart. Up to the square's side a pair qualifies with probability >= 2.5% (measured
         # 0.0250 for side 1 over 1e7 pairs), so the bounded sampler cannot run dry; past it the
@@ -235,18 +351,13 @@ class CircleCrossingConfig:
             )
 
 
-@dataclass
-class CorridorConfig:
-    width: float = 8.5  # free width between the walls (x in [-w/2, w/2])
-    length: float = 17.0  # walls span y in [-length/2, length/2]
-    wall_thickness: float = 0.5
-    band: float = 5.0  # depth of the start/goal bands at each end (inside the corridor)
+class CorridorConfig(Section):
+    width: Pos = 8.5  # free width between the walls (x in [-w/2, w/2])
+    length: Pos = 17.0  # walls span y in [-length/2, length/2]
+    wall_thickness: Pos = 0.5
+    band: Pos = 5.0  # depth of the start/goal bands at each end (inside the corridor)
 
-    def validate(self, p: str) -> None:
-        _positive(self.width, f"{p}.width")
-        _positive(self.length, f"{p}.length")
-        _positive(self.wall_thickness, f"{p}.wall_thickness")
-        _positive(self.band, f"{p}.band")
+    def check(self, p: str) -> None:
         if 2 * self.band >= self.length:
             raise ConfigError(f"{p}.band must be less than half of the corridor length")
 
@@ -272,47 +383,30 @@ class CorridorConfig:
             )
 
 
-@dataclass
-class EnvConfig:
-    scenario: str = "circle_crossing"
+class EnvConfig(Section):
+    scenario: _one_of(SCENARIOS) = "circle_crossing"
     # How humans move: orca (RVO2), social_force (CrowdNav / MultiSoc's model, docs/humans.md) or
     # mixed (each human drawn at reset, env.humans.social_force_fraction social force)
-    human_model: str = "orca"
-    num_humans: int = 15
-    num_robots: int = 1
-    dt: float = 0.25
-    time_limit: int = 100  # robot steps per episode
-    spawn_gap: float = 0.25  # spawns keep r_i + r_j + spawn_gap from each other
+    human_model: _one_of(HUMAN_MODELS) = "orca"
+    num_humans: Int0 = 15
+    num_robots: Int1 = 1
+    dt: Pos = 0.25
+    time_limit: Int1 = 100  # robot steps per episode
+    spawn_gap: NonNeg = 0.25  # spawns keep r_i + r_j + spawn_gap from each other
     # PettingZoo shell only: finished robots stay in ``agents`` until the episode ends (fixed agent
     # set, zero observations, reward 0; docs/environment.md "Agent life cycle").
-    keep_finished: bool = False
-    humans: HumanConfig = field(default_factory=HumanConfig)
-    robots: RobotConfig = field(default_factory=RobotConfig)
-    orca: OrcaConfig = field(default_factory=OrcaConfig)
-    social_force: SocialForceConfig = field(default_factory=SocialForceConfig)
-    sensing: SensingConfig = field(default_factory=SensingConfig)
-    observation: ObservationConfig = field(default_factory=ObservationConfig)
-    circle_crossing: CircleCrossingConfig = field(default_factory=CircleCrossingConfig)
-    corridor: CorridorConfig = field(default_factory=CorridorConfig)
+    keep_finished: Bool = False
+    humans: HumanConfig = _section(HumanConfig)
+    robots: RobotConfig = _section(RobotConfig)
+    orca: OrcaConfig = _section(OrcaConfig)
+    social_force: SocialForceConfig = _section(SocialForceConfig)
+    sensing: SensingConfig = _section(SensingConfig)
+    observation: ObservationConfig = _section(ObservationConfig)
+    circle_crossing: CircleCrossingConfig = _section(CircleCrossingConfig)
+    corridor: CorridorConfig = _section(CorridorConfig)
 
-    def validate(self, p: str) -> None:
-        if self.scenario not in SCENARIOS:
-            raise ConfigError(f"{p}.scenario must be one of {SCENARIOS}, got {_show(self.scenario)}")
-        if self.human_model not in HUMAN_MODELS:
-            raise ConfigError(f"{p}.human_model must be one of {HUMAN_MODELS}, got {_show(self.human_model)}")
-        if not isinstance(self.num_humans, int) or self.num_humans < 0:
-            raise ConfigError(f"{p}.num_humans must be an int >= 0, got {_show(self.num_humans)}")
-        if not isinstance(self.num_robots, int) or self.num_robots < 1:
-            raise ConfigError(f"{p}.num_robots must be an int >= 1, got {_show(self.num_robots)}")
-        _positive(self.dt, f"{p}.dt")
-        if not isinstance(self.time_limit, int) or self.time_limit < 1:
-            raise ConfigError(f"{p}.time_limit must be an int >= 1, got {_show(self.time_limit)}")
-        _nonneg(self.spawn_gap, f"{p}.spawn_gap")
-        if not isinstance(self.keep_finished, bool):
-            raise ConfigError(f"{p}.keep_finished must be true or false, got {_show(self.keep_finished)}")
-
-    def validate_joint(self, p: str) -> None:
-        """Checks across sub-sections, run after each of them passed its own validation."""
+    def check(self, p: str) -> None:
+        """Checks across sub-sections, run after each of them passed its own checks."""
         hc = self.humans
         r_human = hc.radius_range[1] if hc.randomize_attributes else hc.radius
         if self.scenario == "corridor":
@@ -334,10 +428,6 @@ class EnvConfig:
                 f"{steps:.3g} steps of {p}.dt = {_show(self.dt)}: at most 2**53 steps"
             )
         if self.human_model != "orca":
-            # env modules are imported here, not at the top: importing any of them runs
-            # multiprox/env/__init__.py, which builds the envs, which import this module
-            from multiprox.env.social_force import check_force_bound
-
             try:
                 check_force_bound(
                     self.social_force,
@@ -348,8 +438,6 @@ class EnvConfig:
                 )
             except ValueError as e:
                 raise ConfigError(f"{p}.social_force.{e}") from None
-        from multiprox.env.scenarios import check_capacity  # (lazy: see check_force_bound above)
-
         check_capacity(self, p)
 
 
@@ -389,78 +477,68 @@ def max_dt(e: EnvConfig) -> float:
 MAX_COSTMAP_HALF_CELLS = 500
 
 
-@dataclass
-class ProxemicConfig:
-    lam: float = 15.0
-    resolution: float = 0.1
-    kernel_sigma: float | None = None  # None: fov_range / 1.5
-    zones: dict[str, list[float]] = field(
+def check_costmap(resolution: float, fov_range: float, key: str = "reward.proxemic.resolution") -> None:
+    """The proxemic cost map's resolution against the sensing range: at most the range, and at
+    most :data:`MAX_COSTMAP_HALF_CELLS` cells from the centre to the edge."""
+    res, fov = resolution, fov_range
+    if res > fov:
+        raise ConfigError(f"{key} = {_show(res)} must be at most env.sensing.fov_range = {fov!r}")
+    if fov / res > MAX_COSTMAP_HALF_CELLS:
+        raise ConfigError(
+            f"{key} = {_show(res)} is too fine for env.sensing.fov_range = {fov!r}: the cost "
+            f"map would have {2 * round(fov / res) + 1} cells a side (at most "
+            f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}"
+        )
+
+
+def _zones(zones):
+    zones = _mapping(zones)
+    if not zones:
+        raise _Bad("{k} must hold at least one zone")
+    for name, z in zones.items():
+        if not (isinstance(z, (list, tuple)) and len(z) == 3):
+            raise _Bad(f"{{k}}.{name} must be [mu, sigma, A], got {{v}}", _show(z))
+        for v, what in zip(z, ("mu", "sigma", "A")):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise _Bad(f"{{k}}.{name}[{what}] must be a number, got {{v}}", _show(v))
+        for v, what, (test, text) in zip(z, ("mu", "sigma", "A"), (_GE0, _GT0, _GE0)):
+            if not (math.isfinite(v) and test(v)):
+                raise _Bad(f"{{k}}.{name}[{what}] {text}, got {{v}}", _show(v))
+    return zones
+
+
+class ProxemicConfig(Section):
+    lam: NonNeg = 15.0
+    resolution: Pos = 0.1
+    kernel_sigma: OptPos = None  # None: fov_range / 1.5
+    zones: Annotated[dict, PlainValidator(_zones)] = Field(
         default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()}
     )
-    aniso_speed_threshold: float = 0.05
+    aniso_speed_threshold: NonNeg = 0.05
     # C_{t-1} of r = -lam (C_t - C_{t-1}): "state" (the previous state, the default), "pose" (the
     # robot's previous pose on this step's humans) or "shaping" (exact potential-based shaping,
     # r = -lam (gamma C_t - C_{t-1}), gamma = train.gamma, Phi(terminal) = 0); docs/rewards.md
-    difference: str = "state"
-
-    def validate(self, p: str) -> None:
-        if self.difference not in ("state", "pose", "shaping"):
-            raise ConfigError(
-                f"{p}.difference must be 'state', 'pose' or 'shaping', got {_show(self.difference)}"
-            )
-        _nonneg(self.lam, f"{p}.lam")
-        _positive(self.resolution, f"{p}.resolution")
-        if self.kernel_sigma is not None:
-            _positive(self.kernel_sigma, f"{p}.kernel_sigma")
-        if not self.zones:
-            raise ConfigError(f"{p}.zones must hold at least one zone")
-        for name, z in self.zones.items():
-            if not (isinstance(z, (list, tuple)) and len(z) == 3):
-                raise ConfigError(f"{p}.zones.{name} must be [mu, sigma, A], got {_show(z)}")
-            for v, what in zip(z, ("mu", "sigma", "A")):
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise ConfigError(f"{p}.zones.{name}[{what}] must be a number, got {_show(v)}")
-            _nonneg(z[0], f"{p}.zones.{name}[mu]")
-            _positive(z[1], f"{p}.zones.{name}[sigma]")
-            _nonneg(z[2], f"{p}.zones.{name}[A]")
-        _nonneg(self.aniso_speed_threshold, f"{p}.aniso_speed_threshold")
+    difference: _one_of(("state", "pose", "shaping"), "must be 'state', 'pose' or 'shaping'") = "state"
 
 
-@dataclass
-class DistanceRewardConfig:
-    d_disc: float = 0.25
-    k_d: float = 2.5
-
-    def validate(self, p: str) -> None:
-        _nonneg(self.d_disc, f"{p}.d_disc")
-        _nonneg(self.k_d, f"{p}.k_d")
+class DistanceRewardConfig(Section):
+    d_disc: NonNeg = 0.25
+    k_d: NonNeg = 2.5
 
 
-@dataclass
-class VelocityRewardConfig:
-    d_p: float = 1.2
-    k_v: float = 0.5
-
-    def validate(self, p: str) -> None:
-        _positive(self.d_p, f"{p}.d_p")
-        _nonneg(self.k_v, f"{p}.k_v")
+class VelocityRewardConfig(Section):
+    d_p: Pos = 1.2
+    k_v: NonNeg = 0.5
 
 
-@dataclass
-class RewardConfig:
-    social: str = "base"
-    collision: float = -10.0
-    success: float = 10.0
-    potential_weight: float = 1.0
-    proxemic: ProxemicConfig = field(default_factory=ProxemicConfig)
-    distance: DistanceRewardConfig = field(default_factory=DistanceRewardConfig)
-    velocity: VelocityRewardConfig = field(default_factory=VelocityRewardConfig)
-
-    def validate(self, p: str) -> None:
-        if self.social not in SOCIAL_TERM_NAMES:
-            raise ConfigError(f"{p}.social must be one of {SOCIAL_TERM_NAMES}, got {_show(self.social)}")
-        for k in ("collision", "success", "potential_weight"):
-            _finite(getattr(self, k), f"{p}.{k}")
+class RewardConfig(Section):
+    social: _one_of(SOCIAL_TERM_NAMES) = "base"
+    collision: Float = -10.0
+    success: Float = 10.0
+    potential_weight: Float = 1.0
+    proxemic: ProxemicConfig = _section(ProxemicConfig)
+    distance: DistanceRewardConfig = _section(DistanceRewardConfig)
+    velocity: VelocityRewardConfig = _section(VelocityRewardConfig)
 
 
 # --------------------------------------------------------------------------------------------
@@ -470,79 +548,74 @@ class RewardConfig:
 NETWORKS = ("attngraph", "multisoc")
 
 
-@dataclass
-class PolicyConfig:
-    network: str = "attngraph"
-    preset: str = "small"
-    sizes: dict[str, Any] = field(default_factory=dict)  # size overrides passed to the network
-    log_std_init: float = -0.5
-
-    def validate(self, p: str) -> None:
-        if self.network not in NETWORKS:
-            raise ConfigError(f"{p}.network must be one of {NETWORKS}, got {_show(self.network)}")
-        if self.preset not in ("small", "paper"):
-            raise ConfigError(f"{p}.preset must be 'small' or 'paper', got {_show(self.preset)}")
-        _finite(self.log_std_init, f"{p}.log_std_init")
-        for k, v in self.sizes.items():  # the network checks the keys and their consistency
-            if not isinstance(v, (bool, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
-                raise ConfigError(
-                    f"{p}.sizes.{_show(k)} must be a finite number or true/false, got {_show(v)}"
-                )
-        if self.sizes:
-            _check_size_counts(self, p)
+def _sizes(sizes):
+    sizes = _mapping(sizes)
+    for k, v in sizes.items():  # the network checks the keys and their consistency
+        if not isinstance(v, (bool, int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+            raise _Bad(f"{{k}}.{_show(k)} must be a finite number or true/false, got {{v}}", _show(v))
+    return sizes
 
 
-def _check_size_counts(pc: PolicyConfig, p: str) -> None:
-    """The ``policy.sizes`` overrides of widths, depths and head counts (keys whose preset value
-    is an integer) must be integers >= 1: a zero-width layer builds (GRU weights of shape
-    (0, 64)) and trains to nothing."""
-    from multiprox.graph import NETWORKS
-    from multiprox.graph.common import COMMON_DEFAULTS
+class PolicyConfig(Section):
+    network: _one_of(NETWORKS) = "attngraph"
+    preset: _one_of(("small", "paper"), "must be 'small' or 'paper'") = "small"
+    # size overrides passed to the network
+    sizes: Annotated[dict, PlainValidator(_sizes)] = Field(default_factory=dict)
+    log_std_init: Float = -0.5
 
-    cls = NETWORKS.get(pc.network)
-    if cls is None or pc.preset not in cls.PRESETS:
-        return
-    defaults = {**COMMON_DEFAULTS, **cls.PRESETS[pc.preset]}
-    for k, v in pc.sizes.items():
-        d = defaults.get(k)
-        if isinstance(d, int) and not isinstance(d, bool):
-            if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, float) and v.is_integer())):
-                raise ConfigError(f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}")
-            if v < 1:
-                raise ConfigError(f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}")
+    def check(self, p: str) -> None:
+        """The ``policy.sizes`` overrides of widths, depths and head counts (keys whose preset
+        value is an integer) must be integers >= 1: a zero-width layer builds (GRU weights of
+        shape (0, 64)) and trains to nothing."""
+        if not self.sizes:
+            return
+        from multiprox.graph import NETWORKS  # (torch: imported when sizes are overridden)
+        from multiprox.graph.common import COMMON_DEFAULTS
+
+        cls = NETWORKS.get(self.network)
+        if cls is None or self.preset not in cls.PRESETS:
+            return
+        defaults = {**COMMON_DEFAULTS, **cls.PRESETS[self.preset]}
+        for k, v in self.sizes.items():
+            d = defaults.get(k)
+            if isinstance(d, int) and not isinstance(d, bool):
+                count = not isinstance(v, bool) and (isinstance(v, int) or (isinstance(v, float) and v.is_integer()))
+                if not count or v < 1:
+                    raise ConfigError(
+                        f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}"
+                    )
 
 
-@dataclass
-class TrainConfig:
+class TrainConfig(Section):
     # Paper defaults (P): lr 5e-5, gamma 0.99, GAE lambda 0.95, clip 0.07, 2 mini-batches,
     # 3 epochs, 1e7 environment steps, episode length 100.
-    total_steps: int = 10_000_000  # environment (world) steps summed over worlds
-    num_worlds: int = 16
-    rollout_steps: int = 128  # steps per world per update
-    lr: float = 5e-5
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip: float = 0.07
-    epochs: int = 3
-    minibatches: int = 2
-    chunk_len: int = 16  # recurrent PPO sequence chunk length
-    value_coef: float = 0.5
-    clip_value_loss: bool = False  # PPO-style clipped value loss (off: clip is in reward units)
-    entropy_coef: float = 0.0
-    max_grad_norm: float = 0.5
-    critic: str = "local"  # "local" | "centralised"
-    value_norm: bool = False
-    anneal_lr: bool = False
+    total_steps: Int1 = 10_000_000  # environment (world) steps summed over worlds
+    num_worlds: Int1 = 16
+    rollout_steps: Int1 = 128  # steps per world per update
+    lr: Pos = 5e-5
+    gamma: Unit = 0.99
+    gae_lambda: Unit = 0.95
+    clip: Pos = 0.07
+    epochs: Int1 = 3
+    minibatches: Int1 = 2
+    chunk_len: Int1 = 16  # recurrent PPO sequence chunk length
+    value_coef: NonNeg = 0.5
+    clip_value_loss: Bool = False  # PPO-style clipped value loss (off: clip is in reward units)
+    entropy_coef: NonNeg = 0.0
+    max_grad_norm: Pos = 0.5
+    critic: _one_of(("local", "centralised"), "must be 'local' or 'centralised'") = "local"
+    value_norm: Bool = False
+    anneal_lr: Bool = False
     # early stop of an update's epochs (SB3 / CleanRL style): before each gradient step, if that
     # minibatch's approximate KL to the rollout policy exceeds 1.5 x target_kl, the update stops
     # there. None: off (every epoch x minibatch step is taken).
-    target_kl: float | None = None
-    device: str = "cpu"  # "cpu" | "cuda" | "auto"
+    target_kl: OptPos = None
+    device: _one_of(("cpu", "cuda", "auto"), "must be 'cpu', 'cuda' or 'auto'") = "cpu"
     # torch intra-op threads during the rollout (and evaluation). 1 by default: the policy works
     # on small matrices there, where OpenMP threads cost more than they give (measured: a 16x64
     # linear layer takes 13 us on one thread and up to 8 ms on two when the other core is busy,
     # e.g. with numba kernels). 0: leave torch's default.
-    torch_threads: int = 1
+    torch_threads: Int0 = 1
     # torch threads during the PPO update: 1 by default, like the rollout. On a machine with
     # other work on it (a browser, a second run, a test suite) a multi-threaded OpenMP region
     # waits at every barrier for a thread the OS has descheduled: measured on 2 cores beside one
@@ -551,116 +624,53 @@ class TrainConfig:
     # 0 = every core this process may use (capped by OMP_NUM_THREADS / MULTIPROX_MAX_THREADS, as
     # Ray and `multiprox sweep --workers N` set them): faster on a machine kept free for the run
     # (paper preset on 2 free cores: 1.4x); -1 = the same as torch_threads.
-    update_threads: int = 1
+    update_threads: _int_from(-1, " (0: all cores, -1: as train.torch_threads)") = 1
     # numba threads of the simulator and the reward kernels; 0 = every core this process may
     # use (as update_threads). 1 by default: on a shared machine a numba kernel waits for its
     # slowest thread (measured under load: the env ran 3.5-4.3x slower with 2 threads than 1).
-    numba_threads: int = 1
-    checkpoint_every: int = 10  # updates
+    numba_threads: _int_from(0, " (0: all cores)") = 1
+    checkpoint_every: Int1 = 10  # updates
     # model-only snapshots (weights, network, config: what load_policy / `multiprox eval` read)
     # every N updates, kept in RUN/snapshots/update_NNNNNN.pt, for evaluating a run along its
     # training (a learning curve on the shared episode set, a collapse's before and after).
     # 0: off. A runtime key (it does not change the computation: a resumed run may turn it on).
-    snapshot_every: int = 0
-    log_every: int = 1  # updates
-    tensorboard: bool = True
-    progress_bar: bool = True
+    snapshot_every: _int_from(0, " (0: off)") = 0
+    log_every: Int1 = 1  # updates
+    tensorboard: Bool = True
+    progress_bar: Bool = True
 
-    def validate(self, p: str) -> None:
-        for k in (
-            "total_steps",
-            "num_worlds",
-            "rollout_steps",
-            "epochs",
-            "minibatches",
-            "chunk_len",
-            "checkpoint_every",
-            "log_every",
-        ):
-            v = getattr(self, k)
-            if not isinstance(v, int) or v < 1:
-                raise ConfigError(f"{p}.{k} must be an int >= 1, got {_show(v)}")
+    def check(self, p: str) -> None:
         if self.rollout_steps % self.chunk_len != 0:
             raise ConfigError(
                 f"{p}.rollout_steps ({self.rollout_steps}) must be a multiple of "
                 f"{p}.chunk_len ({self.chunk_len})"
             )
-        _positive(self.lr, f"{p}.lr")
-        for k in ("gamma", "gae_lambda"):
-            v = getattr(self, k)
-            if not (0.0 <= v <= 1.0):
-                raise ConfigError(f"{p}.{k} must be in [0, 1], got {_show(v)}")
-        _positive(self.clip, f"{p}.clip")
-        _nonneg(self.value_coef, f"{p}.value_coef")
-        _nonneg(self.entropy_coef, f"{p}.entropy_coef")
-        _positive(self.max_grad_norm, f"{p}.max_grad_norm")
-        if self.target_kl is not None:
-            _positive(self.target_kl, f"{p}.target_kl")
-        if self.critic not in ("local", "centralised"):
-            raise ConfigError(f"{p}.critic must be 'local' or 'centralised', got {_show(self.critic)}")
-        if self.device not in ("cpu", "cuda", "auto"):
-            raise ConfigError(f"{p}.device must be 'cpu', 'cuda' or 'auto', got {_show(self.device)}")
-        if not isinstance(self.snapshot_every, int) or self.snapshot_every < 0:
-            raise ConfigError(
-                f"{p}.snapshot_every must be an int >= 0 (0: off), got {_show(self.snapshot_every)}"
-            )
-        if not isinstance(self.torch_threads, int) or self.torch_threads < 0:
-            raise ConfigError(f"{p}.torch_threads must be an int >= 0")
-        if not isinstance(self.update_threads, int) or self.update_threads < -1:
-            raise ConfigError(
-                f"{p}.update_threads must be an int >= -1 (0: all cores, -1: as "
-                f"{p}.torch_threads), got {_show(self.update_threads)}"
-            )
-        if not isinstance(self.numba_threads, int) or self.numba_threads < 0:
-            raise ConfigError(
-                f"{p}.numba_threads must be an int >= 0 (0: all cores), got {_show(self.numba_threads)}"
-            )
 
 
-@dataclass
-class EvalConfig:
-    episodes: int = 100
-    seed: int = 10_000  # the shared, fixed evaluation episode set
-    deterministic: bool = True
+class EvalConfig(Section):
+    episodes: Int1 = 100
+    seed: Seed = 10_000  # the shared, fixed evaluation episode set
+    deterministic: Bool = True
     # TTC horizon (s): a step whose time to collision exceeds it counts as "no collision course"
     # (docs/metrics.md: pedestrians' interaction horizon, below ORCA's 5 s). None: keep every root.
-    ttc_horizon: float | None = 3.0
-
-    def validate(self, p: str) -> None:
-        if not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ConfigError(f"{p}.episodes must be an int >= 1, got {_show(self.episodes)}")
-        _seed(self.seed, f"{p}.seed")
-        if self.ttc_horizon is not None:
-            _positive(self.ttc_horizon, f"{p}.ttc_horizon")
+    ttc_horizon: OptPos = 3.0
 
 
-@dataclass
-class Config:
-    seed: int = 0
-    env: EnvConfig = field(default_factory=EnvConfig)
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+class Config(Section):
+    seed: Seed = 0
+    env: EnvConfig = _section(EnvConfig)
+    reward: RewardConfig = _section(RewardConfig)
+    policy: PolicyConfig = _section(PolicyConfig)
+    train: TrainConfig = _section(TrainConfig)
+    eval: EvalConfig = _section(EvalConfig)
+
+    def check(self, p: str) -> None:
+        check_costmap(self.reward.proxemic.resolution, self.env.sensing.fov_range, _join(p, "reward.proxemic.resolution"))
 
     def validate(self, p: str = "") -> "Config":
-        _seed(self.seed, _join(p, "seed"))
-        _validate_tree(self, p)
-        # the proxemic cost map: (2 n + 1)^2 cells per robot, n = fov_range / resolution
-        res, fov = self.reward.proxemic.resolution, self.env.sensing.fov_range
-        key = _join(p, "reward.proxemic.resolution")
-        if res > fov:
-            raise ConfigError(f"{key} = {_show(res)} must be at most env.sensing.fov_range = {fov!r}")
-        if fov / res > MAX_COSTMAP_HALF_CELLS:
-            raise ConfigError(
-                f"{key} = {_show(res)} is too fine for env.sensing.fov_range = {fov!r}: the cost "
-                f"map would have {2 * round(fov / res) + 1} cells a side (at most "
-                f"{2 * MAX_COSTMAP_HALF_CELLS + 1}); use >= {fov / MAX_COSTMAP_HALF_CELLS:.3g}"
-            )
+        """Every check across fields (:meth:`Section.check`), children before their section."""
+        _check_tree(self, p)
         return self
-
-    def to_dict(self) -> dict[str, Any]:
-        return _to_plain(dataclasses.asdict(self))
 
 
 #: Dotted keys whose values are kept whole by :func:`flat_config` (mappings that are one value).
@@ -682,11 +692,7 @@ def flat_config(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 #: The ``reward`` sections that parameterise one social term (``reward.proxemic`` ...): a term's
 #: parameters, not a setting two runs of different terms must share.
-TERM_SECTIONS = tuple(
-    f"reward.{f.name}"
-    for f in dataclasses.fields(RewardConfig)
-    if f.default_factory is not dataclasses.MISSING
-)
+TERM_SECTIONS = tuple(f"reward.{n}" for n in RewardConfig.model_fields if sub_section(RewardConfig, n))
 
 
 def _term_section(social: str) -> str | None:
@@ -762,8 +768,7 @@ def load_config(source: ConfigLike = None, overrides: dict[str, Any] | list[str]
     data.pop("_meta", None)
     for key, value in parse_overrides(overrides).items():
         _set_dotted(data, key, value)
-    cfg = _from_dict(Config, data, "")
-    return cfg.validate()
+    return Config.parse(data).validate()
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -951,89 +956,17 @@ def parse_scalar(text: str, key: str = "value") -> Any:
 def _set_dotted(data: dict, key: str, value: Any) -> None:
     parts = key.split(".")
     node = data
-    cls: Any = Config
+    cls: type | None = Config
     for i, part in enumerate(parts[:-1]):
-        hints = get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
-        if dataclasses.is_dataclass(cls) and part not in hints:
+        if cls is not None and part not in cls.model_fields:
             raise ConfigError(f"unknown config key {'.'.join(parts[: i + 1])!r}")
-        cls = hints.get(part, dict)
+        cls = sub_section(cls, part) if cls is not None else None
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
             raise ConfigError(f"config key {'.'.join(parts[: i + 1])!r} is not a section")
-    if dataclasses.is_dataclass(cls) and parts[-1] not in get_type_hints(cls):
+    if cls is not None and parts[-1] not in cls.model_fields:
         raise ConfigError(f"unknown config key {_show(key)}")
     node[parts[-1]] = value
-
-
-def _from_dict(cls, data: Any, prefix: str):
-    if not isinstance(data, dict):
-        raise ConfigError(f"{prefix or 'config'} must be a mapping, got {type(data).__name__}")
-    hints = get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        k = sorted(unknown)[0]
-        raise ConfigError(f"unknown config key {_show(_join(prefix, str(k)))} (known: {sorted(names)})")
-    kwargs = {}
-    for name in names:
-        if name not in data:
-            continue
-        kwargs[name] = _coerce(hints[name], data[name], _join(prefix, name))
-    return cls(**kwargs)
-
-
-def _coerce(tp, value, key):
-    origin = get_origin(tp)
-    args = get_args(tp)
-    if dataclasses.is_dataclass(tp):
-        return _from_dict(tp, value, key)
-    if origin is Union or (origin is not None and str(origin) == "<class 'types.UnionType'>"):
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(inner[0], value, key)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {_show(value)}")
-        return value
-    if tp is int:
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be an integer, got {_show(value)}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {_show(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{key} must be finite, got {_show(value)}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {_show(value)}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{key} must be a list of {len(args)} values, got {_show(value)}")
-        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{key} must be a mapping, got {_show(value)}")
-        return copy.deepcopy(value)
-    return value
-
-
-def _validate_tree(obj, prefix: str) -> None:
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        if dataclasses.is_dataclass(v):
-            sub = _join(prefix, f.name)
-            if hasattr(v, "validate"):
-                v.validate(sub)
-            _validate_tree(v, sub)
-            if hasattr(v, "validate_joint"):  # checks that need the sub-sections validated
-                v.validate_joint(sub)
 
 
 def _join(prefix: str, name: str) -> str:
@@ -1051,30 +984,3 @@ def _to_plain(x):
 def save_config(cfg: Config, path: str | os.PathLike) -> None:
     """Write the resolved config as YAML, atomically."""
     atomic_write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-
-
-def _positive(v, key):
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise ConfigError(f"{key} must be > 0, got {_show(v)}")
-
-
-def _nonneg(v, key):
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-        raise ConfigError(f"{key} must be >= 0, got {_show(v)}")
-
-
-def _finite(v, key):
-    if not (isinstance(v, (int, float)) and math.isfinite(v)):
-        raise ConfigError(f"{key} must be a finite number, got {_show(v)}")
-
-
-def _seed(v, key):
-    # numpy's legacy global seed (np.random.seed) takes 0 <= seed < 2**32
-    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**32:
-        raise ConfigError(f"{key} must be an int in [0, 2**32), got {_show(v)}")
-
-
-def _range_pair(v, key):
-    lo, hi = v
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-        raise ConfigError(f"{key} must be [lo, hi] with 0 < lo <= hi, got {_show(v)}")

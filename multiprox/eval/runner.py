@@ -496,8 +496,8 @@ def env_signature(cfg: Config) -> str:
     """A short hash of what makes two evaluations comparable episode by episode: the whole
     ``env`` section (scenario, humans, robots, sensing, crowd) and the ``eval`` settings other
     than the episode count and seed (which :func:`evaluate` sets for every model)."""
-    ev = {k: v for k, v in dataclasses.asdict(cfg.eval).items() if k not in ("episodes", "seed")}
-    return _digest({"env": dataclasses.asdict(cfg.env), "eval": ev})
+    ev = {k: v for k, v in cfg.eval.to_dict().items() if k not in ("episodes", "seed")}
+    return _digest({"env": cfg.env.to_dict(), "eval": ev})
 
 
 def _digest(obj) -> str:

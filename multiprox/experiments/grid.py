@@ -35,17 +35,16 @@ The schema (see ``docs/experiments.md`` for the full reference)::
 from __future__ import annotations
 
 import copy
-import dataclasses
 import itertools
 import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any
 
 import yaml
 
-from multiprox.config import Config, ConfigError, load_config, load_yaml
+from multiprox.config import Config, ConfigError, load_config, load_yaml, sub_section
 from multiprox.contract import AGGREGATE_METRICS, CURVE_METRICS, METRIC_FILE_NAMES
 
 __all__ = [
@@ -218,13 +217,12 @@ def check_config_key(key: str) -> None:
     cls: Any = Config
     parts = key.split(".")
     for i, part in enumerate(parts):
-        if not dataclasses.is_dataclass(cls):
+        if cls is None:
             return  # below a dict-typed field
-        hints = get_type_hints(cls)
-        if part not in hints:
+        if part not in cls.model_fields:
             raise ConfigError(f"unknown config key {'.'.join(parts[: i + 1])!r}")
-        cls = hints[part]
-    if dataclasses.is_dataclass(cls):
+        cls = sub_section(cls, part)
+    if cls is not None:
         raise ConfigError(f"config key {key!r} is a section, not a value")
 
 

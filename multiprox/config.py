@@ -508,6 +508,9 @@ def _zones(zones):
 
 
 class ProxemicConfig(Section):
+    """R_p's parameters (the sensing range and aperture are ``env.sensing``'s); what
+    :meth:`multiprox.reward.proxemic.ProxemicParams.from_config` builds the kernel's from."""
+
     lam: NonNeg = 15.0
     resolution: Pos = 0.1
     kernel_sigma: OptPos = None  # None: fov_range / 1.5
@@ -515,6 +518,8 @@ class ProxemicConfig(Section):
         default_factory=lambda: {k: list(v) for k, v in DEFAULT_ZONES.items()}
     )
     aniso_speed_threshold: NonNeg = 0.05
+    # proxemic_anisotropic: the front stretch f = 1 + aniso_front_gain |v| of a moving human
+    aniso_front_gain: NonNeg = 1.0
     # C_{t-1} of r = -lam (C_t - C_{t-1}): "state" (the previous state, the default), "pose" (the
     # robot's previous pose on this step's humans) or "shaping" (exact potential-based shaping,
     # r = -lam (gamma C_t - C_{t-1}), gamma = train.gamma, Phi(terminal) = 0); docs/rewards.md

@@ -340,3 +340,63 @@ def test_random_params_match_reference_within_the_bound():
             c = proxemic_cost(xy, mask, p, human_vel=vel, anisotropic=aniso)
             ref = proxemic_cost_reference(xy, mask, p, human_vel=vel, anisotropic=aniso)
             assert np.abs(c - ref).max() <= min(proxemic_error_bound(p, H), TOL)
+
+
+def test_params_are_built_from_the_config_with_every_field_settable():
+    """Every ProxemicParams field has a config key (reward.proxemic.*, env.sensing.*): a config
+    that sets each to a non-default value gives params that differ from the defaults in every
+    field; the defaults are the config's, and a bad value is the config's one-line error."""
+    from dataclasses import fields
+
+    from multiprox.config import ConfigError, load_config
+
+    assert ProxemicParams.from_config(load_config()) == ProxemicParams()
+    cfg = load_config(
+        None,
+        {
+            "reward.proxemic.zones": {"near": [0.1, 0.5, 2.0]},
+            "env.sensing.fov_range": 4.0,
+            "env.sensing.fov_angle": 180.0,
+            "reward.proxemic.resolution": 0.2,
+            "reward.proxemic.kernel_sigma": 2.0,
+            "reward.proxemic.lam": 3.0,
+            "reward.proxemic.aniso_speed_threshold": 0.1,
+            "reward.proxemic.aniso_front_gain": 0.5,
+        },
+    )
+    p = ProxemicParams.from_config(cfg)
+    assert [f.name for f in fields(p) if getattr(p, f.name) == getattr(DEFAULT, f.name)] == []
+    assert p.zones == (ProxemicZone("near", 0.1, 0.5, 2.0),) and p.fov_angle == pytest.approx(math.pi)
+    assert (p.aniso_front_gain, p.lam, p.kernel_sigma) == (0.5, 3.0, 2.0)
+    with pytest.raises(ConfigError, match=r"^reward\.proxemic\.aniso_front_gain must be >= 0, got -1\.0$"):
+        load_config(None, {"reward.proxemic.aniso_front_gain": -1})
+    with pytest.raises(ConfigError, match=r"^aniso_front_gain must be >= 0, got -1\.0$"):
+        ProxemicParams(aniso_front_gain=-1.0)
+    with pytest.raises(ConfigError, match=r"^lam must be >= 0"):
+        ProxemicParams(lam=-1.0)
+
+
+def test_the_front_gain_set_in_the_config_changes_the_anisotropic_cost():
+    from multiprox.config import load_config
+
+    xy, mask = np.array([[[1.0, 0.0]]]), np.ones((1, 1), bool)
+    vel = np.array([[[-1.0, 0.0]]])  # walking at the robot: the front stretch reaches it
+    costs = [
+        proxemic_cost(xy, mask, ProxemicParams.from_config(load_config(None, {"reward.proxemic.aniso_front_gain": g})),
+                      human_vel=vel, anisotropic=True)[0]
+        for g in (0.0, 1.0, 2.0)
+    ]  # fmt: skip
+    assert costs[0] < costs[1] < costs[2]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="multiprox/env/world.py (changed on another branch) still builds the params field by "
+    "field without aniso_front_gain; its proxemic_params must return ProxemicParams.from_config(cfg)",
+)
+def test_the_world_builds_its_params_from_the_config():
+    from multiprox.config import load_config
+    from multiprox.env.world import proxemic_params
+
+    cfg = load_config(None, {"reward.proxemic.aniso_front_gain": 0.5})
+    assert proxemic_params(cfg) == ProxemicParams.from_config(cfg)

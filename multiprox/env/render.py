@@ -9,8 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from multiprox.env.sensing import rotate_to_frame
-from multiprox.env.world import proxemic_params
-from multiprox.reward.proxemic import proxemic_maps
+from multiprox.reward.proxemic import ProxemicParams, proxemic_maps
 
 ROBOT = (31, 119, 180)
 HUMAN_SEEN = (214, 39, 40)
@@ -110,7 +109,7 @@ def save_costmap_figure(world, path, b: int = 0, k: int = 0, anisotropic: bool |
 
     from multiprox.reward.plot import plot_costmap  # matplotlib (import time)
 
-    params = proxemic_params(world.cfg)
+    params = ProxemicParams.from_config(world.cfg)
     if anisotropic is None:
         anisotropic = world.cfg.reward.social == "proxemic_anisotropic"
     sen, s = world.sensed, world.state

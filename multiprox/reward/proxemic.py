@@ -82,9 +82,9 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-from multiprox.jit import kernel, run
-
+from multiprox.config import Config, ProxemicConfig, SensingConfig, check_costmap
 from multiprox.contract import DEFAULT_ZONES as _PAPER_ZONES
+from multiprox.jit import kernel, run
 
 __all__ = [
     "DEFAULT_ZONES",
@@ -97,6 +97,9 @@ __all__ = [
     "proxemic_maps",
     "proxemic_tables",
 ]
+
+#: The ``reward.proxemic`` fields that are ProxemicParams fields of the same name.
+_CONFIG_FIELDS = ("resolution", "kernel_sigma", "lam", "aniso_speed_threshold", "aniso_front_gain")
 
 EPS_INTERP = 2e-8  # per (cell, human) table interpolation target
 EPS_CUT = 1e-8  # per (cell, human) cut-off bound
@@ -121,50 +124,61 @@ DEFAULT_ZONES: tuple[ProxemicZone, ...] = tuple(
 )  # the paper's (multiprox.contract)
 
 
+_CONFIG, _SENSING = ProxemicConfig(), SensingConfig()  # the config's defaults
+
+
 @dataclass(frozen=True)
 class ProxemicParams:
-    """Parameters of R_p; the defaults are the paper's (Table "Proxemic Zone Parameters").
+    """Parameters of R_p, in the kernel's units (zones as :class:`ProxemicZone`, ``fov_angle``
+    the full aperture in radians centred on the robot's +x axis).
 
-    fov_angle is the full aperture in radians, centred on the robot's +x axis.
-    kernel_sigma None means fov_range / 1.5.  lam is the reward weight lambda of eq. 5.
-    Anisotropic ablation: front stretch f = 1 + aniso_front_gain * |v| for humans moving
-    faster than aniso_speed_threshold (m/s).
+    The defaults and the checks are the config's (``reward.proxemic.*`` and ``env.sensing.*``,
+    :class:`multiprox.config.ProxemicConfig`; the paper's Table "Proxemic Zone Parameters"): a
+    bad value is a one-line :class:`~multiprox.config.ConfigError` (a ``ValueError``) naming the
+    config key. :meth:`from_config` builds them from a config. kernel_sigma None means
+    fov_range / 1.5; lam is the reward weight lambda of eq. 5. Anisotropic ablation: front
+    stretch f = 1 + aniso_front_gain * |v| for humans moving faster than
+    aniso_speed_threshold (m/s).
     """
 
     zones: tuple[ProxemicZone, ...] = DEFAULT_ZONES
-    fov_range: float = 5.0
-    fov_angle: float = 2.0 * math.pi
-    resolution: float = 0.1
-    kernel_sigma: float | None = None
-    lam: float = 15.0
-    aniso_speed_threshold: float = 0.05
-    aniso_front_gain: float = 1.0
+    fov_range: float = _SENSING.fov_range
+    fov_angle: float = math.radians(_SENSING.fov_angle)
+    resolution: float = _CONFIG.resolution
+    kernel_sigma: float | None = _CONFIG.kernel_sigma
+    lam: float = _CONFIG.lam
+    aniso_speed_threshold: float = _CONFIG.aniso_speed_threshold
+    aniso_front_gain: float = _CONFIG.aniso_front_gain
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "zones", tuple(self.zones))
         for z in self.zones:
             if not isinstance(z, ProxemicZone):
                 raise TypeError(f"zones must be ProxemicZone instances, got {type(z).__name__}")
-            if not (z.sigma > 0 and math.isfinite(z.sigma)):
-                raise ValueError(f"zone {z.name!r}: sigma must be > 0, got {z.sigma}")
-            if not (z.amplitude >= 0 and math.isfinite(z.amplitude)):
-                raise ValueError(f"zone {z.name!r}: amplitude must be >= 0, got {z.amplitude}")
-            if not (z.mu >= 0 and math.isfinite(z.mu)):
-                raise ValueError(f"zone {z.name!r}: mu must be >= 0, got {z.mu}")
-        if not (self.fov_range > 0 and math.isfinite(self.fov_range)):
-            raise ValueError(f"fov_range must be > 0, got {self.fov_range}")
+        ProxemicConfig.parse(
+            {
+                "zones": {z.name: [z.mu, z.sigma, z.amplitude] for z in self.zones},
+                **{k: getattr(self, k) for k in _CONFIG_FIELDS},
+            }
+        )
+        SensingConfig.parse({"fov_range": self.fov_range})
+        # the aperture in radians (the config's is in degrees, (0, 360])
         if not (0 < self.fov_angle <= 2 * math.pi + 1e-12):
             raise ValueError(f"fov_angle must be in (0, 2 pi], got {self.fov_angle}")
-        if not (self.resolution > 0 and self.resolution <= self.fov_range):
-            raise ValueError(f"resolution must be in (0, fov_range], got {self.resolution}")
-        if self.kernel_sigma is not None and not self.kernel_sigma > 0:
-            raise ValueError(f"kernel_sigma must be > 0 or None, got {self.kernel_sigma}")
-        if not math.isfinite(self.lam):
-            raise ValueError(f"lam must be finite, got {self.lam}")
-        if not self.aniso_speed_threshold >= 0:
-            raise ValueError("aniso_speed_threshold must be >= 0")
-        if not self.aniso_front_gain >= 0:
-            raise ValueError("aniso_front_gain must be >= 0")
+        check_costmap(self.resolution, self.fov_range, "resolution")
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "ProxemicParams":
+        """R_p's parameters of ``cfg``: every ``reward.proxemic`` field but ``difference`` (the
+        term's option) and the sensing range and aperture."""
+        p, sc = cfg.reward.proxemic, cfg.env.sensing
+        zones = tuple(ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items())
+        return cls(
+            zones=zones,
+            fov_range=sc.fov_range,
+            fov_angle=math.radians(sc.fov_angle),
+            **{k: getattr(p, k) for k in _CONFIG_FIELDS},
+        )
 
     @property
     def sigma_r(self) -> float:

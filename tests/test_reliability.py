@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -1069,6 +1070,33 @@ def test_a_killed_extension_does_not_look_complete(tmp_path):
     s = train(longer, run, resume=True)
     assert s["completed"] and load_checkpoint(run / "final.pt")["update"] == 10
     assert run_state(run) == "complete"
+
+
+# case 14: lean history -- a finished run keeps final.pt, not its resume checkpoints
+def test_a_finished_run_drops_its_resume_checkpoints_and_extends_exactly_from_final(tmp_path):
+    from multiprox.experiments.sweep import run_state
+    from multiprox.mappo.trainer import Trainer
+
+    straight = train(tiny(**{"train.total_steps": 2 * 16 * 7}), tmp_path / "straight")
+    run = tmp_path / "run"
+    train(tiny(), run)  # 4 updates, checkpoints at 2 (and rotated): removed at the end
+    assert not (run / "checkpoint.pt").exists() and not (run / "checkpoint.prev.pt").exists()
+    assert {"final.pt", "summary.json", "progress.csv", "config.yaml"} <= {p.name for p in run.iterdir()}
+    assert run_state(run) == "complete"
+    longer = tiny(**{"train.total_steps": 2 * 16 * 7})
+    # an extension killed at update 5, before its first checkpoint (at 6): final.pt's state was
+    # copied to checkpoint.pt before final.pt moved to the snapshots, so nothing is lost
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # resumed from final.pt: no restart from update 0
+        Trainer(longer, run, resume=True).run(max_updates=1)
+    assert run_state(run) == "interrupted" and not (run / "final.pt").exists()
+    assert load_checkpoint(run / "checkpoint.pt")["update"] == 4
+    s = train(longer, run, resume=True)
+    assert s["completed"] and s["updates"] == 7 == straight["updates"]
+    assert not (run / "checkpoint.pt").exists() and not (run / "checkpoint.prev.pt").exists()
+    a, b = load_checkpoint(run / "final.pt")["model"], load_checkpoint(tmp_path / "straight" / "final.pt")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)  # bit-exact: 4 + 3 updates = 7 straight
+    assert updates_logged(run) == list(range(1, 8))  # the finished run's log kept and continued
 
 
 # minor: complex actions; non-object JSON; a checkpoint config with an unknown key; disk full

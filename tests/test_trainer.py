@@ -111,8 +111,10 @@ def test_extending_total_steps_on_resume_matches_a_longer_run(tmp_path):
 def test_run_folder_contents_and_checkpoint_loads_weights_only(tmp_path):
     run = tmp_path / "run"
     train(tiny(), run)
-    for name in ("config.yaml", "progress.csv", "checkpoint.pt", "final.pt", "summary.json"):
+    for name in ("config.yaml", "progress.csv", "final.pt", "summary.json"):
         assert (run / name).is_file(), name
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):  # a finished run keeps no resume checkpoint
+        assert not (run / name).exists(), name
     ck = torch.load(run / "final.pt", weights_only=True)
     for key in ("model", "optimizer", "rng", "env", "rollout", "config", "network", "update"):
         assert key in ck
@@ -147,7 +149,7 @@ def test_errors_name_the_problem(tmp_path):
     train(cfg, run)
     with pytest.raises(FileExistsError, match="already holds a run"):
         train(cfg, run)
-    with pytest.raises(CheckpointError, match=r"checkpoint\.pt: architecture mismatch.*hidden_size"):
+    with pytest.raises(CheckpointError, match=r"final\.pt: architecture mismatch.*hidden_size"):
         train(
             tiny(**{"train.total_steps": 32, "policy.sizes": {"hidden_size": 8, "head_hidden": 16}}),
             run,
@@ -158,8 +160,8 @@ def test_errors_name_the_problem(tmp_path):
     with pytest.raises(ConfigError, match=r"env\.num_humans: run 3 vs now 4"):  # both values named
         train(tiny(**{"train.total_steps": 32, "env.num_humans": 4}), run, resume=True)
 
-    data = (run / "checkpoint.pt").read_bytes()
-    (run / "checkpoint.pt").write_bytes(data[: len(data) // 2])
+    data = (run / "final.pt").read_bytes()  # a finished run resumes from final.pt
+    (run / "final.pt").write_bytes(data[: len(data) // 2])
     with pytest.raises(CheckpointError, match="corrupt"):
         train(cfg, run, resume=True)
     (run / "final.pt").write_bytes(b"not a checkpoint at all")
@@ -543,13 +545,13 @@ def test_snapshots_are_the_models_of_their_updates_and_survive_a_kill_exactly(tm
             "network",
             "model",
         } <= set(ck)
-    assert_same_params(params(snaps[1]), params(tmp_path / "full" / "checkpoint.prev.pt"))  # update 2
     assert_same_params(params(snaps[3]), params(tmp_path / "full" / "final.pt"))
     policy, got = load_policy(snaps[0])  # what `multiprox eval RUN/snapshots/update_000001.pt` reads
     assert got.train.snapshot_every == 1 and not policy.training
     # killed after update 3 (checkpoint at 2): snapshot 3 is dropped on resume and rewritten
     run = tmp_path / "run"
     train(cfg, run, max_updates=3)
+    assert_same_params(params(snaps[1]), params(run / "checkpoint.pt"))  # update 2
     (run / "snapshots" / ".update_000004.pt.k1ll3d.tmp").write_bytes(b"a kill mid-write")
     train(cfg, run, resume=True)
     assert sorted(p.name for p in (run / "snapshots").iterdir()) == [p.name for p in snaps]

@@ -194,13 +194,16 @@ def checkpoint_update(path: Path) -> int | None:
 
 def load_resume_checkpoint(out_dir: Path, cfg_dict: dict) -> tuple[dict | None, Path]:
     """The checkpoint a run folder resumes from and its file: ``checkpoint.pt``, else
-    ``checkpoint.prev.pt`` with a warning (the bad file kept as ``checkpoint.pt.corrupt``); or
+    ``checkpoint.prev.pt`` with a warning (the bad file kept as ``checkpoint.pt.corrupt``); for a
+    finished run, which keeps no resume checkpoint, ``final.pt`` (the same full state); or
     ``(None, ...)`` for a run that never reached one, restarted from update 0 after its
     ``config.yaml`` was checked against ``cfg_dict``
     (:func:`~multiprox.mappo.run_folder.restart_without_checkpoint`)."""
-    latest, prev = out_dir / LATEST, out_dir / PREVIOUS
+    latest, prev, final = out_dir / LATEST, out_dir / PREVIOUS, out_dir / FINAL
     if not out_dir.is_dir():
         raise CheckpointError(f"cannot resume: run folder {out_dir} does not exist")
+    if not latest.is_file() and not prev.is_file() and final.is_file():
+        return load_checkpoint(final), final
     if not latest.is_file() and not prev.is_file():
         found = run_outputs(out_dir)
         if not found:

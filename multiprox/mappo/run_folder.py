@@ -5,6 +5,7 @@ fresh, resumed, restarted or extended run does to it.
     RUN/progress.csv           one row per train.log_every updates
     RUN/tb/                    TensorBoard (train.tensorboard, when installed)
     RUN/checkpoint.pt          the latest resume checkpoint; checkpoint.prev.pt the one before it
+                               (both removed when the run finishes: final.pt holds the same state)
     RUN/final.pt               the finished run's checkpoint; RUN/summary.json its summary
     RUN/snapshots/update_NNNNNN.pt   model-only snapshots (train.snapshot_every)
     RUN/eval/                  evaluations (the evaluation cache, multiprox eval's tables)
@@ -14,8 +15,10 @@ fresh, resumed, restarted or extended run does to it.
 A fresh run refuses a folder that already holds run output (:func:`refuse_existing_run`); a
 resume of a run killed before its first checkpoint restarts it from update 0
 (:func:`restart_without_checkpoint`); a resumed run drops the log rows and snapshots written
-after its checkpoint (:func:`truncate_progress`, :func:`truncate_snapshots`); an extended finished
-run moves its ``final.pt`` to the snapshots first (:func:`supersede_finished_run`). The file
+after its checkpoint (:func:`truncate_progress`, :func:`truncate_snapshots`); a finished run keeps
+no resume checkpoint (:func:`drop_resume_checkpoints`: ``final.pt`` is a full one); an extended
+finished run copies its ``final.pt`` to ``checkpoint.pt`` and moves it to the snapshots first
+(:func:`supersede_finished_run`). The file
 names and formats are those of every earlier version, so folders written before this module
 existed read and resume unchanged.
 
@@ -36,7 +39,7 @@ from pathlib import Path
 import yaml
 
 from multiprox.config import RUNTIME_KEYS, ConfigError, flat_config, load_config
-from multiprox.utils import LOCK_NAME, FolderBusyError, FolderLock, atomic_write_text
+from multiprox.utils import LOCK_NAME, FolderBusyError, FolderLock, atomic_write_bytes, atomic_write_text
 
 CONFIG = "config.yaml"
 PROGRESS = "progress.csv"
@@ -231,7 +234,9 @@ def supersede_finished_run(out_dir: Path, final_update) -> None:
     ``final_update(path)``, None when unreadable), where it is kept and ``multiprox snapshots``
     finds it; so a kill during the extension leaves an interrupted run (checkpoint.pt, no
     final.pt) that evaluation, ``load_policy`` and the sweep do not mistake for a finished one.
-    An unreadable final.pt is kept as ``final.pt.corrupt``."""
+    A finished run holds no ``checkpoint.pt`` (:func:`drop_resume_checkpoints`): final.pt is
+    copied to it first (atomically), so that killed extension resumes exactly from where the
+    finished run stopped. An unreadable final.pt is kept as ``final.pt.corrupt``."""
     final = out_dir / FINAL
     if not final.is_file():
         return
@@ -240,9 +245,23 @@ def supersede_finished_run(out_dir: Path, final_update) -> None:
     if update is None:  # unreadable: keep its bytes beside the run, out of the way
         keep_corrupt(final)
         return
+    latest = out_dir / LATEST
+    if not latest.is_file():
+        atomic_write_bytes(latest, final.read_bytes())
     dest = snapshot_path(out_dir, update)
     dest.parent.mkdir(exist_ok=True)
     os.replace(final, dest)
+
+
+def drop_resume_checkpoints(out_dir: Path) -> None:
+    """A finished run's folder keeps ``final.pt`` (the full training state: a resume or an
+    extension starts from it), its summary, evaluations and logs, not the resume checkpoints
+    ``checkpoint.pt`` / ``checkpoint.prev.pt`` (each a second copy of the state in the history
+    of a repository that commits results)."""
+    if not (out_dir / FINAL).is_file():
+        return
+    for name in (LATEST, PREVIOUS):
+        (out_dir / name).unlink(missing_ok=True)
 
 
 def folder_stamp(out_dir: Path) -> tuple:

@@ -73,6 +73,7 @@ from multiprox.mappo.run_folder import (  # noqa: F401 (RESUMABLE_KEYS, run_outp
     TENSORBOARD,
     RunLock,
     check_resume_config,
+    drop_resume_checkpoints,
     config_differences,
     refuse_existing_run,
     run_outputs,
@@ -254,10 +255,10 @@ class Trainer:
                     self.save(self.out / LATEST)  # a signal: keep every update done so far
                 if stop_requested() is not None and self.update < self.num_updates:
                     return {**self.summary(completed=False), "stopped_by": signal_name(stop_requested())}
-            self.save(self.out / LATEST)
             self.save(self.out / FINAL)
             summary = self.summary(completed=True)
             atomic_write_text(self.out / SUMMARY, json.dumps(summary, indent=2))
+            drop_resume_checkpoints(self.out)
             return summary
         finally:
             self.log.close()

@@ -317,7 +317,9 @@ class SocialForceConfig(Section):
 class SensingConfig(Section):
     fov_range: Pos = 5.0  # m, surface distance
     # degrees, full aperture centred on the heading
-    fov_angle: Annotated[float, _value(_float, (lambda v: 0.0 < v <= 360.0, "must be in (0, 360] degrees"))] = 360.0
+    fov_angle: Annotated[
+        float, _value(_float, (lambda v: 0.0 < v <= 360.0, "must be in (0, 360] degrees"))
+    ] = 360.0
     robot_range: OptPos = None  # range for seeing other robots; None = fov_range
 
 
@@ -584,7 +586,9 @@ class PolicyConfig(Section):
         for k, v in self.sizes.items():
             d = defaults.get(k)
             if isinstance(d, int) and not isinstance(d, bool):
-                count = not isinstance(v, bool) and (isinstance(v, int) or (isinstance(v, float) and v.is_integer()))
+                count = not isinstance(v, bool) and (
+                    isinstance(v, int) or (isinstance(v, float) and v.is_integer())
+                )
                 if not count or v < 1:
                     raise ConfigError(
                         f"{p}.sizes.{k} must be an integer >= 1 (a width or count), got {_show(v)}"
@@ -670,7 +674,11 @@ class Config(Section):
     eval: EvalConfig = _section(EvalConfig)
 
     def check(self, p: str) -> None:
-        check_costmap(self.reward.proxemic.resolution, self.env.sensing.fov_range, _join(p, "reward.proxemic.resolution"))
+        check_costmap(
+            self.reward.proxemic.resolution,
+            self.env.sensing.fov_range,
+            _join(p, "reward.proxemic.resolution"),
+        )
 
     def validate(self, p: str = "") -> "Config":
         """Every check across fields (:meth:`Section.check`), children before their section."""

@@ -176,3 +176,22 @@ def test_the_walk_sees_function_level_relative_and_package_imports_and_reports_a
     assert cycles(graph) == [["multiprox.c", "multiprox.sub.b"]]
     (pkg / "c.py").write_text("def g():\n    return 1\n")
     assert cycles(import_graph(package_modules(pkg))) == []
+
+
+def test_at_run_time_the_config_imports_no_shell_and_each_first_import_works():
+    """Importing a submodule runs its packages' ``__init__`` first, which the walk above does not
+    count: ``multiprox.env`` imports its shells on first use, so the config (which imports the
+    env's scenarios and social-force leaves) does not import the world (which imports the
+    config). Each module below, imported first in a fresh interpreter, imports cleanly."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, multiprox.config; "
+        "assert 'multiprox.env.world' not in sys.modules, 'the config imported the world'; "
+        "import multiprox.env; assert 'multiprox.env.world' not in sys.modules; "
+        "from multiprox.env import parallel_env, VectorEnv; assert callable(parallel_env)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    for first in ("multiprox.env.scenarios", "multiprox.env.world", "multiprox.reward.proxemic"):
+        subprocess.run([sys.executable, "-c", f"import {first}, multiprox.config"], check=True)

@@ -381,11 +381,11 @@ def test_the_front_gain_set_in_the_config_changes_the_anisotropic_cost():
 
     xy, mask = np.array([[[1.0, 0.0]]]), np.ones((1, 1), bool)
     vel = np.array([[[-1.0, 0.0]]])  # walking at the robot: the front stretch reaches it
-    costs = [
-        proxemic_cost(xy, mask, ProxemicParams.from_config(load_config(None, {"reward.proxemic.aniso_front_gain": g})),
-                      human_vel=vel, anisotropic=True)[0]
-        for g in (0.0, 1.0, 2.0)
-    ]  # fmt: skip
+    params = [
+        ProxemicParams.from_config(load_config(None, {"reward.proxemic.aniso_front_gain": g}))
+        for g in (0, 1, 2)
+    ]
+    costs = [proxemic_cost(xy, mask, p, human_vel=vel, anisotropic=True)[0] for p in params]
     assert costs[0] < costs[1] < costs[2]
 
 

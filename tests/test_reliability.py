@@ -1094,7 +1094,10 @@ def test_a_finished_run_drops_its_resume_checkpoints_and_extends_exactly_from_fi
     s = train(longer, run, resume=True)
     assert s["completed"] and s["updates"] == 7 == straight["updates"]
     assert not (run / "checkpoint.pt").exists() and not (run / "checkpoint.prev.pt").exists()
-    a, b = load_checkpoint(run / "final.pt")["model"], load_checkpoint(tmp_path / "straight" / "final.pt")["model"]
+    a, b = (
+        load_checkpoint(run / "final.pt")["model"],
+        load_checkpoint(tmp_path / "straight" / "final.pt")["model"],
+    )
     assert all(torch.equal(a[k], b[k]) for k in a)  # bit-exact: 4 + 3 updates = 7 straight
     assert updates_logged(run) == list(range(1, 8))  # the finished run's log kept and continued
 

@@ -172,7 +172,9 @@ class ProxemicParams:
         """R_p's parameters of ``cfg``: every ``reward.proxemic`` field but ``difference`` (the
         term's option) and the sensing range and aperture."""
         p, sc = cfg.reward.proxemic, cfg.env.sensing
-        zones = tuple(ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items())
+        zones = tuple(
+            ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items()
+        )
         return cls(
             zones=zones,
             fov_range=sc.fov_range,

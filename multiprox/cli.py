@@ -93,16 +93,15 @@ def user_error(e: BaseException) -> bool:
 
 
 def main_train(argv: list[str] | None = None) -> int:
-    """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``."""
+    """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``:
+    :func:`multiprox.mappo.launch.train_or_resume`."""
     import json
     import signal
     from pathlib import Path
 
-    from multiprox.config import ConfigError, load_config, parse_overrides
+    from multiprox.config import ConfigError
     from multiprox.mappo.checkpoint import CheckpointError
-    from multiprox.mappo.run_folder import CONFIG, LATEST
-    from multiprox.mappo.stop import stop_on_signals
-    from multiprox.mappo.trainer import train
+    from multiprox.mappo.launch import stopped_message, train_or_resume
 
     p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
@@ -110,38 +109,20 @@ def main_train(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (uses its config.yaml)")
     add_set(p, "dotted config overrides, e.g. train.lr=3e-4")
     args = p.parse_args(argv)
+    if args.resume and args.config:
+        p.error("give either CONFIG --out DIR or --resume DIR, not both")
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        p.error("--out must be omitted (or equal the run folder) with --resume")
+    if not args.resume and not (args.config and args.out):
+        p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
     try:
-        overrides = parse_overrides(args.overrides)
-        if args.resume:
-            if args.config:
-                p.error("give either CONFIG --out DIR or --resume DIR, not both")
-            run = Path(args.resume)
-            if args.out and Path(args.out) != run:
-                p.error("--out must be omitted (or equal the run folder) with --resume")
-            if not (run / CONFIG).is_file():
-                raise CheckpointError(f"cannot resume: no config.yaml in run folder {run}")
-            cfg = load_config(run / CONFIG, overrides)
-            with stop_on_signals():  # SIGTERM (a cluster's preemption) and SIGINT: checkpoint, exit
-                summary = train(cfg, run, resume=True)
-        else:
-            if not args.config or not args.out:
-                p.error("CONFIG and --out are required (or use --resume RUN_DIR)")
-            cfg = load_config(args.config, overrides)
-            run = Path(args.out)
-            with stop_on_signals():
-                summary = train(cfg, args.out)
+        summary, run = train_or_resume(args.config, args.out, args.resume, args.overrides)
     except (ConfigError, CheckpointError, OSError) as e:
         print(f"multiprox train: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     if summary.get("stopped_by"):
-        name, ckpt = summary["stopped_by"], run / LATEST
-        kept = f"checkpoint {ckpt} holds it" if ckpt.is_file() else "nothing was saved yet"
-        print(
-            f"multiprox train: stopped by {name} after update {summary['updates']} of "
-            f"{summary['num_updates']}; {kept}; continue with multiprox train --resume {run}",
-            file=sys.stderr,
-        )
-        return 128 + getattr(signal, name, signal.SIGTERM)
+        print(stopped_message(summary, run), file=sys.stderr)
+        return 128 + getattr(signal, summary["stopped_by"], signal.SIGTERM)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -211,41 +192,19 @@ def _eval_parser() -> ArgParser:
 
 
 def main_eval(argv=None) -> int:
-    """``multiprox eval RUN_DIR... [--policy straight|orca|zoo:NAME] ...``: Table I of the runs."""
-    import os
-
-    from multiprox.config import ConfigError, parse_overrides
-    from multiprox.eval.models import check_episode_counts, eval_models, is_learned_spec
-    from multiprox.eval.runner import DuplicateModelError, PairingError, evaluate
+    """``multiprox eval RUN_DIR... [--policy straight|orca|zoo:NAME] ...``:
+    :func:`multiprox.eval.models.evaluate_command`."""
+    from multiprox.eval.models import evaluate_command
 
     ap = _eval_parser()
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
         ap.error("give run directories and/or --policy straight|orca|zoo:NAME")
-    runs = args.runs + [p for p in args.policy if is_learned_spec(p)]  # learned: evaluated like a run
-    policies = [p for p in args.policy if not is_learned_spec(p)]
     check_device(args.device, "--device")
-    models = eval_models(runs, policies, args.config, parse_overrides(args.overrides), args.device)
-    cfg0 = models[0][1]
-    episodes = cfg0.eval.episodes if args.episodes is None else args.episodes
-    seed = cfg0.eval.seed if args.seed is None else args.seed
-    check_episode_counts(models, episodes, record=args.figures)  # before any episode runs
-    single = len(runs) == 1 and not policies and not is_learned_spec(runs[0])
-    out = args.out or (os.path.join(runs[0], "eval") if single else "eval_out")
-    try:
-        rows, md = evaluate(
-            models,
-            episodes,
-            seed,
-            out,
-            figures=args.figures,
-            title=f"{episodes} episodes, seed {seed}",
-            paired_against=args.paired_against,
-        )
-    except PairingError as e:
-        raise ConfigError(f"--paired-against: {e}") from None
-    except DuplicateModelError as e:
-        raise ConfigError(str(e)) from None
+    md, out = evaluate_command(
+        args.runs, args.policy, args.config, args.overrides, args.device, args.episodes, args.seed,
+        args.out, figures=args.figures, paired_against=args.paired_against,
+    )  # fmt: skip
     print(md)
     print(f"\nwrote {out}/results.json, table.csv, table.md, table.tex")
     return 0

@@ -10,10 +10,13 @@ import os
 from collections.abc import Mapping, Sequence
 
 from multiprox import zoo
-from multiprox.config import Config, ConfigError, load_config
+from multiprox.config import Config, ConfigError, load_config, parse_overrides
+from multiprox.eval import runner
 from multiprox.eval.runner import (
     REFERENCE_POLICIES,
+    DuplicateModelError,
     LearnedPolicy,
+    PairingError,
     check_episode_count,
     check_run_overrides,
     default_scenario_configs,
@@ -78,3 +81,41 @@ def check_episode_counts(models: Sequence[tuple], episodes: int, record: bool = 
 def is_learned_spec(text: str) -> bool:
     """Whether a ``--policy`` value names a trained policy (``zoo:NAME``)."""
     return zoo.is_zoo_spec(text)
+
+
+def evaluate_command(
+    runs: Sequence[str],
+    policy_specs: Sequence[str],
+    configs: Sequence[str],
+    overrides,
+    device: str = "cpu",
+    episodes: int | None = None,
+    seed: int | None = None,
+    out: str | None = None,
+    figures: bool = False,
+    paired_against: str | None = None,
+) -> tuple[str, str]:
+    """``multiprox eval``: the trained ``runs`` and the ``policy_specs`` (reference policies and
+    ``zoo:NAME``) on one seeded episode set (default: the first model's ``eval.episodes`` /
+    ``eval.seed``), the tables written to ``out`` (default: the single run's ``eval/``, else
+    ``eval_out``); returns the Table I markdown and ``out``. Every count is checked against memory
+    before any episode runs; a bad pairing or a model given twice is a :class:`ConfigError`."""
+    runs = list(runs) + [p for p in policy_specs if is_learned_spec(p)]  # learned: evaluated like a run
+    policies = [p for p in policy_specs if not is_learned_spec(p)]
+    models = eval_models(runs, policies, configs, parse_overrides(overrides), device)
+    cfg0 = models[0][1]
+    episodes = cfg0.eval.episodes if episodes is None else episodes
+    seed = cfg0.eval.seed if seed is None else seed
+    check_episode_counts(models, episodes, record=figures)
+    single = len(runs) == 1 and not policies and not is_learned_spec(runs[0])
+    out = out or (os.path.join(runs[0], "eval") if single else "eval_out")
+    try:
+        _, md = runner.evaluate(
+            models, episodes, seed, out, figures=figures, title=f"{episodes} episodes, seed {seed}",
+            paired_against=paired_against,
+        )  # fmt: skip
+    except PairingError as e:
+        raise ConfigError(f"--paired-against: {e}") from None
+    except DuplicateModelError as e:
+        raise ConfigError(str(e)) from None
+    return md, out

@@ -9,7 +9,7 @@ from gymnasium import spaces
 
 from multiprox.config import ConfigLike, load_config
 from multiprox.env.parallel_env import EpisodeLog, agent_info, check_action
-from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
+from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import World
 
@@ -51,7 +51,7 @@ class CrowdNavEnv(gym.Env):
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return flatten_obs(self.world.observations())[0, 0], agent_info(self.world, None, 0, True, self._log)
+        return self.world.flat_observations()[0, 0], agent_info(self.world, None, 0, True, self._log)
 
     def step(self, action):
         if self._done:
@@ -59,7 +59,7 @@ class CrowdNavEnv(gym.Env):
         a = check_action("robot_0", action)
         res = self.world.step(a.reshape(1, 1, 2))
         self._log.record(res)
-        obs = flatten_obs(self.world.observations())[0, 0]
+        obs = self.world.flat_observations()[0, 0]
         term, trunc = bool(res.terminated[0, 0]), bool(res.truncated[0, 0])
         self._done = term or trunc
         if self.render_mode == "human":

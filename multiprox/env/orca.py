@@ -31,7 +31,7 @@ from numba import prange
 
 from multiprox.jit import kernel, run
 
-__all__ = ["OrcaParams", "PreparedObstacles", "compute_velocities", "prepare_obstacles"]
+__all__ = ["OrcaParams", "PreparedObstacles", "compute_velocities", "orca_step", "prepare_obstacles"]
 
 RVO_EPSILON = 1e-5
 
@@ -1070,6 +1070,17 @@ def compute_velocities(
     else:
         obs = prepare_obstacles(obstacles)
 
+    return orca_step(pos, vel, pref_vel, radius, max_speed, cmask, nmask, params, dt, obs)
+
+
+def orca_step(pos, vel, pref_vel, radius, max_speed, compute_mask, neighbor_mask, params: OrcaParams,
+              dt: float, obs: PreparedObstacles | None) -> np.ndarray:  # fmt: skip
+    """:func:`compute_velocities` without its checks, for callers whose arrays are already float64
+    (B, N, 2) / (B, N) and finite, the masks bool (B, N), ``obs`` prepared (None: no obstacles):
+    the world's step."""
+    if obs is None:
+        obs = _empty_obstacles()
+    B, N = radius.shape
     out = np.empty((B, N, 2), dtype=np.float64)
     if B * N == 0:
         return out
@@ -1079,8 +1090,8 @@ def compute_velocities(
         pref_vel,
         radius,
         max_speed,
-        cmask,
-        nmask,
+        compute_mask,
+        neighbor_mask,
         float(params.neighbor_dist),
         int(params.max_neighbors),
         float(params.time_horizon),

@@ -39,7 +39,7 @@ from pettingzoo import ParallelEnv
 
 from multiprox.config import ConfigLike, load_config
 from multiprox.env.actions import check_actions
-from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, flatten_obs, unflatten_obs
+from multiprox.env.sensing import OBS_BOUND, flat_obs_dim, unflatten_obs
 from multiprox.env.vector_env import env_overrides
 from multiprox.env.world import Outcome, StepResult, World
 
@@ -65,37 +65,68 @@ class EpisodeLog:
     (SuperSuit's vector env)."""
 
     def __init__(self, K: int):
-        self.ret = np.zeros(K)
-        self.length = np.zeros(K, dtype=np.int64)
+        self.K = K
+        self.ret = [0.0] * K  # Python floats: the same float64 sums as numpy's, without the calls
+        self.length = [0] * K
         self.last = [(int(Outcome.NONE), 0.0, 0)] * K
 
     def start(self) -> None:
-        self.ret[:] = 0.0
-        self.length[:] = 0
+        self.ret = [0.0] * self.K
+        self.length = [0] * self.K
 
-    def record(self, res: StepResult) -> None:
-        acting = res.acting[0]
-        self.ret += np.where(acting, res.reward[0], 0.0)
-        self.length += acting
-        for k in np.flatnonzero(res.outcome[0]):
-            self.last[k] = (int(res.outcome[0, k]), float(self.ret[k]), int(self.length[k]))
+    def record(self, res: StepResult, lists: tuple | None = None) -> None:
+        """Add world 0's step; ``lists``: its ``(acting, reward, outcome)`` as Python lists, when the
+        caller has them already."""
+        acting, reward, outcome = lists if lists is not None else _world0_lists(res)[:3]
+        for k in range(self.K):
+            if acting[k]:
+                self.ret[k] += reward[k]
+                self.length[k] += 1
+            if outcome[k]:
+                self.last[k] = (int(outcome[k]), float(self.ret[k]), int(self.length[k]))
 
     def info(self, k: int) -> dict:
         return dict(zip(EPISODE_KEYS, self.last[k]))
 
 
+def _world0_lists(res: StepResult) -> tuple:
+    """``(acting, reward, outcome, terminated, truncated)`` of world 0 as Python lists."""
+    return (res.acting[0].tolist(), res.reward[0].tolist(), res.outcome[0].tolist(),
+            res.terminated[0].tolist(), res.truncated[0].tolist())  # fmt: skip
+
+
 def agent_info(world: World, res: StepResult | None, k: int, active: bool, log: EpisodeLog) -> dict:
     """Robot k's flat info dict in world 0 (scalars only). ``res=None``: the reset info."""
-    sensed = res is None or bool(res.acting[0, k])  # its observation of this step is real
-    info = {
-        "active": bool(active),
-        "outcome": int(res.outcome[0, k]) if res is not None else int(Outcome.NONE),
-        "num_detected_humans": int(world.sensed.human_detected[0, k].sum()) if sensed else 0,
-    }
-    for name in reward_term_names(world):
-        info[f"reward_{name}"] = float(res.reward_terms[name][0, k]) if res is not None else 0.0
-    info.update(log.info(k))
-    return info
+    actives = [False] * world.K
+    actives[k] = active
+    return agent_infos(world, res, actives, log, (k,))[0]
+
+
+def agent_infos(world: World, res: StepResult | None, active, log: EpisodeLog, robots=None) -> list[dict]:
+    """The flat info dicts (scalars only) of the robots ``robots`` (default: all) of world 0, in
+    that order; ``active``: per robot (K), whether it acts in the next step; ``res=None``: the
+    reset infos. Every array is read once, as a Python list."""
+    K = world.K
+    robots = range(K) if robots is None else robots
+    detected = world.sensed.human_detected[0].sum(axis=-1).tolist()
+    if res is None:
+        acting, outcome = [True] * K, [int(Outcome.NONE)] * K
+        terms = [(f"reward_{n}", [0.0] * K) for n in reward_term_names(world)]
+    else:
+        acting, outcome = res.acting[0].tolist(), res.outcome[0].tolist()
+        terms = [(f"reward_{n}", res.reward_terms[n][0].tolist()) for n in reward_term_names(world)]
+    out = []
+    for k in robots:
+        info = {
+            "active": bool(active[k]),
+            "outcome": outcome[k],
+            "num_detected_humans": detected[k] if acting[k] else 0,  # its observation is real
+        }
+        for key, values in terms:
+            info[key] = values[k]
+        info.update(zip(EPISODE_KEYS, log.last[k]))
+        out.append(info)
+    return out
 
 
 def info_keys(world: World) -> tuple[str, ...]:
@@ -151,9 +182,9 @@ class MultiproxParallelEnv(ParallelEnv):
         self.world.reset(seed)
         self._log.start()
         self.agents = list(self.possible_agents)
-        flat = flatten_obs(self.world.observations())[0]
-        obs = {a: flat[self._index[a]] for a in self.agents}
-        infos = {a: agent_info(self.world, None, self._index[a], True, self._log) for a in self.agents}
+        flat = self.world.flat_observations()[0]
+        obs = dict(zip(self.agents, flat))
+        infos = dict(zip(self.agents, agent_infos(self.world, None, [True] * self.world.K, self._log)))
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -164,13 +195,21 @@ class MultiproxParallelEnv(ParallelEnv):
         for agent in actions:
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
-        active = self.world.state.robot_active[0]
+        active = self.world.state.robot_active[0].tolist()
         live = [a for a in self.agents if active[self._index[a]]]
         missing = [a for a in live if a not in actions]
         if missing:
             raise ValueError(f"no action given for live agent(s) {missing}")
         a = np.zeros((1, self.world.K, 2))
         for agent in live:  # actions for finished robots are ignored, not validated
+            x = actions[agent]
+            if not (type(x) is np.ndarray and x.shape == (2,) and x.dtype.kind == "f"):
+                break
+            a[0, self._index[agent]] = x  # real floats of the right shape: finiteness below
+        else:
+            if np.isfinite(a).all():
+                return a
+        for agent in live:  # the full check, agent by agent (its error names the first bad one)
             a[0, self._index[agent]] = check_action(agent, actions[agent])
         return a
 
@@ -179,29 +218,31 @@ class MultiproxParallelEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset() first")
         a = self._read_actions(actions)
         res = self.world.step(a)
-        self._log.record(res)
-        active = self.world.state.robot_active[0]  # acting in the next step
-        idx = self._index
-        flat = flatten_obs(self.world.observations())[0]
+        world = self.world
+        acting, reward, outcome, term, trunc = lists = _world0_lists(res)
+        self._log.record(res, lists[:3])
+        active = world.state.robot_active[0].tolist()  # acting in the next step
+        flat = world.flat_observations()[0]
         reported = self.agents
-        ended = bool(self.world.episode_done()[0])
-        timeup = bool(self.world.state.t[0] >= self.cfg.env.time_limit)
-        obs, rewards, terms, truncs, infos = {}, {}, {}, {}, {}
+        idx = self._index
+        timeup = int(world.state.t[0]) >= self.cfg.env.time_limit
+        ended = timeup or not any(active)  # World.episode_done of world 0
+        ks = [idx[ag] for ag in reported]
+        infos = dict(zip(reported, agent_infos(world, res, active, self._log, ks)))
+        rewards = {ag: reward[idx[ag]] for ag in reported}
+        obs, terms, truncs = {}, {}, {}
         for ag in reported:
             k = idx[ag]
-            acting = bool(res.acting[0, k])
-            rewards[ag] = float(res.reward[0, k])
-            infos[ag] = agent_info(self.world, res, k, bool(active[k]), self._log)
             if not self.keep_finished:
                 obs[ag] = flat[k]
-                terms[ag], truncs[ag] = bool(res.terminated[0, k]), bool(res.truncated[0, k])
+                terms[ag], truncs[ag] = term[k], trunc[k]
                 continue
             # finished robots see the zero (absorbing) observation; robots cut by the time
             # limit keep their real final observation, for bootstrapping
-            cut = acting and bool(res.truncated[0, k]) and not bool(res.terminated[0, k])
+            cut = acting[k] and trunc[k] and not term[k]
             obs[ag] = flat[k] if (active[k] or cut) else self._zero_obs.copy()
             if ended:  # every agent is done in the step that ends the episode
-                terms[ag] = bool(res.terminated[0, k]) or not acting or not timeup
+                terms[ag] = term[k] or not acting[k] or not timeup
                 truncs[ag] = timeup
             else:
                 terms[ag] = truncs[ag] = False

@@ -34,11 +34,13 @@ import numpy as np
 
 from multiprox.config import Config
 from multiprox.contract import OUTCOME_NAMES, Hit, Outcome  # noqa: F401  (re-exported)
-from multiprox.env.orca import OrcaParams, compute_velocities, prepare_obstacles
+from multiprox.contract import EGO_DIM, flat_obs_dim
+from multiprox.env import step_kernels as sk
+from multiprox.env.orca import OrcaParams, orca_step, prepare_obstacles
 from multiprox.env.scenarios import make_scenario
 from multiprox.env.social_force import SocialForceParams, prepare_walls, social_force_velocities
-from multiprox.env.sensing import in_fov, other_robot_index, rotate_from_frame, rotate_to_frame
-from multiprox.reward.base import base_reward
+from multiprox.env.sensing import other_robot_index
+from multiprox.jit import run
 from multiprox.reward.terms import SocialInputs, make_social_term
 
 
@@ -132,6 +134,16 @@ class World:
         self.fov_angle = math.radians(e.sensing.fov_angle)
         self.robot_range = e.sensing.robot_range if e.sensing.robot_range is not None else self.fov_range
         self._others = other_robot_index(self.K)
+        self._R = self._others.shape[1]
+        self._obs_layout = sk.obs_layout(self.H, self._R)
+        self._obs_dim = flat_obs_dim(self.H, self._R)
+        self._walls_k = _wall_kernel_arrays(self._wall_edges)
+        self._all_humans = np.ones((self.B, self.H), dtype=bool)
+        self._time_limit = int(e.time_limit)
+        self._heading_thr = float(e.robots.heading_speed_threshold)
+        rc = cfg.reward
+        self._reward_consts = (float(rc.collision), float(rc.success), float(rc.potential_weight))
+        self._proxemic = cfg.reward.social.startswith("proxemic")
         self.social = make_social_term(cfg.reward.social, social_params(cfg), **social_options(cfg))
         self.frame = e.observation.frame
         gc = e.humans.random_goal_change  # period in whole steps, 0 = off
@@ -139,6 +151,7 @@ class World:
         self.rngs: list[np.random.Generator] = []
         self.state: WorldState | None = None
         self.sensed: Sensed | None = None
+        self._views = None  # the social term's velocity inputs of the last sensing (World._sense)
 
     # ------------------------------------------------------------------------------------------
     # reset
@@ -216,7 +229,7 @@ class World:
         s.robot_theta[rows] = np.arctan2(to_goal[..., 1], to_goal[..., 0])
         s.robot_frame[rows] = self._reset_frame(s.robot_theta[rows])
         s.d_goal[rows] = np.linalg.norm(to_goal, axis=-1)
-        sensed = self._sense(s)
+        sensed, views = self._sense(s, social=self.social.needs_inputs)
         if self.sensed is not None and rows.size < self.B:
             # a partial reset: the other worlds keep what their robots sensed in this step (robots
             # that finished in it stay visible to the others until the next step), so a world's
@@ -228,7 +241,7 @@ class World:
                 merged[f.name] = a
             sensed = Sensed(**merged)
         if self.social.needs_inputs:
-            inputs = self._social_inputs(s, sensed, rows)
+            inputs = self._social_inputs(s, sensed, views, rows)
             init = self.social.init(inputs)
             s.social_carry[rows] = init.reshape(len(rows), self.K, *self.social.carry_shape)
         else:
@@ -267,9 +280,9 @@ class World:
             s.robot_frame = np.arctan2(to_goal[..., 1], to_goal[..., 0])
         else:
             s.robot_frame = self._reset_frame(s.robot_theta)
-        self.sensed = self._sense(s)
+        self.sensed, views = self._sense(s, social=self.social.needs_inputs)
         if self.social.needs_inputs:
-            init = self.social.init(self._social_inputs(s, self.sensed))
+            init = self.social.init(self._social_inputs(s, self.sensed, views))
             s.social_carry = init.reshape(self.B, self.K, *self.social.carry_shape)
         else:
             s.social_carry = np.zeros((self.B, self.K, *self.social.carry_shape))
@@ -288,84 +301,58 @@ class World:
         assert actions.shape == (B, K, 2)
         acting = s.robot_active.copy()
 
-        # robot kinematics: clip the norm to v_pref, rotate from the observation frame to the
-        # world. The norm is taken
-        # of the action scaled by a power of two (exact), so huge finite actions cannot overflow.
-        a = np.asarray(actions, dtype=np.float64)
-        e = np.frexp(np.abs(a).max(axis=-1))[1]
-        u = np.ldexp(a, -e[..., None])
-        speed_u = np.linalg.norm(u, axis=-1)
-        clip = np.ldexp(speed_u, e) > s.robot_vpref
-        a = np.where(clip[..., None], u * (s.robot_vpref / np.maximum(speed_u, 1e-12))[..., None], a)
-        v_robot = rotate_from_frame(a, s.robot_frame)
-        v_robot[~acting] = 0.0
+        # robot kinematics: the action's norm clipped to v_pref, rotated from the observation frame
+        # to the world (step_kernels.robot_velocities)
+        v_robot = np.empty((B, K, 2))
+        run(sk.robot_velocities, np.ascontiguousarray(actions, dtype=np.float64), s.robot_vpref,
+            s.robot_frame, acting, v_robot)  # fmt: skip
 
         # humans: one joint ORCA / social-force step from the previous state
         v_human = self._human_velocities(s) if H > 0 else s.human_vel
 
-        old_robot, old_human = s.robot_pos, s.human_pos
-        new_robot = old_robot + v_robot * dt
-        new_human = old_human + v_human * dt
-
-        # collisions along the step, goals after it
-        collided, hit = self._collisions(old_robot, new_robot, old_human, new_human, s, acting)
-        d_goal = np.linalg.norm(s.robot_goal - new_robot, axis=-1)
-        reached = acting & ~collided & (d_goal < s.robot_radius)
+        # positions, collisions along the step, goals after it, the new headings
+        new_robot, theta, d_goal = np.empty((B, K, 2)), np.empty((B, K)), np.empty((B, K))
+        collided, reached = np.empty((B, K), dtype=bool), np.empty((B, K), dtype=bool)
+        hit = np.empty((B, K), dtype=np.int8)
+        new_human, arrived = np.empty((B, H, 2)), np.empty((B, H), dtype=bool)
+        any_arrived = run(sk.advance, s.robot_pos, v_robot, s.robot_goal, s.robot_radius, s.robot_theta,
+                          acting, s.human_pos, v_human, s.human_goal, s.human_radius, dt, self._heading_thr,
+                          *self._walls_k, new_robot, theta, d_goal, collided, reached, hit, new_human,
+                          arrived)  # fmt: skip
 
         # commit the state
-        s.robot_pos = np.where(acting[..., None], new_robot, old_robot)
-        s.robot_vel = v_robot
-        moving = np.linalg.norm(v_robot, axis=-1) > self.cfg.env.robots.heading_speed_threshold
-        s.robot_theta = np.where(moving & acting, np.arctan2(v_robot[..., 1], v_robot[..., 0]), s.robot_theta)
+        s.robot_pos, s.robot_vel, s.robot_theta = new_robot, v_robot, theta
         if self.frame == "heading":
-            s.robot_frame = s.robot_theta.copy()
+            s.robot_frame = theta.copy()
         s.human_pos, s.human_vel = new_human, v_human
         s.t = s.t + 1
         d_prev = s.d_goal
-        s.d_goal = np.where(acting, d_goal, d_prev)
-        self._resample_human_goals(s)
+        if any_arrived:
+            self._resample_human_goals(s, arrived)
         self._random_goal_changes(s)
-
-        terminated = collided | reached
-        # the time-limit step ends every robot that acted in it (Gymnasium's TimeLimit convention):
-        # a robot that also collided or arrived in it is terminated *and* truncated
-        truncated = acting & (s.t >= self.cfg.env.time_limit)[:, None]
-        s.robot_active = acting & ~terminated & ~truncated
 
         # sensing and rewards on the new state (robots that finished this step still sense, so
         # their final observation and reward are those of the pose they ended in)
-        visible = acting
-        self.sensed = self._sense(s, visible)
+        self.sensed, self._views = self._sense(s, acting, social=self.social.needs_inputs)
         r_social, carry = self._social_step(s, acting)
         carry_before = s.social_carry
         s.social_carry = np.where(_per_row(acting, carry), carry, carry_before)
-        rc = self.cfg.reward
-        r_base = base_reward(
-            collided.reshape(-1),
-            reached.reshape(-1),
-            d_prev.reshape(-1),
-            d_goal.reshape(-1),
-            r_collision=rc.collision,
-            r_success=rc.success,
-            potential_weight=rc.potential_weight,
-        ).reshape(B, K)
-        r_social = np.where(acting & ~terminated, r_social, 0.0)
         if self.social.pays_terminal:  # exact shaping: Phi(terminal) = 0 on a terminating step
             end = self.social.terminal_reward(carry_before.reshape(B * K, *self.social.carry_shape))
-            r_social = np.where(acting & terminated, end.reshape(B, K), r_social)
-        reward = np.where(acting, r_base + r_social, 0.0)
-        potential = np.where(acting & ~terminated, rc.potential_weight * (d_prev - d_goal), 0.0)
-        outcome = np.zeros((B, K), dtype=np.int64)
-        outcome[truncated] = Outcome.TIMEOUT
-        outcome[reached] = Outcome.SUCCESS
-        outcome[collided] = Outcome.COLLISION
-        terms = {
-            "collision": np.where(collided, rc.collision, 0.0),
-            "success": np.where(reached, rc.success, 0.0),
-            "potential": potential,
-            "social": r_social,
-        }
-        if self.cfg.reward.social.startswith("proxemic"):
+            end = end.reshape(B, K)
+        else:
+            end = r_social
+        # the time-limit step ends every robot that acted in it (Gymnasium's TimeLimit convention):
+        # a robot that also collided or arrived in it is terminated *and* truncated
+        f = lambda dtype=np.float64: np.empty((B, K), dtype=dtype)  # noqa: E731
+        reward, t_col, t_suc, t_pot, t_soc, outcome = f(), f(), f(), f(), f(), f(np.int64)
+        terminated, truncated, active, d_kept = f(bool), f(bool), f(bool), f()
+        run(sk.step_rewards, collided, reached, acting, s.t, self._time_limit, d_prev, d_goal, r_social, end,
+            self.social.pays_terminal, *self._reward_consts, reward, t_col, t_suc, t_pot, t_soc, outcome,
+            terminated, truncated, active, d_kept)  # fmt: skip
+        s.robot_active, s.d_goal = active, d_kept
+        terms = {"collision": t_col, "success": t_suc, "potential": t_pot, "social": t_soc}
+        if self._proxemic:
             terms["proxemic_cost"] = np.where(acting, self.social.current_cost(carry), 0.0)
         return StepResult(
             reward=reward,
@@ -448,61 +435,24 @@ class World:
         return compute, neighbor
 
     def _orca(self, s: WorldState, compute_humans: np.ndarray | None = None) -> np.ndarray:
-        e = self.cfg.env
-        to_goal = s.human_goal - s.human_pos
-        dist = np.linalg.norm(to_goal, axis=-1, keepdims=True)
-        pref = np.where(dist > 1.0, to_goal / np.maximum(dist, 1e-12) * s.human_vpref[..., None], to_goal)
-        radius = s.human_radius + self._orca_pad
-        if e.robots.visible_to_humans:
-            j = np.concatenate
-            compute, neighbor = self._joint_masks(s, compute_humans)
-            out = compute_velocities(
-                j([s.human_pos, s.robot_pos], axis=1),
-                j([s.human_vel, s.robot_vel], axis=1),
-                j([pref, s.robot_vel], axis=1),
-                j([radius, s.robot_radius + self._orca_pad], axis=1),
-                j([s.human_vpref, s.robot_vpref], axis=1),
-                params=self.orca_params,
-                dt=self.dt,
-                obstacles=self.obstacles,
-                compute_mask=compute,
-                neighbor_mask=neighbor,
-            )
-            return out[:, : self.H]
-        return compute_velocities(
-            s.human_pos,
-            s.human_vel,
-            pref,
-            radius,
-            s.human_vpref,
-            params=self.orca_params,
-            dt=self.dt,
-            obstacles=self.obstacles,
-            compute_mask=compute_humans,
-        )
+        """New ORCA velocities of the humans (``compute_humans`` of them; the others keep theirs):
+        the agent arrays built by ``step_kernels.orca_inputs`` (robots appended as agents when
+        visible to humans), then the ORCA kernel without its argument checks."""
+        B, H, K = self.B, self.H, self.K
+        N = H + K if self.cfg.env.robots.visible_to_humans else H
+        ch = self._all_humans if compute_humans is None else np.ascontiguousarray(compute_humans, dtype=bool)
+        pos, vel, pref = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 2))
+        radius, vmax = np.empty((B, N)), np.empty((B, N))
+        compute, neighbor = np.empty((B, N), dtype=bool), np.empty((B, N), dtype=bool)
+        run(sk.orca_inputs, s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref, ch,
+            s.robot_pos, s.robot_vel, s.robot_radius, s.robot_vpref, s.robot_active, self._orca_pad,
+            pos, vel, pref, radius, vmax, compute, neighbor)  # fmt: skip
+        p, obstacles = self.orca_params, self.obstacles
+        out = orca_step(pos, vel, pref, radius, vmax, compute, neighbor, p, self.dt, obstacles)
+        return out[:, :H] if N > H else out
 
-    def _collisions(self, r0, r1, h0, h1, s: WorldState, acting: np.ndarray):
-        """(collided (B, K) bool, hit (B, K) int8 Hit codes: human before robot before wall)."""
-        rr = s.robot_radius
-        hit = np.zeros(acting.shape, dtype=np.int8)
-        if self.H > 0:
-            d = _min_dist_along(r0[:, :, None, :] - h0[:, None, :, :], r1[:, :, None, :] - h1[:, None, :, :])
-            hit[(d < rr[:, :, None] + s.human_radius[:, None, :]).any(axis=2)] = Hit.HUMAN
-        if self.K > 1:
-            d = _min_dist_along(r0[:, :, None, :] - r0[:, None, :, :], r1[:, :, None, :] - r1[:, None, :, :])
-            pair = acting[:, :, None] & acting[:, None, :] & ~np.eye(self.K, dtype=bool)[None]
-            hit[(hit == 0) & (pair & (d < rr[:, :, None] + rr[:, None, :])).any(axis=2)] = Hit.ROBOT
-        if self._wall_edges is not None:
-            hit[(hit == 0) & _wall_contact(r1, rr, *self._wall_edges)] = Hit.WALL
-        hit[~acting] = Hit.NONE
-        return hit > 0, hit
-
-    def _resample_human_goals(self, s: WorldState) -> None:
-        if self.H == 0:
-            return
-        arrived = np.linalg.norm(s.human_goal - s.human_pos, axis=-1) < s.human_radius
-        if not arrived.any():
-            return
+    def _resample_human_goals(self, s: WorldState, arrived: np.ndarray) -> None:
+        """New goals for the humans ``arrived`` (B, H) (within their radius of their goal)."""
         for b in np.flatnonzero(arrived.any(axis=1)):
             j = np.flatnonzero(arrived[b])
             s.human_goal[b, j] = self.scenario.new_human_goals(
@@ -523,67 +473,85 @@ class World:
                     self.rngs[b], s.human_pos[b, j], s.human_goal[b, j]
                 )
 
-    def _sense(self, s: WorldState, visible: np.ndarray | None = None) -> Sensed:
+    def _sense(self, s: WorldState, visible: np.ndarray | None = None, social: bool = False):
         """Views of humans and robots in each robot's sensor frame (x along the heading, where the
-        FOV aperture points). ``visible``: robots that others can see."""
-        th = s.robot_theta
-        rel_w = s.human_pos[:, None, :, :] - s.robot_pos[:, :, None, :]  # (B, K, H, 2)
-        human_rel = rotate_to_frame(rel_w, th[:, :, None])
-        surf = np.linalg.norm(rel_w, axis=-1) - s.robot_radius[:, :, None] - s.human_radius[:, None, :]
-        det = in_fov(human_rel, surf, self.fov_range, self.fov_angle)
-        if self.K > 1:
-            o = self._others
-            vis = s.robot_active if visible is None else visible
-            rel_rw = s.robot_pos[:, o, :] - s.robot_pos[:, :, None, :]  # (B, K, R, 2)
-            robot_rel = rotate_to_frame(rel_rw, th[:, :, None])
-            robot_rel_vel = rotate_to_frame(s.robot_vel[:, o, :], th[:, :, None])
-            rsurf = np.linalg.norm(rel_rw, axis=-1) - s.robot_radius[:, :, None] - s.robot_radius[:, o]
-            seen = in_fov(robot_rel, rsurf, self.robot_range, self.fov_angle) & vis[:, o]
-        else:
-            robot_rel = np.zeros((self.B, self.K, 0, 2))
-            robot_rel_vel = np.zeros((self.B, self.K, 0, 2))
-            seen = np.zeros((self.B, self.K, 0), dtype=bool)
-        return Sensed(human_rel, surf, det, robot_rel, robot_rel_vel, seen)
+        FOV aperture points; ``step_kernels.sense``). ``visible``: robots that others can see
+        (default: the active ones). Returns the :class:`Sensed` and, when ``social``, the social
+        term's velocity inputs ``(human_rel_vel (B, K, H, 2), robot_vel (B, K, 2))`` in that frame
+        (else None)."""
+        B, K, H, R = self.B, self.K, self.H, self._R
+        vis = s.robot_active if visible is None else visible
+        sen = Sensed(
+            human_rel=np.empty((B, K, H, 2)),
+            human_surface=np.empty((B, K, H)),
+            human_detected=np.empty((B, K, H), dtype=bool),
+            robot_rel=np.empty((B, K, R, 2)),
+            robot_rel_vel=np.empty((B, K, R, 2)),
+            robot_seen=np.empty((B, K, R), dtype=bool),
+        )
+        views = (np.empty((B, K, H, 2)), np.empty((B, K, 2))) if social else (_NO_HV, _NO_RV)
+        run(sk.sense, s.robot_pos, s.robot_vel, s.robot_theta, s.robot_radius, vis, s.human_pos, s.human_vel,
+            s.human_radius, self._others, self.fov_range, self.robot_range, self.fov_angle,
+            sen.human_rel, sen.human_surface, sen.human_detected, sen.robot_rel, sen.robot_rel_vel,
+            sen.robot_seen, *views)  # fmt: skip
+        return sen, (views if social else None)
 
     def _social_step(self, s: WorldState, acting: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The social term's reward and new carry, (B, K) each, evaluated on the robots that were
         acting only (the world discards the others' values: their reward is 0, their carry
         kept); ``base`` builds no inputs at all. Every row is computed independently, so this
-        is bit-identical to evaluating all B x K rows."""
+        is bit-identical to evaluating all B x K rows. Reads the velocity views of this step's
+        sensing (``self._views``)."""
+        views = self._views
         B, K = self.B, self.K
         if not self.social.needs_inputs:
             return np.zeros((B, K)), s.social_carry.copy()
-        reward = np.zeros(B * K)
         shape = self.social.carry_shape
         carry = s.social_carry.reshape(B * K, *shape).copy()
-        rows = np.flatnonzero(acting.reshape(-1))
+        flat = acting.reshape(-1)
+        if flat.all():  # every row: views, no gather
+            r, c = self.social(self._social_inputs(s, self.sensed, views), carry)
+            return np.asarray(r, dtype=np.float64).reshape(B, K), np.asarray(c).reshape(B, K, *shape)
+        reward = np.zeros(B * K)
+        rows = np.flatnonzero(flat)
         if rows.size:
-            r, c = self.social(self._social_inputs(s, self.sensed, robot_rows=rows), carry[rows])
+            r, c = self.social(self._social_inputs(s, self.sensed, views, robot_rows=rows), carry[rows])
             reward[rows], carry[rows] = r, c
         return reward.reshape(B, K), carry.reshape(B, K, *shape)
 
     def _social_inputs(
-        self, s: WorldState, sen: Sensed, rows: np.ndarray | None = None, robot_rows: np.ndarray | None = None
+        self,
+        s: WorldState,
+        sen: Sensed,
+        views,
+        rows: np.ndarray | None = None,
+        robot_rows: np.ndarray | None = None,
     ) -> SocialInputs:
         """The social term's inputs of the robots of worlds ``rows`` (all when None), or of the
-        flat robot rows ``robot_rows`` (indices into B*K), in that order."""
+        flat robot rows ``robot_rows`` (indices into B*K), in that order; ``views``: the velocity
+        inputs returned by :meth:`_sense`."""
         B, K = self.B, self.K
-        if robot_rows is None:
-            worlds = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
-            robot_rows = (worlds[:, None] * K + np.arange(K)).reshape(-1)
-        robot_rows = np.asarray(robot_rows, dtype=np.int64)
+        if rows is None and robot_rows is None:
 
-        def take(a: np.ndarray) -> np.ndarray:
-            return a.reshape(B * K, *a.shape[2:])[robot_rows]
+            def take(a: np.ndarray) -> np.ndarray:
+                return a.reshape(B * K, *a.shape[2:])
 
+        else:
+            if robot_rows is None:
+                worlds = np.asarray(rows, dtype=np.int64)
+                robot_rows = (worlds[:, None] * K + np.arange(K)).reshape(-1)
+            robot_rows = np.asarray(robot_rows, dtype=np.int64)
+
+            def take(a: np.ndarray) -> np.ndarray:
+                return a.reshape(B * K, *a.shape[2:])[robot_rows]
+
+        hv, rv = views
         th = take(s.robot_theta)
-        hv = rotate_to_frame(s.human_vel[robot_rows // K], th[:, None])
-        rv = rotate_to_frame(take(s.robot_vel), th)
         pose = np.concatenate([take(s.robot_pos), th[:, None]], axis=1) if self.social.needs_pose else None
         return SocialInputs(
             human_rel_pos=take(sen.human_rel),
-            human_rel_vel=hv,
-            robot_vel=rv,
+            human_rel_vel=take(hv),
+            robot_vel=take(rv),
             surface_dist=take(sen.human_surface),
             detected=take(sen.human_detected),
             robot_pose=pose,
@@ -594,39 +562,32 @@ class World:
     # ------------------------------------------------------------------------------------------
     def observations(self) -> dict[str, np.ndarray]:
         """Per-robot observations, arrays with leading (B, K) (see multiprox.env.sensing), in each
-        robot's observation frame ``robot_frame``; ``cos th, sin th`` give the heading."""
-        s, sen = self.state, self.sensed
-        th, fr = s.robot_theta, s.robot_frame
-        goal_r = rotate_to_frame(s.robot_goal - s.robot_pos, fr)
-        vel_r = rotate_to_frame(s.robot_vel, fr)
-        turn = (fr - th)[..., None]  # sensor frame -> observation frame (exactly 0 for "heading")
-        human_rel = rotate_to_frame(sen.human_rel, turn)
-        robot_rel = rotate_to_frame(sen.robot_rel, turn)
-        robot_rel_vel = rotate_to_frame(sen.robot_rel_vel, turn)
-        ego = np.concatenate(
-            [
-                s.robot_pos,
-                s.robot_goal,
-                goal_r,
-                vel_r,
-                np.cos(th)[..., None],
-                np.sin(th)[..., None],
-                s.robot_radius[..., None],
-                s.robot_vpref[..., None],
-            ],
-            axis=-1,
-        )
-        det = sen.human_detected
-        humans = np.where(det[..., None], human_rel, 0.0)
-        seen = sen.robot_seen
-        robots = np.where(seen[..., None], np.concatenate([robot_rel, robot_rel_vel], axis=-1), 0.0)
-        return {
-            "ego": ego.astype(np.float32),
-            "humans": humans.astype(np.float32),
-            "human_mask": det.copy(),
-            "robots": robots.astype(np.float32),
-            "robot_mask": seen.copy(),
+        robot's observation frame ``robot_frame``; ``cos th, sin th`` give the heading
+        (``step_kernels.observe``). Fresh arrays at every call."""
+        B, K, H, R = self.B, self.K, self.H, self._R
+        out = {
+            "ego": np.empty((B, K, EGO_DIM), dtype=np.float32),
+            "humans": np.empty((B, K, H, 2), dtype=np.float32),
+            "human_mask": np.empty((B, K, H), dtype=bool),
+            "robots": np.empty((B, K, R, 4), dtype=np.float32),
+            "robot_mask": np.empty((B, K, R), dtype=bool),
         }
+        self._observe(*out.values(), _NO_FLAT)
+        return out
+
+    def flat_observations(self) -> np.ndarray:
+        """(B, K, D) float32: :meth:`observations` flattened as
+        :func:`multiprox.env.sensing.flatten_obs` (the shells' vectors), written directly."""
+        flat = np.empty((self.B, self.K, self._obs_dim), dtype=np.float32)
+        self._observe(*_NO_DICT, flat)
+        return flat
+
+    def _observe(self, ego, humans, human_mask, robots, robot_mask, flat) -> None:
+        s, sen = self.state, self.sensed
+        run(sk.observe, s.robot_pos, s.robot_goal, s.robot_vel, s.robot_theta, s.robot_frame,
+            s.robot_radius, s.robot_vpref, sen.human_rel, sen.human_detected, sen.robot_rel,
+            sen.robot_rel_vel, sen.robot_seen, self._obs_layout, ego, humans, human_mask, robots,
+            robot_mask, flat)  # fmt: skip
 
     @property
     def state_dim(self) -> int:
@@ -717,6 +678,28 @@ def _min_dist_along(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
     tau = np.where(den > 1e-12, tau, 0.0)
     closest = p0 + tau[..., None] * dd
     return np.linalg.norm(closest, axis=-1)
+
+
+# placeholders for the outputs a kernel call does not want (no rows)
+_NO_HV, _NO_RV = np.empty((0, 1, 1, 2)), np.empty((0, 1, 2))
+_NO_FLAT = np.empty((0, 1, 1), dtype=np.float32)
+_NO_DICT = (
+    np.empty((0, 1, EGO_DIM), dtype=np.float32),
+    np.empty((0, 1, 1, 2), dtype=np.float32),
+    np.empty((0, 1, 1), dtype=bool),
+    np.empty((0, 1, 1, 4), dtype=np.float32),
+    np.empty((0, 1, 1), dtype=bool),
+)
+
+
+def _wall_kernel_arrays(edges) -> tuple:
+    """The wall edges as ``step_kernels.advance`` reads them: a (E, 2), b - a, |b - a|^2 (the
+    numpy expressions of :func:`_wall_contact`, so the same bits), polygon index, polygon count."""
+    if edges is None:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int64), 0
+    a, b, poly_id, n_poly = edges
+    ab = b - a
+    return a, ab, np.einsum("ei,ei->e", ab, ab), poly_id.astype(np.int64), int(n_poly)
 
 
 def _wall_edges(walls: list[np.ndarray]):

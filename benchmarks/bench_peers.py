@@ -1,6 +1,7 @@
 """multiprox against a peer simulator on one matched task: env steps per second, one thread.
 
-    python benchmarks/bench_peers.py [--steps 2000] [--repeats 3] [--load 1] [--out FILE.json]
+    python benchmarks/bench_peers.py [--steps 2000] [--repeats 3] [--load 1] [--social proxemic|base]
+                                     [--out FILE.json]
 
 The task: circle crossing, 15 humans driven by ORCA, random actions, R_p on (multiprox) or the
 peer's Python social reward, dt = 0.25 s, 1 robot, or 5 robots with all 5 agents present for the
@@ -17,7 +18,8 @@ same machine load:
 
 ``--load N`` repeats everything beside N busy processes (``while True: pass``). Prints JSON (and
 writes it to ``--out``): the median env steps/s per case, quiet and loaded, and the ratios
-multiprox / peer.
+multiprox / peer. ``--social base`` runs multiprox without R_p (the peer keeps its reward): the
+cost of the simulator and the shells alone.
 """
 
 from __future__ import annotations
@@ -37,12 +39,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 HUMANS = 15
+SOCIAL = "proxemic"  # multiprox's social term (--social)
 
 
 def multiprox_parallel(robots: int):
     from multiprox.env import parallel_env
 
-    env = parallel_env(num_robots=robots, num_humans=HUMANS, keep_finished=robots > 1, social="proxemic")
+    env = parallel_env(num_robots=robots, num_humans=HUMANS, keep_finished=robots > 1, social=SOCIAL)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -58,7 +61,7 @@ def multiprox_parallel(robots: int):
 def multiprox_vector(robots: int, worlds: int = 64):
     from multiprox.env import VectorEnv
 
-    env = VectorEnv(worlds, None, num_robots=robots, num_humans=HUMANS, social="proxemic")
+    env = VectorEnv(worlds, None, num_robots=robots, num_humans=HUMANS, social=SOCIAL)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -175,8 +178,11 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=2000, help="env steps per timing (world steps for B=64)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--load", type=int, default=0, metavar="N", help="also measure beside N busy processes")
+    p.add_argument("--social", default="proxemic", help="multiprox's social term (default: proxemic, R_p)")
     p.add_argument("--out", type=Path)
     args = p.parse_args()
+    global SOCIAL
+    SOCIAL = args.social
     peer = have_navground()
     if not peer:
         print("bench_peers: navground_learning is not installed (pip install -e '.[peers]'): "

@@ -307,3 +307,32 @@ def test_the_world_uses_the_kernels_for_one_world_and_many():
         assert np.array_equal(r1.reward[0], r3.reward[1])
         assert np.array_equal(flatten_obs(three.observations()), three.flat_observations())
         assert np.array_equal(one.flat_observations()[0], three.flat_observations()[1])
+
+
+def test_serial_and_parallel_orca_and_proxemic_kernels_give_the_same_bits():
+    """One world uses the serial ORCA and R_p kernels, many worlds the parallel ones: the same
+    code, the same numbers."""
+    from multiprox.env import orca
+    from multiprox.reward import proxemic as px
+
+    rng = np.random.default_rng(11)
+    B, N = 3, 20
+    pos, vel = rng.uniform(-4, 4, (B, N, 2)), rng.uniform(-1, 1, (B, N, 2))
+    pref, radius, vmax = rng.uniform(-1, 1, (B, N, 2)), rng.uniform(0.2, 0.4, (B, N)), np.ones((B, N))
+    m = np.ones((B, N), dtype=bool)
+    obs = orca.prepare_obstacles([np.array([[5.0, -1.0], [6.0, -1.0], [6.0, 1.0], [5.0, 1.0]])])
+    tail = (10.0, 10, 5.0, 5.0, 0.25, obs.point, obs.direction, obs.is_convex, obs.next, obs.prev,
+            obs.tree_obstacle, obs.tree_left, obs.tree_right, int(obs.tree_root))  # fmt: skip
+    outs = [np.empty((B, N, 2)), np.empty((B, N, 2))]
+    orca._orca_kernel(pos, vel, pref, radius, vmax, m, m, *tail, outs[0])
+    orca._orca_kernel_parallel(pos, vel, pref, radius, vmax, m, m, *tail, outs[1])
+    assert np.array_equal(outs[0], outs[1])
+    t = px.proxemic_tables(px.ProxemicParams())
+    xy, vv = rng.uniform(-5, 5, (6, 15, 2)), rng.uniform(-1.5, 1.5, (6, 15, 2))
+    mask = rng.random((6, 15)) < 0.6
+    c = np.ascontiguousarray
+    args = (c(xy[..., 0]), c(xy[..., 1]), c(vv[..., 0]), c(vv[..., 1]), mask, 0.1, 1.0, t.xs, t.run_k,
+            t.run_i0, t.run_i1, t.run_off, t.kern, t.TK[0], t.TK[1], t.TK[2], t.shift, t.s_min,
+            t.s_cut)  # fmt: skip
+    assert np.array_equal(px._cost_iso(*args), px._cost_iso_parallel(*args))
+    assert np.array_equal(px._cost_aniso(*args), px._cost_aniso_parallel(*args))

@@ -37,9 +37,10 @@ RVO_EPSILON = 1e-5
 
 # Agents per parallel chunk: each chunk allocates its scratch buffers once.
 _CHUNK = 16
-# Below this many (world, agent) pairs the kernel runs on one thread: the work (~0.3-1 us per
-# agent) is smaller than a parallel launch, and on a loaded machine a parallel region can stall
-# for a scheduler time slice waiting for a descheduled worker.
+# Below this many (world, agent) pairs (or with one numba thread) the serial kernel runs: the work
+# (~0.3-1 us per agent) is smaller than a parallel launch, and on a loaded machine a parallel
+# region can stall for a scheduler time slice waiting for a descheduled worker (measured: one
+# world of 16 agents, one numba thread, loaded: 185 us through the parallel kernel, 24 us serial).
 _PARALLEL_MIN_AGENTS = 256
 
 
@@ -889,7 +890,92 @@ def computeNewVelocity(
     return nLines
 
 
-@kernel(parallel=True)
+@kernel()
+def _orca_chunk(
+    c,
+    pos,
+    vel,
+    pref,
+    radius,
+    max_speed,
+    compute_mask,
+    neighbor_mask,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    time_horizon_obst,
+    dt,
+    o_point,
+    o_dir,
+    o_convex,
+    o_next,
+    o_prev,
+    t_obst,
+    t_left,
+    t_right,
+    t_root,
+    out,
+):
+    """The agents of chunk ``c`` (``_CHUNK`` of the B x N), with scratch buffers of its own."""
+    B = pos.shape[0]
+    N = pos.shape[1]
+    total = B * N
+    V = o_point.shape[0]
+    maxNb = min(max_neighbors, max(N - 1, 0))
+    L = V + maxNb + 1
+    lines = np.empty((L, 4))
+    projLines = np.empty((L, 4))
+    nbDist = np.empty(maxNb + 1)
+    nbIdx = np.empty(maxNb + 1, dtype=np.int64)
+    obDist = np.empty(V + 1)
+    obIdx = np.empty(V + 1, dtype=np.int64)
+    stack = np.empty(2 * t_obst.shape[0] + 2, dtype=np.int64)
+    result = np.empty(2)
+    k1 = min(total, (c + 1) * _CHUNK)
+    for k in range(c * _CHUNK, k1):
+        b = k // N
+        i = k - b * N
+        if not compute_mask[b, i]:
+            out[b, i, 0] = vel[b, i, 0]
+            out[b, i, 1] = vel[b, i, 1]
+            continue
+        computeNewVelocity(
+            b,
+            i,
+            pos,
+            vel,
+            pref,
+            radius,
+            max_speed,
+            neighbor_mask,
+            neighbor_dist,
+            max_neighbors,
+            time_horizon,
+            time_horizon_obst,
+            dt,
+            o_point,
+            o_dir,
+            o_convex,
+            o_next,
+            o_prev,
+            t_obst,
+            t_left,
+            t_right,
+            t_root,
+            lines,
+            projLines,
+            nbDist,
+            nbIdx,
+            obDist,
+            obIdx,
+            stack,
+            result,
+        )
+        out[b, i, 0] = result[0]
+        out[b, i, 1] = result[1]
+
+
+@kernel()
 def _orca_kernel(
     pos,
     vel,
@@ -914,64 +1000,93 @@ def _orca_kernel(
     t_root,
     out,
 ):
+    """One ORCA step of every computed agent of B worlds into ``out`` (serial)."""
     B = pos.shape[0]
     N = pos.shape[1]
-    total = B * N
-    V = o_point.shape[0]
-    maxNb = min(max_neighbors, max(N - 1, 0))
-    L = V + maxNb + 1
-    nChunks = (total + _CHUNK - 1) // _CHUNK
+    nChunks = (B * N + _CHUNK - 1) // _CHUNK
+    for c in range(nChunks):
+        _orca_chunk(
+            c,
+            pos,
+            vel,
+            pref,
+            radius,
+            max_speed,
+            compute_mask,
+            neighbor_mask,
+            neighbor_dist,
+            max_neighbors,
+            time_horizon,
+            time_horizon_obst,
+            dt,
+            o_point,
+            o_dir,
+            o_convex,
+            o_next,
+            o_prev,
+            t_obst,
+            t_left,
+            t_right,
+            t_root,
+            out,
+        )
+
+
+@kernel(parallel=True)
+def _orca_kernel_parallel(
+    pos,
+    vel,
+    pref,
+    radius,
+    max_speed,
+    compute_mask,
+    neighbor_mask,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    time_horizon_obst,
+    dt,
+    o_point,
+    o_dir,
+    o_convex,
+    o_next,
+    o_prev,
+    t_obst,
+    t_left,
+    t_right,
+    t_root,
+    out,
+):
+    """:func:`_orca_kernel` over the numba threads, a chunk per task."""
+    B = pos.shape[0]
+    N = pos.shape[1]
+    nChunks = (B * N + _CHUNK - 1) // _CHUNK
     for c in prange(nChunks):
-        lines = np.empty((L, 4))
-        projLines = np.empty((L, 4))
-        nbDist = np.empty(maxNb + 1)
-        nbIdx = np.empty(maxNb + 1, dtype=np.int64)
-        obDist = np.empty(V + 1)
-        obIdx = np.empty(V + 1, dtype=np.int64)
-        stack = np.empty(2 * t_obst.shape[0] + 2, dtype=np.int64)
-        result = np.empty(2)
-        k1 = min(total, (c + 1) * _CHUNK)
-        for k in range(c * _CHUNK, k1):
-            b = k // N
-            i = k - b * N
-            if not compute_mask[b, i]:
-                out[b, i, 0] = vel[b, i, 0]
-                out[b, i, 1] = vel[b, i, 1]
-                continue
-            computeNewVelocity(
-                b,
-                i,
-                pos,
-                vel,
-                pref,
-                radius,
-                max_speed,
-                neighbor_mask,
-                neighbor_dist,
-                max_neighbors,
-                time_horizon,
-                time_horizon_obst,
-                dt,
-                o_point,
-                o_dir,
-                o_convex,
-                o_next,
-                o_prev,
-                t_obst,
-                t_left,
-                t_right,
-                t_root,
-                lines,
-                projLines,
-                nbDist,
-                nbIdx,
-                obDist,
-                obIdx,
-                stack,
-                result,
-            )
-            out[b, i, 0] = result[0]
-            out[b, i, 1] = result[1]
+        _orca_chunk(
+            c,
+            pos,
+            vel,
+            pref,
+            radius,
+            max_speed,
+            compute_mask,
+            neighbor_mask,
+            neighbor_dist,
+            max_neighbors,
+            time_horizon,
+            time_horizon_obst,
+            dt,
+            o_point,
+            o_dir,
+            o_convex,
+            o_next,
+            o_prev,
+            t_obst,
+            t_left,
+            t_right,
+            t_root,
+            out,
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -1108,13 +1223,8 @@ def orca_step(pos, vel, pref_vel, radius, max_speed, compute_mask, neighbor_mask
         int(obs.tree_root),
         out,
     )
-    threads = numba.get_num_threads()
-    if B * N < _PARALLEL_MIN_AGENTS and threads > 1:
-        numba.set_num_threads(1)
-        try:
-            run(_orca_kernel, *args)
-        finally:
-            numba.set_num_threads(threads)
-    else:
+    if B * N < _PARALLEL_MIN_AGENTS or numba.get_num_threads() == 1:
         run(_orca_kernel, *args)
+    else:
+        run(_orca_kernel_parallel, *args)
     return out

@@ -79,6 +79,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -579,13 +580,41 @@ def _row_cost(b, aniso, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_
     return tot
 
 
-# Two top-level kernels (not one closure compiled twice): each has a cache index of its own, so
-# processes that compile and load them side by side never mix the isotropic and anisotropic
-# machine code (tests/test_numba_cache.py).
-@kernel(parallel=True, fastmath={"contract"})
+# Four top-level kernels (not one closure compiled several times): each has a cache index of its
+# own, so processes that compile and load them side by side never mix the isotropic and
+# anisotropic machine code (tests/test_numba_cache.py). The serial ones serve a few rows (one
+# world's robots): a parallel launch costs more than a row there, and on a loaded machine it can
+# stall for a scheduler time slice (measured with one numba thread, one row: 400 us against 45).
+# Both variants run the same inlined row code, so their results are the same bits.
+_PARALLEL_MIN_ROWS = 4
+
+
+@kernel(fastmath={"contract"})
 def _cost_iso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1, T2,
               shift, s_min, s_cut):  # fmt: skip
-    """C per robot row, isotropic metric."""
+    """C per robot row, isotropic metric (serial)."""
+    out = np.zeros(px.shape[0])
+    for b in range(px.shape[0]):
+        out[b] = _row_cost(b, False, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
+                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
+    return out
+
+
+@kernel(fastmath={"contract"})
+def _cost_aniso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1,
+                T2, shift, s_min, s_cut):  # fmt: skip
+    """C per robot row, anisotropic metric (moving humans' fields stretched ahead of them; serial)."""
+    out = np.zeros(px.shape[0])
+    for b in range(px.shape[0]):
+        out[b] = _row_cost(b, True, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
+                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
+    return out
+
+
+@kernel(parallel=True, fastmath={"contract"})
+def _cost_iso_parallel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0,
+                       T1, T2, shift, s_min, s_cut):  # fmt: skip
+    """:func:`_cost_iso` over the numba threads."""
     out = np.zeros(px.shape[0])
     for b in prange(px.shape[0]):
         out[b] = _row_cost(b, False, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
@@ -594,9 +623,9 @@ def _cost_iso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_of
 
 
 @kernel(parallel=True, fastmath={"contract"})
-def _cost_aniso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1,
-                T2, shift, s_min, s_cut):  # fmt: skip
-    """C per robot row, anisotropic metric (moving humans' fields stretched ahead of them)."""
+def _cost_aniso_parallel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0,
+                         T1, T2, shift, s_min, s_cut):  # fmt: skip
+    """:func:`_cost_aniso` over the numba threads."""
     out = np.zeros(px.shape[0])
     for b in prange(px.shape[0]):
         out[b] = _row_cost(b, True, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
@@ -643,7 +672,10 @@ def proxemic_cost(human_xy, mask, params: ProxemicParams = ProxemicParams(), hum
         vy = np.ascontiguousarray(vel[..., 1])
     else:
         vx = vy = np.zeros((0, 0))
-    cost_kernel = _cost_aniso if anisotropic else _cost_iso
+    if B < _PARALLEL_MIN_ROWS or numba.get_num_threads() == 1:
+        cost_kernel = _cost_aniso if anisotropic else _cost_iso
+    else:
+        cost_kernel = _cost_aniso_parallel if anisotropic else _cost_iso_parallel
     return run(cost_kernel, px, py, vx, vy, m, float(params.aniso_speed_threshold),
                   float(params.aniso_front_gain), t.xs, t.run_k, t.run_i0, t.run_i1,
                   t.run_off, t.kern, t.TK[0], t.TK[1], t.TK[2], t.shift, t.s_min,

@@ -152,6 +152,7 @@ class World:
         self.state: WorldState | None = None
         self.sensed: Sensed | None = None
         self._views = None  # the social term's velocity inputs of the last sensing (World._sense)
+        self._orca_scratch = None  # World._orca's agent arrays
 
     # ------------------------------------------------------------------------------------------
     # reset
@@ -441,9 +442,11 @@ class World:
         B, H, K = self.B, self.H, self.K
         N = H + K if self.cfg.env.robots.visible_to_humans else H
         ch = self._all_humans if compute_humans is None else np.ascontiguousarray(compute_humans, dtype=bool)
-        pos, vel, pref = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 2))
-        radius, vmax = np.empty((B, N)), np.empty((B, N))
-        compute, neighbor = np.empty((B, N), dtype=bool), np.empty((B, N), dtype=bool)
+        if self._orca_scratch is None:  # the agent arrays: the world's own, rewritten at every call
+            e = np.empty
+            self._orca_scratch = (e((B, N, 2)), e((B, N, 2)), e((B, N, 2)), e((B, N)), e((B, N)),
+                                  e((B, N), dtype=bool), e((B, N), dtype=bool))  # fmt: skip
+        pos, vel, pref, radius, vmax, compute, neighbor = self._orca_scratch
         run(sk.orca_inputs, s.human_pos, s.human_vel, s.human_goal, s.human_radius, s.human_vpref, ch,
             s.robot_pos, s.robot_vel, s.robot_radius, s.robot_vpref, s.robot_active, self._orca_pad,
             pos, vel, pref, radius, vmax, compute, neighbor)  # fmt: skip
@@ -548,7 +551,7 @@ class World:
         hv, rv = views
         th = take(s.robot_theta)
         pose = np.concatenate([take(s.robot_pos), th[:, None]], axis=1) if self.social.needs_pose else None
-        return SocialInputs(
+        return SocialInputs.trusted(  # the arrays of World._sense: float64 / bool of the right shapes
             human_rel_pos=take(sen.human_rel),
             human_rel_vel=take(hv),
             robot_vel=take(rv),

@@ -112,6 +112,18 @@ class SocialInputs:
                 raise ValueError(f"robot_pose must have shape {(M, 3)}, got {a.shape}")
             object.__setattr__(self, "robot_pose", a)
 
+    @classmethod
+    def trusted(cls, human_rel_pos, human_rel_vel, robot_vel, surface_dist, detected, robot_pose=None):
+        """The inputs without the checks and conversions of the constructor, for a caller whose
+        arrays already have the documented shapes and dtypes (float64, ``detected`` bool): the
+        world's own step."""
+        self = object.__new__(cls)
+        for name, value in (("human_rel_pos", human_rel_pos), ("human_rel_vel", human_rel_vel),
+                            ("robot_vel", robot_vel), ("surface_dist", surface_dist), ("detected", detected),
+                            ("robot_pose", robot_pose)):  # fmt: skip
+            object.__setattr__(self, name, value)
+        return self
+
     @property
     def n_rows(self) -> int:
         return self.human_rel_pos.shape[0]

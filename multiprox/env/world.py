@@ -1,7 +1,9 @@
 """The batched world: B independent crowd worlds stepped at once.
 
 All state lives in :class:`WorldState` (numpy arrays with a leading world axis B). One step is a
-sequence of array functions, with no Python loop over worlds, humans or robots on the hot path::
+sequence of compiled kernels over all worlds (``multiprox.env.step_kernels``, the human models'
+and the social term's own), the same for every B, with no Python loop over worlds, humans or robots
+on the hot path::
 
     actions -> robot kinematics -> humans (ORCA / social force) -> collisions / goals
             -> human goal resampling (arrivals, then random goal changes) -> sensing (FOV)

@@ -6,8 +6,18 @@ from __future__ import annotations
 import numpy as np
 
 from multiprox.env.sensing import flatten_obs, in_fov, rotate_from_frame, rotate_to_frame
-from multiprox.env.world import _min_dist_along, _wall_contact
+from multiprox.env.world import _wall_contact
 from multiprox.reward.base import base_reward
+
+
+def _min_dist_along(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Minimum norm of the straight segment from offsets p0 to p1 (..., 2)."""
+    dd = p1 - p0
+    den = np.einsum("...i,...i->...", dd, dd)
+    tau = np.clip(-np.einsum("...i,...i->...", p0, dd) / np.maximum(den, 1e-12), 0.0, 1.0)
+    tau = np.where(den > 1e-12, tau, 0.0)
+    closest = p0 + tau[..., None] * dd
+    return np.linalg.norm(closest, axis=-1)
 
 
 def robot_velocities(actions, vpref, frame, acting):

@@ -389,11 +389,6 @@ def test_the_front_gain_set_in_the_config_changes_the_anisotropic_cost():
     assert costs[0] < costs[1] < costs[2]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="multiprox/env/world.py (changed on another branch) still builds the params field by "
-    "field without aniso_front_gain; its proxemic_params must return ProxemicParams.from_config(cfg)",
-)
 def test_the_world_builds_its_params_from_the_config():
     from multiprox.config import load_config
     from multiprox.env.world import proxemic_params

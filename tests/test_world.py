@@ -603,14 +603,16 @@ def test_unseen_robots_observe_as_zeros_and_the_time_limit_ends_the_episode():
 
 
 def test_min_dist_along_is_over_the_step_only():
-    from multiprox.env.world import _min_dist_along
+    from multiprox.env.step_kernels import _min_dist_along
+
+    def d(p0, p1):
+        return _min_dist_along(p0[0], p0[1], p1[0], p1[1])
 
     # moving apart from 1 m (the line through the offsets passes 0.1 m away *behind* the start)
-    p0, p1 = np.array([[1.0, 0.1]]), np.array([[2.0, 0.1]])
-    np.testing.assert_allclose(_min_dist_along(p0, p1), [np.hypot(1.0, 0.1)])
+    assert d((1.0, 0.1), (2.0, 0.1)) == pytest.approx(np.hypot(1.0, 0.1), abs=1e-12)
     # crossing: closest inside the step; no relative motion: the offset itself
-    np.testing.assert_allclose(_min_dist_along(np.array([[-1.0, 0.2]]), np.array([[1.0, 0.2]])), [0.2])
-    np.testing.assert_allclose(_min_dist_along(np.array([[0.3, 0.4]]), np.array([[0.3, 0.4]])), [0.5])
+    assert d((-1.0, 0.2), (1.0, 0.2)) == pytest.approx(0.2, abs=1e-12)
+    assert d((0.3, 0.4), (0.3, 0.4)) == pytest.approx(0.5, abs=1e-12)
 
 
 def test_float32_actions_step_like_float64():

@@ -660,29 +660,10 @@ def _per_row(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
 
 
 def proxemic_params(cfg: Config):
-    from multiprox.reward.proxemic import ProxemicParams, ProxemicZone
+    """R_p's parameters of ``cfg`` (every ``reward.proxemic`` field, the sensing range and FOV)."""
+    from multiprox.reward.proxemic import ProxemicParams
 
-    p, sc = cfg.reward.proxemic, cfg.env.sensing
-    zones = tuple(ProxemicZone(name, float(z[0]), float(z[1]), float(z[2])) for name, z in p.zones.items())
-    return ProxemicParams(
-        zones=zones,
-        fov_range=sc.fov_range,
-        fov_angle=math.radians(sc.fov_angle),
-        resolution=p.resolution,
-        kernel_sigma=p.kernel_sigma,
-        lam=p.lam,
-        aniso_speed_threshold=p.aniso_speed_threshold,
-    )
-
-
-def _min_dist_along(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-    """Minimum norm of the straight segment from offsets p0 to p1 (..., 2)."""
-    dd = p1 - p0
-    den = np.einsum("...i,...i->...", dd, dd)
-    tau = np.clip(-np.einsum("...i,...i->...", p0, dd) / np.maximum(den, 1e-12), 0.0, 1.0)
-    tau = np.where(den > 1e-12, tau, 0.0)
-    closest = p0 + tau[..., None] * dd
-    return np.linalg.norm(closest, axis=-1)
+    return ProxemicParams.from_config(cfg)
 
 
 # placeholders for the outputs a kernel call does not want (no rows)

@@ -16,6 +16,8 @@ import math
 import torch
 from torch import nn
 
+from .segment_attention import segment_self_attention
+from .segment_attention import usable as segment_usable
 
 _CPU_SOFTMAX_MIN = 16  # shorter softmax axes are padded to this length on the CPU
 
@@ -96,6 +98,9 @@ class MultiHeadAttention(nn.Module):
     -> (B, Lq, E)``; with ``need_weights=True`` also the head-averaged ``(B, Lq, Lk)`` weights.
     """
 
+    #: the packed training path runs on :mod:`multiprox.graph.segment_attention`'s kernels
+    segment_kernels: bool = True
+
     def __init__(
         self,
         embed_dim: int,
@@ -172,7 +177,13 @@ class MultiHeadAttention(nn.Module):
         return torch.nn.functional.linear(x, torch.cat(ws, 0), torch.cat(bs, 0))
 
     def forward_packed_qkv(self, flat: torch.Tensor, packing) -> torch.Tensor:
-        """:meth:`forward_packed` from the projected ``(n, 3E)`` queries, keys and values."""
+        """:meth:`forward_packed` from the projected ``(n, 3E)`` queries, keys and values.
+
+        The training path on the CPU (grad enabled, float32) runs the attention on the flat
+        entities with :mod:`multiprox.graph.segment_attention`'s kernels (equal up to rounding);
+        acting and evaluation run the padded computation below."""
+        if self.segment_kernels and segment_usable(flat):
+            return self.out_proj(segment_self_attention(flat, packing, self.num_heads))
         groups = packing.groups()
         if len(groups) == 1:
             return self.out_proj(self._attend_packed(flat, packing))

@@ -14,6 +14,8 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from .gru import gru_sequence
+
 # ---------------------------------------------------------------------------------------------
 # Observation layout (produced by multiprox.env; see docs/networks.md)
 # ---------------------------------------------------------------------------------------------
@@ -220,6 +222,9 @@ class RecurrentGraphPolicy(nn.Module):
     #: Run the per-entity layers on the present entities only (:class:`Packing`); False runs
     #: them on every padded slot (the reference computation: same outputs up to rounding).
     pack_entities: bool = True
+    #: With gradients on, run the GRU over a sequence as one autograd node
+    #: (:mod:`multiprox.graph.gru`: same maths, fewer ops); False loops ``nn.GRUCell``.
+    sequence_gru: bool = True
 
     def __init__(self, preset: str = "small", critic_state_dim: int = 0, **size_overrides: Any):
         super().__init__()
@@ -325,13 +330,19 @@ class RecurrentGraphPolicy(nn.Module):
         self._check_state(state_seq)
         t, n = resets.shape[:2]
         x = self.encode(flatten_time(obs_seq)).reshape(t, n, -1)
-        h = h0
-        hs = []
-        # unbind, not x[i]: each select's backward would fill a full (T, N, in) zero tensor
-        for x_t, reset_t in zip(x.unbind(0), resets.unbind(0)):
-            h = self._gru_step(x_t, h, reset_t)
-            hs.append(h)
-        hidden = torch.stack(hs, 0).reshape(t * n, -1)
+        if self.sequence_gru and torch.is_grad_enabled() and t > 0:
+            # the update's path: the whole recurrence as one autograd node (equal up to rounding)
+            hidden = gru_sequence(self.gru, x, h0, resets)
+            h = hidden[-1]
+            hidden = hidden.reshape(t * n, -1)
+        else:
+            h = h0
+            hs = []
+            # unbind, not x[i]: each select's backward would fill a full (T, N, in) zero tensor
+            for x_t, reset_t in zip(x.unbind(0), resets.unbind(0)):
+                h = self._gru_step(x_t, h, reset_t)
+                hs.append(h)
+            hidden = torch.stack(hs, 0).reshape(t * n, -1)
         state = None if state_seq is None else state_seq.reshape(t * n, state_seq.shape[-1])
         mean, value = self._heads(hidden, state)
         return mean.reshape(t, n, 2), value.reshape(t, n), h

@@ -82,7 +82,7 @@ from multiprox.mappo.run_folder import (  # noqa: F401 (RESUMABLE_KEYS, run_outp
     truncate_progress,
     truncate_snapshots,
 )
-from multiprox.mappo.ppo import ValueNormalizer, ppo_update
+from multiprox.mappo.ppo import ValueNormalizer, make_optimizer, ppo_update
 from multiprox.mappo.stop import (  # noqa: F401 (re-exported)
     request_stop,
     signal_name,
@@ -159,7 +159,7 @@ class Trainer:
         self.policy = Policy(self.net).to(self.device)
         self.policy.train()
         self.centralised = self.policy.centralised
-        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=tc.lr, eps=1e-5)
+        self.optimizer = make_optimizer(self.policy, tc.lr, self.device)
         self.value_norm = ValueNormalizer().to(self.device) if tc.value_norm else None
 
         self.steps_per_update = self.B * tc.rollout_steps

@@ -1,0 +1,142 @@
+"""Self-attention within each row of a packed entity set, as two numba kernels (CPU training path).
+
+:meth:`multiprox.graph.attention.MultiHeadAttention.forward_packed_qkv` lays the present entities
+of every row out in a padded ``(M, W, ...)`` block and runs batched matrix products on it: on the
+CPU that is thousands of tiny matrices (``M x heads`` of ``W x head_dim``), where a batched product
+costs about half a microsecond per matrix and the permuted copies, the padding and their
+backward passes cost as much again. Here the attention runs directly on the flat ``(n, 3E)``
+projected queries / keys / values (rows are contiguous segments: entity ``i`` of a row attends to
+every entity of the same row), forward and backward, in one pass each:
+
+    s_ij = scale * q_i . k_j            (per head, j in the row of i)
+    p_ij = softmax_j(s_ij)              (max-shifted, as torch's softmax)
+    o_i  = sum_j p_ij v_j
+
+The result equals the padded computation up to float rounding (sums in another order), so it is
+used where only that matters: the PPO update's forward and backward (``torch.is_grad_enabled()``
+on a float32 CPU tensor). Acting and evaluation keep the padded torch computation bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from multiprox.jit import kernel, run
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_attn_forward(qkv, starts, counts, heads, hd, scale, out, probs):  # pragma: no cover - jit
+    e = heads * hd
+    sc = np.empty(probs.shape[2], dtype=np.float32)
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for i in range(s0, s0 + c):
+            for h in range(heads):
+                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+                mx = np.float32(-np.inf)
+                for jj in range(c):
+                    j = s0 + jj
+                    acc = np.float32(0.0)
+                    for d in range(hd):
+                        acc += qkv[i, qo + d] * qkv[j, ko + d]
+                    acc = acc * scale
+                    sc[jj] = acc
+                    if acc > mx:
+                        mx = acc
+                tot = np.float32(0.0)
+                for jj in range(c):
+                    ex = np.exp(sc[jj] - mx)
+                    sc[jj] = ex
+                    tot += ex
+                for d in range(hd):
+                    out[i, qo + d] = 0.0
+                for jj in range(c):
+                    p = sc[jj] / tot
+                    probs[i, h, jj] = p
+                    j = s0 + jj
+                    for d in range(hd):
+                        out[i, qo + d] += p * qkv[j, vo + d]
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_attn_backward(qkv, probs, dout, starts, counts, heads, hd, scale, dqkv):  # pragma: no cover
+    e = heads * hd
+    dp = np.empty(probs.shape[2], dtype=np.float32)
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for i in range(s0, s0 + c):
+            for h in range(heads):
+                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+                t = np.float32(0.0)
+                for jj in range(c):
+                    j = s0 + jj
+                    p = probs[i, h, jj]
+                    acc = np.float32(0.0)
+                    for d in range(hd):
+                        g = dout[i, qo + d]
+                        acc += g * qkv[j, vo + d]
+                        dqkv[j, vo + d] += p * g
+                    dp[jj] = acc
+                    t += p * acc
+                for jj in range(c):
+                    j = s0 + jj
+                    ds = probs[i, h, jj] * (dp[jj] - t) * scale
+                    for d in range(hd):
+                        dqkv[i, qo + d] += ds * qkv[j, ko + d]
+                        dqkv[j, ko + d] += ds * qkv[i, qo + d]
+
+
+class _SegmentSelfAttention(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, qkv, starts, counts, heads, width):
+        n, three_e = qkv.shape
+        e = three_e // 3
+        hd = e // heads
+        scale = np.float32(1.0 / math.sqrt(hd) if hd > 0 else 1.0)
+        q = qkv.detach().contiguous()
+        out = torch.empty(n, e, dtype=qkv.dtype)
+        probs = torch.empty(n, heads, max(width, 1), dtype=qkv.dtype)
+        st, ct = starts.numpy(), counts.numpy()
+        run(_seg_attn_forward, q.numpy(), st, ct, heads, hd, scale, out.numpy(), probs.numpy())
+        ctx.save_for_backward(q, probs, starts, counts)
+        ctx.heads, ctx.hd, ctx.scale = heads, hd, scale
+        return out
+
+    @staticmethod
+    def backward(ctx, dout):
+        q, probs, starts, counts = ctx.saved_tensors
+        dqkv = torch.zeros_like(q)
+        g = dout.contiguous()
+        run(
+            _seg_attn_backward,
+            q.numpy(),
+            probs.numpy(),
+            g.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            ctx.heads,
+            ctx.hd,
+            ctx.scale,
+            dqkv.numpy(),
+        )
+        return dqkv, None, None, None, None
+
+
+def usable(x: torch.Tensor) -> bool:
+    """Whether the kernels serve ``x``: the training path (grad enabled) of a float32 CPU tensor."""
+    return torch.is_grad_enabled() and x.requires_grad and x.device.type == "cpu" and x.dtype == torch.float32
+
+
+def segment_self_attention(qkv: torch.Tensor, packing, heads: int) -> torch.Tensor:
+    """Flat ``(n, 3E)`` projected queries / keys / values of a
+    :class:`multiprox.graph.common.Packing` (entities in row order) -> flat ``(n, E)`` attention
+    outputs within each row (before the output projection), with the backward pass."""
+    starts = packing.starts.to(torch.int64).contiguous()
+    counts = packing.counts.to(torch.int64).contiguous()
+    return _SegmentSelfAttention.apply(qkv, starts, counts, heads, packing.width)
+
+
+__all__ = ["segment_self_attention", "usable"]

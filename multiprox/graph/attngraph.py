@@ -24,6 +24,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from .attention import MultiHeadAttention, masked_attention
+from .segment_attention import segment_query_attention, segment_self_attention
+from .segment_attention import usable as segment_usable
 from .common import EGO_DIM, Packing, RecurrentGraphPolicy, check_obs, masked_entities, mlp
 
 HUMAN_FEATURES = 3  # observation-frame x, y and distance
@@ -93,15 +95,25 @@ class AttnGraph(RecurrentGraphPolicy):
         e = self.human_mlp(torch.cat([pos, dist], dim=-1))  # (n, e_h)
         if self.hh_q is not None and self.hh_attn.q_proj.bias is not None:
             qkv = self.hh_attn.fused_qkv(self.hh_q, self.hh_k, self.hh_v, e)  # (n, 3 e_h)
-            s = self.hh_out(self.hh_attn.forward_packed_qkv(qkv, pk))  # (n, d_out)
+            if self.hh_attn.segment_kernels and segment_usable(qkv):
+                # the update's path: the attention on the flat entities (segment_attention), and
+                # out_proj -> hh_out's linear as one linear map (two stacked linears are one)
+                a = segment_self_attention(qkv, pk, self.hh_attn.num_heads)
+                lin, op = self.hh_out[0], self.hh_attn.out_proj
+                s = F.relu(F.linear(a, lin.weight @ op.weight, lin.weight @ op.bias + lin.bias))
+            else:
+                s = self.hh_out(self.hh_attn.forward_packed_qkv(qkv, pk))  # (n, d_out)
         else:
             s = self.hh_out(self.hh_attn.forward_packed(e, e, e, pk))  # (n, d_out)
         r = self.robot_mlp(obs["ego"])  # (M, e_r)
         # robot-human attention (one query per row) as a softmax over each row's segment of the
         # flat entity list: no padded (M, W, ·) layout at all
         m = r.shape[0]
-        rows = pk.rows  # (n,) the row of each entity
         query = self.rh_query(r)  # (M, d_att)
+        if not return_weights and segment_usable(s):  # the update's path (segment_attention)
+            ctx = segment_query_attention(query, self.rh_key(s), s, pk, self.rh_scale)
+            return torch.cat([F.relu(self.robot_to_gru(r)), F.relu(self.context_to_gru(ctx))], dim=-1)
+        rows = pk.rows  # (n,) the row of each entity
         scores = (query.index_select(0, rows) * self.rh_key(s)).sum(-1) * self.rh_scale  # (n,)
         # the row maximum only shifts the exponent (softmax is invariant to it): no gradient
         top = scores.new_full((m,), float("-inf")).scatter_reduce(

@@ -67,6 +67,9 @@ def _seg_attn_backward(qkv, probs, dout, starts, counts, heads, hd, scale, dqkv)
     dp = np.empty(probs.shape[2], dtype=np.float32)
     for m in range(starts.shape[0]):
         s0, c = starts[m], counts[m]
+        for i in range(s0, s0 + c):  # every write below stays within the row's segment
+            for d in range(3 * e):
+                dqkv[i, d] = 0.0
         for i in range(s0, s0 + c):
             for h in range(heads):
                 qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
@@ -108,7 +111,7 @@ class _SegmentSelfAttention(torch.autograd.Function):
     @staticmethod
     def backward(ctx, dout):
         q, probs, starts, counts = ctx.saved_tensors
-        dqkv = torch.zeros_like(q)
+        dqkv = torch.empty_like(q)  # the kernel zeroes it
         g = dout.contiguous()
         run(
             _seg_attn_backward,
@@ -139,4 +142,103 @@ def segment_self_attention(qkv: torch.Tensor, packing, heads: int) -> torch.Tens
     return _SegmentSelfAttention.apply(qkv, starts, counts, heads, packing.width)
 
 
-__all__ = ["segment_self_attention", "usable"]
+@kernel(fastmath=True, nogil=True)
+def _seg_query_forward(query, keys, values, starts, counts, scale, out, weights):  # pragma: no cover
+    da, dv = query.shape[1], values.shape[1]
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for d in range(dv):
+            out[m, d] = 0.0
+        if c == 0:
+            continue
+        mx = np.float32(-np.inf)
+        for i in range(s0, s0 + c):
+            acc = np.float32(0.0)
+            for d in range(da):
+                acc += query[m, d] * keys[i, d]
+            acc = acc * scale
+            weights[i] = acc
+            if acc > mx:
+                mx = acc
+        tot = np.float32(0.0)
+        for i in range(s0, s0 + c):
+            ex = np.exp(weights[i] - mx)
+            weights[i] = ex
+            tot += ex
+        for i in range(s0, s0 + c):
+            w = weights[i] / tot
+            weights[i] = w
+            for d in range(dv):
+                out[m, d] += w * values[i, d]
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_query_backward(query, keys, values, weights, dout, starts, counts, scale, dq, dk, dvals):  # pragma: no cover
+    da, dv = query.shape[1], values.shape[1]
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for d in range(da):
+            dq[m, d] = 0.0
+        t = np.float32(0.0)
+        for i in range(s0, s0 + c):
+            w = weights[i]
+            acc = np.float32(0.0)
+            for d in range(dv):
+                g = dout[m, d]
+                acc += g * values[i, d]
+                dvals[i, d] = w * g
+            dk[i, 0] = acc  # dw_i, kept here until t is known
+            t += w * acc
+        for i in range(s0, s0 + c):
+            ds = weights[i] * (dk[i, 0] - t) * scale
+            for d in range(da):
+                dq[m, d] += ds * keys[i, d]
+                dk[i, d] = ds * query[m, d]
+
+
+class _SegmentQueryAttention(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, query, keys, values, starts, counts, scale):
+        q, k, v = (t.detach().contiguous() for t in (query, keys, values))
+        out = torch.empty(q.shape[0], v.shape[1], dtype=v.dtype)
+        w = torch.empty(k.shape[0], dtype=v.dtype)
+        sc = np.float32(scale)
+        run(_seg_query_forward, q.numpy(), k.numpy(), v.numpy(), starts.numpy(), counts.numpy(), sc, out.numpy(), w.numpy())
+        ctx.save_for_backward(q, k, v, w, starts, counts)
+        ctx.scale = sc
+        return out
+
+    @staticmethod
+    def backward(ctx, dout):
+        q, k, v, w, starts, counts = ctx.saved_tensors
+        dq, dk, dv = torch.empty_like(q), torch.empty_like(k), torch.empty_like(v)
+        g = dout.contiguous()
+        run(
+            _seg_query_backward,
+            q.numpy(),
+            k.numpy(),
+            v.numpy(),
+            w.numpy(),
+            g.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            ctx.scale,
+            dq.numpy(),
+            dk.numpy(),
+            dv.numpy(),
+        )
+        return dq, dk, dv, None, None, None
+
+
+def segment_query_attention(
+    query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, packing, scale: float
+) -> torch.Tensor:
+    """One query per row over the row's entities: ``query (M, d)``, flat ``keys (n, d)`` and
+    ``values (n, dv)`` of a :class:`multiprox.graph.common.Packing` -> ``(M, dv)``, the softmax
+    of ``scale * query . key`` over each row's segment (zeros for a row without entities)."""
+    starts = packing.starts.to(torch.int64).contiguous()
+    counts = packing.counts.to(torch.int64).contiguous()
+    return _SegmentQueryAttention.apply(query, keys, values, starts, counts, scale)
+
+
+__all__ = ["segment_query_attention", "segment_self_attention", "usable"]

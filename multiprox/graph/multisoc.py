@@ -51,6 +51,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from .attention import masked_softmax
+from .segment_attention import segment_graph_attention
+from .segment_attention import usable as segment_usable
 from .common import (
     EGO_COS,
     EGO_DIM,
@@ -184,6 +186,20 @@ class EdgeSelector(_AttentionBlock):
         return self.dense(packing.unpad(ctx)), p
 
 
+    def forward_segments(self, nodes: torch.Tensor, packing: Packing, self_ok: torch.Tensor):
+        """:meth:`forward_packed` for the update (grad enabled, float32 on the CPU): the attention on
+        the flat nodes with :mod:`multiprox.graph.segment_attention`'s kernel (equal up to rounding),
+        node ``i`` of a row attending to itself iff ``i < self_ok[row]``. Returns the flat outputs
+        ``(n, out)`` and the ego's probabilities ``(M, K, W)`` only, or None when the kernel does
+        not serve this pass."""
+        e = self.embed(nodes)
+        qkv = torch.cat([self.q(e), self.k(e), self.v(e)], -1)  # (n, 3E)
+        if not segment_usable(qkv):
+            return None
+        ctx, p0 = segment_graph_attention(qkv, packing, self.num_heads, self_ok)
+        return self.dense(ctx), p0
+
+
 class EgoGraphAttention(_AttentionBlock):
     """Hop 2: multi-head attention from the ego node over the edges the sampler kept (the authors'
     ``GATLayer``, evaluated for the ego's row only, which is all the policy reads)."""
@@ -217,6 +233,8 @@ class EgoGraphAttention(_AttentionBlock):
 
 class MultiSoc(RecurrentGraphPolicy):
     name = "multisoc"
+    #: the update's hop 1 runs on :mod:`multiprox.graph.segment_attention`'s kernel (CPU, float32)
+    segment_kernels: bool = True
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # The authors' GHR sizes (arguments.py defaults): edge selector 512 wide with 4 heads and a
         # 256 output, graph attention 256 wide with 8 heads, robot path 256 -> 64, GRU 128,
@@ -381,11 +399,16 @@ class MultiSoc(RecurrentGraphPolicy):
         self_ok = eye & (slot < robots_c.unsqueeze(1)).unsqueeze(2)  # (M, W, W)
         allowed = pk.mask.unsqueeze(2) & pk.mask.unsqueeze(1) & (~eye | self_ok)
 
-        x1, p = self.edge_selector.forward_packed(pk.pack(nodes), allowed, pk)  # (n, E)
+        seg = self.segment_kernels and self.edge_selector.forward_segments(pk.pack(nodes), pk, robots_c)
+        if seg:  # the update's path: the ego row's probabilities come straight out of the kernel
+            x1, p0 = seg
+        else:
+            x1, p = self.edge_selector.forward_packed(pk.pack(nodes), allowed, pk)  # (n, E)
+            p0 = p[:, :, 0]
         ego_ok = allowed[:, :1]  # (M, 1, W)
         if noise is not None:
             noise = pk.gather(noise.transpose(1, 2)).transpose(1, 2)  # (M, K, W)
-        s = self._sample_edges(p[:, :, 0], ego_ok, noise)  # (M, W)
+        s = self._sample_edges(p0, ego_ok, noise)  # (M, W)
         keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]
         return self.gat.forward_packed(x1, keep, pk), pk.scatter(s)
 

@@ -28,16 +28,21 @@ from multiprox.jit import kernel, run
 
 
 @kernel(fastmath=True, nogil=True)
-def _seg_attn_forward(qkv, starts, counts, heads, hd, scale, out, probs):  # pragma: no cover - jit
+def _seg_attn_forward(qkv, starts, counts, self_ok, heads, hd, scale, out, probs, first):  # pragma: no cover
+    # self_ok[m]: entities 0 .. self_ok[m]-1 of row m attend to themselves, the others do not
     e = heads * hd
-    sc = np.empty(probs.shape[2], dtype=np.float32)
+    w = probs.shape[2]
+    sc = np.empty(w, dtype=np.float32)
     for m in range(starts.shape[0]):
         s0, c = starts[m], counts[m]
         for i in range(s0, s0 + c):
+            skip = i - s0 if i - s0 >= self_ok[m] else -1
             for h in range(heads):
                 qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
                 mx = np.float32(-np.inf)
                 for jj in range(c):
+                    if jj == skip:
+                        continue
                     j = s0 + jj
                     acc = np.float32(0.0)
                     for d in range(hd):
@@ -48,21 +53,29 @@ def _seg_attn_forward(qkv, starts, counts, heads, hd, scale, out, probs):  # pra
                         mx = acc
                 tot = np.float32(0.0)
                 for jj in range(c):
+                    if jj == skip:
+                        sc[jj] = 0.0
+                        continue
                     ex = np.exp(sc[jj] - mx)
                     sc[jj] = ex
                     tot += ex
+                if tot > 0:
+                    tot = np.float32(1.0) / tot
                 for d in range(hd):
                     out[i, qo + d] = 0.0
-                for jj in range(c):
-                    p = sc[jj] / tot
+                for jj in range(w):
+                    p = sc[jj] * tot if jj < c else np.float32(0.0)
                     probs[i, h, jj] = p
-                    j = s0 + jj
-                    for d in range(hd):
-                        out[i, qo + d] += p * qkv[j, vo + d]
+                    if i == s0 and first.shape[0] > 0:
+                        first[m, h, jj] = p
+                    if jj < c:
+                        j = s0 + jj
+                        for d in range(hd):
+                            out[i, qo + d] += p * qkv[j, vo + d]
 
 
 @kernel(fastmath=True, nogil=True)
-def _seg_attn_backward(qkv, probs, dout, starts, counts, heads, hd, scale, dqkv):  # pragma: no cover
+def _seg_attn_backward(qkv, probs, dout, dfirst, starts, counts, heads, hd, scale, dqkv):  # pragma: no cover
     e = heads * hd
     dp = np.empty(probs.shape[2], dtype=np.float32)
     for m in range(starts.shape[0]):
@@ -82,6 +95,8 @@ def _seg_attn_backward(qkv, probs, dout, starts, counts, heads, hd, scale, dqkv)
                         g = dout[i, qo + d]
                         acc += g * qkv[j, vo + d]
                         dqkv[j, vo + d] += p * g
+                    if i == s0 and dfirst.shape[0] > 0:
+                        acc += dfirst[m, h, jj]
                     dp[jj] = acc
                     t += p * acc
                 for jj in range(c):
@@ -94,30 +109,39 @@ def _seg_attn_backward(qkv, probs, dout, starts, counts, heads, hd, scale, dqkv)
 
 class _SegmentSelfAttention(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, qkv, starts, counts, heads, width):
+    def forward(ctx, qkv, starts, counts, self_ok, heads, width, scale, want_first):
         n, three_e = qkv.shape
         e = three_e // 3
         hd = e // heads
-        scale = np.float32(1.0 / math.sqrt(hd) if hd > 0 else 1.0)
+        sc = np.float32(scale)
         q = qkv.detach().contiguous()
         out = torch.empty(n, e, dtype=qkv.dtype)
-        probs = torch.empty(n, heads, max(width, 1), dtype=qkv.dtype)
-        st, ct = starts.numpy(), counts.numpy()
-        run(_seg_attn_forward, q.numpy(), st, ct, heads, hd, scale, out.numpy(), probs.numpy())
+        w = max(width, 1)
+        probs = torch.empty(n, heads, w, dtype=qkv.dtype)
+        first = torch.empty((starts.shape[0], heads, w) if want_first else (0, 0, 0), dtype=qkv.dtype)
+        st, ct, ok = starts.numpy(), counts.numpy(), self_ok.numpy()
+        run(_seg_attn_forward, q.numpy(), st, ct, ok, heads, hd, sc, out.numpy(), probs.numpy(), first.numpy())
         ctx.save_for_backward(q, probs, starts, counts)
-        ctx.heads, ctx.hd, ctx.scale = heads, hd, scale
-        return out
+        ctx.heads, ctx.hd, ctx.scale, ctx.want_first = heads, hd, sc, want_first
+        if not want_first:
+            ctx.mark_non_differentiable(first)
+        return out, first
 
     @staticmethod
-    def backward(ctx, dout):
+    def backward(ctx, dout, dfirst):
         q, probs, starts, counts = ctx.saved_tensors
         dqkv = torch.empty_like(q)  # the kernel zeroes it
-        g = dout.contiguous()
+        g = torch.zeros(q.shape[0], q.shape[1] // 3, dtype=q.dtype) if dout is None else dout.contiguous()
+        if ctx.want_first and dfirst is not None:
+            df = dfirst.contiguous()
+        else:
+            df = torch.empty(0, 0, 0, dtype=q.dtype)
         run(
             _seg_attn_backward,
             q.numpy(),
             probs.numpy(),
             g.numpy(),
+            df.numpy(),
             starts.numpy(),
             counts.numpy(),
             ctx.heads,
@@ -125,7 +149,7 @@ class _SegmentSelfAttention(torch.autograd.Function):
             ctx.scale,
             dqkv.numpy(),
         )
-        return dqkv, None, None, None, None
+        return dqkv, None, None, None, None, None, None, None
 
 
 def usable(x: torch.Tensor) -> bool:
@@ -133,13 +157,31 @@ def usable(x: torch.Tensor) -> bool:
     return torch.is_grad_enabled() and x.requires_grad and x.device.type == "cpu" and x.dtype == torch.float32
 
 
+def _row_maps(packing):
+    return packing.starts.to(torch.int64).contiguous(), packing.counts.to(torch.int64).contiguous()
+
+
 def segment_self_attention(qkv: torch.Tensor, packing, heads: int) -> torch.Tensor:
     """Flat ``(n, 3E)`` projected queries / keys / values of a
     :class:`multiprox.graph.common.Packing` (entities in row order) -> flat ``(n, E)`` attention
     outputs within each row (before the output projection), with the backward pass."""
-    starts = packing.starts.to(torch.int64).contiguous()
-    counts = packing.counts.to(torch.int64).contiguous()
-    return _SegmentSelfAttention.apply(qkv, starts, counts, heads, packing.width)
+    starts, counts = _row_maps(packing)
+    e = qkv.shape[1] // 3
+    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+    return _SegmentSelfAttention.apply(qkv, starts, counts, counts, heads, packing.width, scale, False)[0]
+
+
+def segment_graph_attention(qkv: torch.Tensor, packing, heads: int, self_ok: torch.Tensor):
+    """As :func:`segment_self_attention`, but entity ``i`` of a row attends to itself only when
+    ``i < self_ok[row]`` (MultiSoc's edge selector: self-edges for the ego and the robots, which
+    lead every row). Returns the outputs and the first entity's (the ego's) attention
+    probabilities ``(M, heads, W)`` over its row's slots (zeros past the row's count), both
+    differentiable."""
+    starts, counts = _row_maps(packing)
+    e = qkv.shape[1] // 3
+    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+    ok = self_ok.to(torch.int64).contiguous()
+    return _SegmentSelfAttention.apply(qkv, starts, counts, ok, heads, packing.width, scale, True)
 
 
 @kernel(fastmath=True, nogil=True)
@@ -236,9 +278,8 @@ def segment_query_attention(
     """One query per row over the row's entities: ``query (M, d)``, flat ``keys (n, d)`` and
     ``values (n, dv)`` of a :class:`multiprox.graph.common.Packing` -> ``(M, dv)``, the softmax
     of ``scale * query . key`` over each row's segment (zeros for a row without entities)."""
-    starts = packing.starts.to(torch.int64).contiguous()
-    counts = packing.counts.to(torch.int64).contiguous()
+    starts, counts = _row_maps(packing)
     return _SegmentQueryAttention.apply(query, keys, values, starts, counts, scale)
 
 
-__all__ = ["segment_query_attention", "segment_self_attention", "usable"]
+__all__ = ["segment_graph_attention", "segment_query_attention", "segment_self_attention", "usable"]

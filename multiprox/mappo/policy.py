@@ -81,7 +81,9 @@ class Policy(nn.Module):
         return self.net.initial_hidden(n, device)
 
     def distribution(self, mean: torch.Tensor) -> torch.distributions.Normal:
-        return torch.distributions.Normal(mean, self.net.log_std.exp().expand_as(mean))
+        # validate_args=False: the same numbers without the argument checks (a few ops and a
+        # host sync per call)
+        return torch.distributions.Normal(mean, self.net.log_std.exp().expand_as(mean), validate_args=False)
 
     @torch.no_grad()
     def act(

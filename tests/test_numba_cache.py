@@ -16,11 +16,18 @@ import pytest
 import multiprox.env.orca
 import multiprox.env.scenarios
 import multiprox.env.social_force
+import multiprox.graph.segment_attention
 import multiprox.reward.proxemic
 from multiprox import jit
 
 WORKER = Path(__file__).with_name("cache_worker.py")
-MODULES = (multiprox.env.orca, multiprox.env.scenarios, multiprox.env.social_force, multiprox.reward.proxemic)
+MODULES = (
+    multiprox.env.orca,
+    multiprox.env.scenarios,
+    multiprox.env.social_force,
+    multiprox.reward.proxemic,
+    multiprox.graph.segment_attention,
+)
 
 
 def _start(cache, seed, generic=False):

@@ -185,7 +185,6 @@ class EdgeSelector(_AttentionBlock):
         ctx = torch.matmul(p, v).transpose(1, 2).reshape(m, w, -1)
         return self.dense(packing.unpad(ctx)), p
 
-
     def forward_segments(self, nodes: torch.Tensor, packing: Packing, self_ok: torch.Tensor):
         """:meth:`forward_packed` for the update (grad enabled, float32 on the CPU): the attention on
         the flat nodes with :mod:`multiprox.graph.segment_attention`'s kernel (equal up to rounding),

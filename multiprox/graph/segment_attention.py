@@ -120,7 +120,9 @@ class _SegmentSelfAttention(torch.autograd.Function):
         probs = torch.empty(n, heads, w, dtype=qkv.dtype)
         first = torch.empty((starts.shape[0], heads, w) if want_first else (0, 0, 0), dtype=qkv.dtype)
         st, ct, ok = starts.numpy(), counts.numpy(), self_ok.numpy()
-        run(_seg_attn_forward, q.numpy(), st, ct, ok, heads, hd, sc, out.numpy(), probs.numpy(), first.numpy())
+        run(
+            _seg_attn_forward, q.numpy(), st, ct, ok, heads, hd, sc, out.numpy(), probs.numpy(), first.numpy()
+        )
         ctx.save_for_backward(q, probs, starts, counts)
         ctx.heads, ctx.hd, ctx.scale, ctx.want_first = heads, hd, sc, want_first
         if not want_first:
@@ -215,7 +217,9 @@ def _seg_query_forward(query, keys, values, starts, counts, scale, out, weights)
 
 
 @kernel(fastmath=True, nogil=True)
-def _seg_query_backward(query, keys, values, weights, dout, starts, counts, scale, dq, dk, dvals):  # pragma: no cover
+def _seg_query_backward(
+    query, keys, values, weights, dout, starts, counts, scale, dq, dk, dvals
+):  # pragma: no cover
     da, dv = query.shape[1], values.shape[1]
     for m in range(starts.shape[0]):
         s0, c = starts[m], counts[m]
@@ -245,7 +249,17 @@ class _SegmentQueryAttention(torch.autograd.Function):
         out = torch.empty(q.shape[0], v.shape[1], dtype=v.dtype)
         w = torch.empty(k.shape[0], dtype=v.dtype)
         sc = np.float32(scale)
-        run(_seg_query_forward, q.numpy(), k.numpy(), v.numpy(), starts.numpy(), counts.numpy(), sc, out.numpy(), w.numpy())
+        run(
+            _seg_query_forward,
+            q.numpy(),
+            k.numpy(),
+            v.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            sc,
+            out.numpy(),
+            w.numpy(),
+        )
         ctx.save_for_backward(q, k, v, w, starts, counts)
         ctx.scale = sc
         return out

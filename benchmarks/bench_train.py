@@ -111,7 +111,10 @@ def run_case(case: dict) -> dict:
     if case.get("rollout"):
         over["train.rollout_steps"] = case["rollout"]
         over["train.chunk_len"] = min(16, case["rollout"])
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    try:  # a dataclass (up to the baseline commits) or a pydantic model (today's config)
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+    except TypeError:
+        known = set(TrainConfig.model_fields)
     skipped = []
     for key, value in (
         ("torch_threads", case["threads"]),

@@ -191,6 +191,8 @@ class EdgeSelector(_AttentionBlock):
         node ``i`` of a row attending to itself iff ``i < self_ok[row]``. Returns the flat outputs
         ``(n, out)`` and the ego's probabilities ``(M, K, W)`` only, or None when the kernel does
         not serve this pass."""
+        if not (torch.is_grad_enabled() and self.q.weight.requires_grad and segment_usable(self.q.weight)):
+            return None  # decided before any work: acting runs forward_packed alone
         e = self.embed(nodes)
         qkv = torch.cat([self.q(e), self.k(e), self.v(e)], -1)  # (n, 3E)
         if not segment_usable(qkv):

@@ -1,0 +1,299 @@
+"""Self-attention within each row of a packed entity set, as two numba kernels (CPU training path).
+
+:meth:`multiprox.graph.attention.MultiHeadAttention.forward_packed_qkv` lays the present entities
+of every row out in a padded ``(M, W, ...)`` block and runs batched matrix products on it: on the
+CPU that is thousands of tiny matrices (``M x heads`` of ``W x head_dim``), where a batched product
+costs about half a microsecond per matrix and the permuted copies, the padding and their
+backward passes cost as much again. Here the attention runs directly on the flat ``(n, 3E)``
+projected queries / keys / values (rows are contiguous segments: entity ``i`` of a row attends to
+every entity of the same row), forward and backward, in one pass each:
+
+    s_ij = scale * q_i . k_j            (per head, j in the row of i)
+    p_ij = softmax_j(s_ij)              (max-shifted, as torch's softmax)
+    o_i  = sum_j p_ij v_j
+
+The result equals the padded computation up to float rounding (sums in another order), so it is
+used where only that matters: the PPO update's forward and backward (``torch.is_grad_enabled()``
+on a float32 CPU tensor). Acting and evaluation keep the padded torch computation bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from multiprox.jit import kernel, run
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_attn_forward(qkv, starts, counts, self_ok, heads, hd, scale, out, probs, first):  # pragma: no cover
+    # self_ok[m]: entities 0 .. self_ok[m]-1 of row m attend to themselves, the others do not
+    e = heads * hd
+    w = probs.shape[2]
+    sc = np.empty(w, dtype=np.float32)
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for i in range(s0, s0 + c):
+            skip = i - s0 if i - s0 >= self_ok[m] else -1
+            for h in range(heads):
+                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+                mx = np.float32(-np.inf)
+                for jj in range(c):
+                    if jj == skip:
+                        continue
+                    j = s0 + jj
+                    acc = np.float32(0.0)
+                    for d in range(hd):
+                        acc += qkv[i, qo + d] * qkv[j, ko + d]
+                    acc = acc * scale
+                    sc[jj] = acc
+                    if acc > mx:
+                        mx = acc
+                tot = np.float32(0.0)
+                for jj in range(c):
+                    if jj == skip:
+                        sc[jj] = 0.0
+                        continue
+                    ex = np.exp(sc[jj] - mx)
+                    sc[jj] = ex
+                    tot += ex
+                if tot > 0:
+                    tot = np.float32(1.0) / tot
+                for d in range(hd):
+                    out[i, qo + d] = 0.0
+                for jj in range(w):
+                    p = sc[jj] * tot if jj < c else np.float32(0.0)
+                    probs[i, h, jj] = p
+                    if i == s0 and first.shape[0] > 0:
+                        first[m, h, jj] = p
+                    if jj < c:
+                        j = s0 + jj
+                        for d in range(hd):
+                            out[i, qo + d] += p * qkv[j, vo + d]
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_attn_backward(qkv, probs, dout, dfirst, starts, counts, heads, hd, scale, dqkv):  # pragma: no cover
+    e = heads * hd
+    dp = np.empty(probs.shape[2], dtype=np.float32)
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for i in range(s0, s0 + c):  # every write below stays within the row's segment
+            for d in range(3 * e):
+                dqkv[i, d] = 0.0
+        for i in range(s0, s0 + c):
+            for h in range(heads):
+                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+                t = np.float32(0.0)
+                for jj in range(c):
+                    j = s0 + jj
+                    p = probs[i, h, jj]
+                    acc = np.float32(0.0)
+                    for d in range(hd):
+                        g = dout[i, qo + d]
+                        acc += g * qkv[j, vo + d]
+                        dqkv[j, vo + d] += p * g
+                    if i == s0 and dfirst.shape[0] > 0:
+                        acc += dfirst[m, h, jj]
+                    dp[jj] = acc
+                    t += p * acc
+                for jj in range(c):
+                    j = s0 + jj
+                    ds = probs[i, h, jj] * (dp[jj] - t) * scale
+                    for d in range(hd):
+                        dqkv[i, qo + d] += ds * qkv[j, ko + d]
+                        dqkv[j, ko + d] += ds * qkv[i, qo + d]
+
+
+class _SegmentSelfAttention(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, qkv, starts, counts, self_ok, heads, width, scale, want_first):
+        n, three_e = qkv.shape
+        e = three_e // 3
+        hd = e // heads
+        sc = np.float32(scale)
+        q = qkv.detach().contiguous()
+        out = torch.empty(n, e, dtype=qkv.dtype)
+        w = max(width, 1)
+        probs = torch.empty(n, heads, w, dtype=qkv.dtype)
+        first = torch.empty((starts.shape[0], heads, w) if want_first else (0, 0, 0), dtype=qkv.dtype)
+        st, ct, ok = starts.numpy(), counts.numpy(), self_ok.numpy()
+        run(
+            _seg_attn_forward, q.numpy(), st, ct, ok, heads, hd, sc, out.numpy(), probs.numpy(), first.numpy()
+        )
+        ctx.save_for_backward(q, probs, starts, counts)
+        ctx.heads, ctx.hd, ctx.scale, ctx.want_first = heads, hd, sc, want_first
+        if not want_first:
+            ctx.mark_non_differentiable(first)
+        return out, first
+
+    @staticmethod
+    def backward(ctx, dout, dfirst):
+        q, probs, starts, counts = ctx.saved_tensors
+        dqkv = torch.empty_like(q)  # the kernel zeroes it
+        g = torch.zeros(q.shape[0], q.shape[1] // 3, dtype=q.dtype) if dout is None else dout.contiguous()
+        if ctx.want_first and dfirst is not None:
+            df = dfirst.contiguous()
+        else:
+            df = torch.empty(0, 0, 0, dtype=q.dtype)
+        run(
+            _seg_attn_backward,
+            q.numpy(),
+            probs.numpy(),
+            g.numpy(),
+            df.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            ctx.heads,
+            ctx.hd,
+            ctx.scale,
+            dqkv.numpy(),
+        )
+        return dqkv, None, None, None, None, None, None, None
+
+
+def usable(x: torch.Tensor) -> bool:
+    """Whether the kernels serve ``x``: the training path (grad enabled) of a float32 CPU tensor."""
+    return torch.is_grad_enabled() and x.requires_grad and x.device.type == "cpu" and x.dtype == torch.float32
+
+
+def _row_maps(packing):
+    return packing.starts.to(torch.int64).contiguous(), packing.counts.to(torch.int64).contiguous()
+
+
+def segment_self_attention(qkv: torch.Tensor, packing, heads: int) -> torch.Tensor:
+    """Flat ``(n, 3E)`` projected queries / keys / values of a
+    :class:`multiprox.graph.common.Packing` (entities in row order) -> flat ``(n, E)`` attention
+    outputs within each row (before the output projection), with the backward pass."""
+    starts, counts = _row_maps(packing)
+    e = qkv.shape[1] // 3
+    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+    return _SegmentSelfAttention.apply(qkv, starts, counts, counts, heads, packing.width, scale, False)[0]
+
+
+def segment_graph_attention(qkv: torch.Tensor, packing, heads: int, self_ok: torch.Tensor):
+    """As :func:`segment_self_attention`, but entity ``i`` of a row attends to itself only when
+    ``i < self_ok[row]`` (MultiSoc's edge selector: self-edges for the ego and the robots, which
+    lead every row). Returns the outputs and the first entity's (the ego's) attention
+    probabilities ``(M, heads, W)`` over its row's slots (zeros past the row's count), both
+    differentiable."""
+    starts, counts = _row_maps(packing)
+    e = qkv.shape[1] // 3
+    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+    ok = self_ok.to(torch.int64).contiguous()
+    return _SegmentSelfAttention.apply(qkv, starts, counts, ok, heads, packing.width, scale, True)
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_query_forward(query, keys, values, starts, counts, scale, out, weights):  # pragma: no cover
+    da, dv = query.shape[1], values.shape[1]
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for d in range(dv):
+            out[m, d] = 0.0
+        if c == 0:
+            continue
+        mx = np.float32(-np.inf)
+        for i in range(s0, s0 + c):
+            acc = np.float32(0.0)
+            for d in range(da):
+                acc += query[m, d] * keys[i, d]
+            acc = acc * scale
+            weights[i] = acc
+            if acc > mx:
+                mx = acc
+        tot = np.float32(0.0)
+        for i in range(s0, s0 + c):
+            ex = np.exp(weights[i] - mx)
+            weights[i] = ex
+            tot += ex
+        for i in range(s0, s0 + c):
+            w = weights[i] / tot
+            weights[i] = w
+            for d in range(dv):
+                out[m, d] += w * values[i, d]
+
+
+@kernel(fastmath=True, nogil=True)
+def _seg_query_backward(
+    query, keys, values, weights, dout, starts, counts, scale, dq, dk, dvals
+):  # pragma: no cover
+    da, dv = query.shape[1], values.shape[1]
+    for m in range(starts.shape[0]):
+        s0, c = starts[m], counts[m]
+        for d in range(da):
+            dq[m, d] = 0.0
+        t = np.float32(0.0)
+        for i in range(s0, s0 + c):
+            w = weights[i]
+            acc = np.float32(0.0)
+            for d in range(dv):
+                g = dout[m, d]
+                acc += g * values[i, d]
+                dvals[i, d] = w * g
+            dk[i, 0] = acc  # dw_i, kept here until t is known
+            t += w * acc
+        for i in range(s0, s0 + c):
+            ds = weights[i] * (dk[i, 0] - t) * scale
+            for d in range(da):
+                dq[m, d] += ds * keys[i, d]
+                dk[i, d] = ds * query[m, d]
+
+
+class _SegmentQueryAttention(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, query, keys, values, starts, counts, scale):
+        q, k, v = (t.detach().contiguous() for t in (query, keys, values))
+        out = torch.empty(q.shape[0], v.shape[1], dtype=v.dtype)
+        w = torch.empty(k.shape[0], dtype=v.dtype)
+        sc = np.float32(scale)
+        run(
+            _seg_query_forward,
+            q.numpy(),
+            k.numpy(),
+            v.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            sc,
+            out.numpy(),
+            w.numpy(),
+        )
+        ctx.save_for_backward(q, k, v, w, starts, counts)
+        ctx.scale = sc
+        return out
+
+    @staticmethod
+    def backward(ctx, dout):
+        q, k, v, w, starts, counts = ctx.saved_tensors
+        dq, dk, dv = torch.empty_like(q), torch.empty_like(k), torch.empty_like(v)
+        g = dout.contiguous()
+        run(
+            _seg_query_backward,
+            q.numpy(),
+            k.numpy(),
+            v.numpy(),
+            w.numpy(),
+            g.numpy(),
+            starts.numpy(),
+            counts.numpy(),
+            ctx.scale,
+            dq.numpy(),
+            dk.numpy(),
+            dv.numpy(),
+        )
+        return dq, dk, dv, None, None, None
+
+
+def segment_query_attention(
+    query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, packing, scale: float
+) -> torch.Tensor:
+    """One query per row over the row's entities: ``query (M, d)``, flat ``keys (n, d)`` and
+    ``values (n, dv)`` of a :class:`multiprox.graph.common.Packing` -> ``(M, dv)``, the softmax
+    of ``scale * query . key`` over each row's segment (zeros for a row without entities)."""
+    starts, counts = _row_maps(packing)
+    return _SegmentQueryAttention.apply(query, keys, values, starts, counts, scale)
+
+
+__all__ = ["segment_graph_attention", "segment_query_attention", "segment_self_attention", "usable"]

@@ -1,10 +1,12 @@
 # Why MultiSoc (one robot) learns slower than AttnGraph with the same settings
 # (docs/results.md, "MultiSoc and several robots"): the multisoc_single base runs with one of
 # MultiSoc's two sampling mechanisms turned off, 2.56e5 env-step updates x 250 = 5.12e5 steps,
-# seed 0. Compare with the multisoc_single / potential_weight base runs at 5.1e5 steps (their
-# snapshots/update_000250.pt, evaluated on the same 100 episodes).
+# seed 0. Compare with the multisoc_single base runs' snapshots/update_000250.pt (5.12e5 steps,
+# evaluated on the same 100 episodes) and the training success of potential_weight's AttnGraph
+# base runs at the same steps (docs/results.md).
 #   - gn false: no Gumbel noise in the edge sampling (deterministic edges in training too)
-#   - mt 0.0: no hard edge mask in hop 2 (every detected human reaches the graph attention)
+#   - mt 1e-06: almost no hard edge mask in hop 2 (every detected human with a sample weight
+#     above 1e-6 reaches the graph attention; the mask must lie in (0, 1))
 #
 #   multiprox sweep configs/experiments/multisoc_diagnosis.yaml --workers 1 --out results/multisoc_diagnosis
 name: multisoc_diagnosis
@@ -39,7 +41,7 @@ base:
     tensorboard: false
 grid:
   variant:
-    policy.sizes.mask_threshold: [0.1, 0.0]
+    policy.sizes.mask_threshold: [0.1, 1.0e-6]
     policy.sizes.gumbel_noise: [false, true]
 seeds: [0]
 eval:

@@ -16,6 +16,7 @@ import pytest
 import multiprox.env.orca
 import multiprox.env.scenarios
 import multiprox.env.social_force
+import multiprox.env.step_kernels
 import multiprox.graph.segment_attention
 import multiprox.reward.proxemic
 from multiprox import jit
@@ -25,6 +26,7 @@ MODULES = (
     multiprox.env.orca,
     multiprox.env.scenarios,
     multiprox.env.social_force,
+    multiprox.env.step_kernels,
     multiprox.reward.proxemic,
     multiprox.graph.segment_attention,
 )

@@ -227,6 +227,8 @@ def _init_worker(threads: int, parent: int | None = None) -> None:
         # stop request (a second Ctrl-C, or the sweep's second signal) interrupts at once
         if signum == signal.SIGINT and stop_requested() is not None:
             raise KeyboardInterrupt
+        if not _BUSY and _parent_gone():  # idle, blocked on the task queue: nothing to save
+            os._exit(0)
         if stop_requested() is None:
             request_stop(signum)
 
@@ -254,15 +256,22 @@ def _die_with_parent() -> None:
 def _execute_in_worker(task: dict) -> dict:
     """:func:`execute_run` in a pool worker; a worker whose sweep died exits after it (an
     orphan would otherwise wait for work forever)."""
+    global _BUSY
+    _BUSY = True
     try:
         res = execute_run(task)
     except BaseException:
         if _parent_gone():
             os._exit(1)
         raise
+    finally:
+        _BUSY = False
     if _parent_gone():
         os._exit(0)
     return res
+
+
+_BUSY = False  # a pool worker is running a task (else it waits on the task queue)
 
 
 def _parent_gone() -> bool:

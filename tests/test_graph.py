@@ -430,10 +430,14 @@ def test_multisoc_hard_mask_drops_weak_edges(pack):
     noise = {"gumbel": net.draw_extras(obs)["gumbel"]}
     seen = []
     if pack:  # keep is on the packed layout there: map it back to the node slots
-        packed = net.gat.forward_packed
+        packed, pruned = net.gat.forward_packed, net._hop2_segments  # acting's path, the update's
         net.gat.forward_packed = lambda x, keep, pk: (seen.append(pk.scatter(keep)), packed(x, keep, pk))[1]
+        net._hop2_segments = lambda q, c, keep, pk, r: (
+            seen.append(pk.scatter(keep)),
+            pruned(q, c, keep, pk, r),
+        )[1]
         step(net, {**obs, **noise})
-        del net.gat.forward_packed
+        del net.gat.forward_packed, net._hop2_segments
     else:
         hook = net.gat.register_forward_pre_hook(lambda mod, args: seen.append(args[1]))
         step(net, {**obs, **noise})

@@ -129,3 +129,40 @@ def test_gru_sequence_is_the_cell_loop_with_resets():
     with torch.enable_grad():
         out = gru_sequence(cell, x, bad, r)
     assert torch.isfinite(out[:, 0]).all()
+
+
+def test_graph_attention_kernel_on_a_subset_of_queries_matches_padded_attention():
+    """segment_graph_attention for some queries of each row (the self-edge rule, outputs and
+    probabilities, both differentiated) against masked softmax attention on the padded rows."""
+    from multiprox.graph.attention import masked_softmax
+    from multiprox.graph.common import Packing
+    from multiprox.graph.segment_attention import segment_graph_attention
+
+    g = torch.Generator().manual_seed(0)
+    m, w, heads, e = 9, 7, 2, 8
+    counts = torch.tensor([1, 2, 7, 3, 0, 5, 4, 6, 1])
+    mask = torch.arange(w) < counts[:, None]
+    pk = Packing(mask)
+    self_ok = torch.tensor([1, 2, 3, 1, 0, 2, 1, 4, 1])
+    qkv = torch.randn(int(counts.sum()), 3 * e, generator=g, requires_grad=True)
+    queries = torch.tensor([0, 2, 3, 5, 9, 11, 13, 14, int(counts.sum()) - 1])  # some of every kind
+    out, probs = segment_graph_attention(qkv, pk, heads, self_ok, queries=queries)
+    g_out, g_p = torch.randn(out.shape, generator=g), torch.randn(probs.shape, generator=g)
+    (out * g_out).sum().add((probs * g_p).sum()).backward()
+    fast = (out.detach(), probs.detach(), qkv.grad.clone())
+
+    qkv.grad = None
+    pad = pk.pad(qkv)  # (M, W, 3E)
+    d = e // heads
+    q, k, v = pad.reshape(m, pk.width, 3, heads, d).permute(2, 0, 3, 1, 4).unbind(0)  # (M, h, W, d)
+    slot = torch.arange(pk.width)
+    eye = torch.eye(pk.width, dtype=torch.bool)
+    allowed = pk.mask[:, None, :] & (~eye | (slot < self_ok[:, None]).unsqueeze(2))  # (M, W, W)
+    p = masked_softmax(q @ k.transpose(-2, -1) / d**0.5, allowed.unsqueeze(1))  # (M, h, W, W)
+    o = (p @ v).transpose(1, 2).reshape(m * pk.width, e)
+    rows, slots = pk.rows[queries], queries - pk.starts[pk.rows[queries]]
+    ref_out = o[rows * pk.width + slots]
+    ref_p = p[rows, :, slots]  # (nq, h, W)
+    (ref_out * g_out).sum().add((ref_p * g_p).sum()).backward()
+    assert torch.allclose(fast[0], ref_out, atol=1e-6) and torch.allclose(fast[1], ref_p, atol=1e-6)
+    assert torch.allclose(fast[2], qkv.grad, atol=1e-5)

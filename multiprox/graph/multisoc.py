@@ -51,7 +51,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from .attention import masked_softmax
-from .segment_attention import segment_graph_attention
+from .segment_attention import segment_graph_attention, segment_rows_attention
 from .segment_attention import usable as segment_usable
 from .common import (
     EGO_COS,
@@ -186,19 +186,28 @@ class EdgeSelector(_AttentionBlock):
         return self.dense(packing.unpad(ctx)), p
 
     def forward_segments(self, nodes: torch.Tensor, packing: Packing, self_ok: torch.Tensor):
-        """:meth:`forward_packed` for the update (grad enabled, float32 on the CPU): the attention on
-        the flat nodes with :mod:`multiprox.graph.segment_attention`'s kernel (equal up to rounding),
-        node ``i`` of a row attending to itself iff ``i < self_ok[row]``. Returns the flat outputs
-        ``(n, out)`` and the ego's probabilities ``(M, K, W)`` only, or None when the kernel does
-        not serve this pass."""
+        """:meth:`forward_packed` for the update (grad enabled, float32 on the CPU), for the ego's
+        queries only: the attention on the flat nodes with
+        :mod:`multiprox.graph.segment_attention`'s kernel (equal up to rounding), node ``i`` of a
+        row attending to itself iff ``i < self_ok[row]``. Returns the projected ``qkv (n, 3E)``
+        (for :meth:`segment_outputs` of the nodes hop 2 reads), the ego's attention outputs
+        before the dense layer ``(M, E)`` and its probabilities ``(M, K, W)``, or None when the
+        kernel does not serve this pass."""
         if not (torch.is_grad_enabled() and self.q.weight.requires_grad and segment_usable(self.q.weight)):
             return None  # decided before any work: acting runs forward_packed alone
         e = self.embed(nodes)
         qkv = torch.cat([self.q(e), self.k(e), self.v(e)], -1)  # (n, 3E)
         if not segment_usable(qkv):
             return None
-        ctx, p0 = segment_graph_attention(qkv, packing, self.num_heads, self_ok)
-        return self.dense(ctx), p0
+        ctx0, p0 = segment_graph_attention(qkv, packing, self.num_heads, self_ok, queries=packing.starts)
+        return qkv, ctx0, p0
+
+    def segment_outputs(
+        self, qkv: torch.Tensor, packing: Packing, self_ok: torch.Tensor, queries: torch.Tensor
+    ):
+        """The attention outputs before the dense layer ``(nq, E)`` of the nodes ``queries``
+        (flat indices), from :meth:`forward_segments`' ``qkv``."""
+        return segment_graph_attention(qkv, packing, self.num_heads, self_ok, queries=queries)[0]
 
 
 class EgoGraphAttention(_AttentionBlock):
@@ -402,7 +411,7 @@ class MultiSoc(RecurrentGraphPolicy):
 
         seg = self.segment_kernels and self.edge_selector.forward_segments(pk.pack(nodes), pk, robots_c)
         if seg:  # the update's path: the ego row's probabilities come straight out of the kernel
-            x1, p0 = seg
+            qkv, ctx0, p0 = seg
         else:
             x1, p = self.edge_selector.forward_packed(pk.pack(nodes), allowed, pk)  # (n, E)
             p0 = p[:, :, 0]
@@ -411,7 +420,43 @@ class MultiSoc(RecurrentGraphPolicy):
             noise = pk.gather(noise.transpose(1, 2)).transpose(1, 2)  # (M, K, W)
         s = self._sample_edges(p0, ego_ok, noise)  # (M, W)
         keep = (s.detach() >= self.mask_threshold) & ego_ok[:, 0]
+        if seg:
+            return self._hop2_segments(qkv, ctx0, keep, pk, robots_c), pk.scatter(s)
         return self.gat.forward_packed(x1, keep, pk), pk.scatter(s)
+
+    def _hop2_segments(
+        self, qkv: torch.Tensor, ctx0: torch.Tensor, keep: torch.Tensor, pk: Packing, robots_c: torch.Tensor
+    ) -> torch.Tensor:
+        """Hop 2 on the update's path (:meth:`EgoGraphAttention.forward_packed` up to rounding).
+        The ego reads only the nodes the sampler kept, so hop 1's outputs (its attention and dense
+        layer), hop 2's node MLP and its keys / values are computed for the ego and the kept nodes
+        alone (about a third of a row's nodes); the ego's attention over the kept nodes is one
+        segment kernel call with the heads as rows. ``qkv``, ``ctx0``: hop 1's projections and
+        the ego's attention outputs (:meth:`EdgeSelector.forward_segments`)."""
+        gat, m = self.gat, keep.shape[0]
+        others = keep.clone()
+        others[:, 0] = False  # kept nodes other than the ego, whose outputs hop 1 has not made yet
+        queries = others.reshape(-1).index_select(0, pk.dst).nonzero().squeeze(1)  # into pk's entities
+        ctx_o = self.edge_selector.segment_outputs(qkv, pk, robots_c, queries)
+        e = gat.embed(self.edge_selector.dense(torch.cat([ctx0, ctx_o], 0)))  # (M + n_o, E2)
+        # e's row of every kept slot: the ego's is its row, the others follow in row-major order
+        where = torch.zeros(keep.shape, dtype=torch.int64, device=keep.device)
+        where[:, 0] = torch.arange(m, device=keep.device)
+        where[others] = m + torch.arange(queries.shape[0], device=keep.device)
+        ek = e.index_select(0, where[keep])  # the kept nodes, row by row
+        heads = gat.num_heads
+        d = e.shape[1] // heads
+        nk = ek.shape[0]
+        # heads as rows: row (g, m) is head g of row m; its segment the head-g slices of row m's keys
+        kpk = Packing(keep)
+        q = gat.q(e[:m]).reshape(m, heads, d).transpose(0, 1).reshape(heads * m, d)
+        k = gat.k(ek).reshape(nk, heads, d).transpose(0, 1).reshape(heads * nk, d)
+        v = gat.v(ek).reshape(nk, heads, d).transpose(0, 1).reshape(heads * nk, d)
+        offs = torch.arange(heads, device=keep.device).unsqueeze(1) * nk
+        starts = (offs + kpk.starts.unsqueeze(0)).reshape(-1)
+        counts = kpk.counts.repeat(heads)
+        ctx = segment_rows_attention(q, k, v, starts, counts, 1.0 / math.sqrt(d))  # (heads*M, d)
+        return gat.dense(ctx.reshape(heads, m, d).transpose(0, 1).reshape(m, heads * d))
 
     def _encode_nodes(
         self, nodes: torch.Tensor, mask: torch.Tensor, robot_nodes: int, noise: torch.Tensor | None

@@ -28,130 +28,121 @@ from multiprox.jit import kernel, run
 
 
 @kernel(fastmath=True, nogil=True)
-def _seg_attn_forward(qkv, starts, counts, self_ok, heads, hd, scale, out, probs, first):  # pragma: no cover
-    # self_ok[m]: entities 0 .. self_ok[m]-1 of row m attend to themselves, the others do not
+def _seg_attn_forward(
+    qkv, qidx, qrow, starts, counts, self_ok, heads, hd, scale, out, probs
+):  # pragma: no cover
+    # query r is entity qidx[r] of row qrow[m]; entities 0 .. self_ok[m]-1 of row m attend to
+    # themselves, the others do not
     e = heads * hd
     w = probs.shape[2]
     sc = np.empty(w, dtype=np.float32)
-    for m in range(starts.shape[0]):
+    for r in range(qidx.shape[0]):
+        i, m = qidx[r], qrow[r]
         s0, c = starts[m], counts[m]
-        for i in range(s0, s0 + c):
-            skip = i - s0 if i - s0 >= self_ok[m] else -1
-            for h in range(heads):
-                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
-                mx = np.float32(-np.inf)
-                for jj in range(c):
-                    if jj == skip:
-                        continue
-                    j = s0 + jj
-                    acc = np.float32(0.0)
-                    for d in range(hd):
-                        acc += qkv[i, qo + d] * qkv[j, ko + d]
-                    acc = acc * scale
-                    sc[jj] = acc
-                    if acc > mx:
-                        mx = acc
-                tot = np.float32(0.0)
-                for jj in range(c):
-                    if jj == skip:
-                        sc[jj] = 0.0
-                        continue
-                    ex = np.exp(sc[jj] - mx)
-                    sc[jj] = ex
-                    tot += ex
-                if tot > 0:
-                    tot = np.float32(1.0) / tot
+        skip = i - s0 if i - s0 >= self_ok[m] else -1
+        for h in range(heads):
+            qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+            mx = np.float32(-np.inf)
+            for jj in range(c):
+                if jj == skip:
+                    continue
+                j = s0 + jj
+                acc = np.float32(0.0)
                 for d in range(hd):
-                    out[i, qo + d] = 0.0
-                for jj in range(w):
-                    p = sc[jj] * tot if jj < c else np.float32(0.0)
-                    probs[i, h, jj] = p
-                    if i == s0 and first.shape[0] > 0:
-                        first[m, h, jj] = p
-                    if jj < c:
-                        j = s0 + jj
-                        for d in range(hd):
-                            out[i, qo + d] += p * qkv[j, vo + d]
+                    acc += qkv[i, qo + d] * qkv[j, ko + d]
+                acc = acc * scale
+                sc[jj] = acc
+                if acc > mx:
+                    mx = acc
+            tot = np.float32(0.0)
+            for jj in range(c):
+                if jj == skip:
+                    sc[jj] = 0.0
+                    continue
+                ex = np.exp(sc[jj] - mx)
+                sc[jj] = ex
+                tot += ex
+            if tot > 0:
+                tot = np.float32(1.0) / tot
+            for d in range(hd):
+                out[r, qo + d] = 0.0
+            for jj in range(w):
+                p = sc[jj] * tot if jj < c else np.float32(0.0)
+                probs[r, h, jj] = p
+                if jj < c:
+                    j = s0 + jj
+                    for d in range(hd):
+                        out[r, qo + d] += p * qkv[j, vo + d]
 
 
 @kernel(fastmath=True, nogil=True)
-def _seg_attn_backward(qkv, probs, dout, dfirst, starts, counts, heads, hd, scale, dqkv):  # pragma: no cover
+def _seg_attn_backward(
+    qkv, qidx, qrow, probs, dout, dprobs, starts, counts, heads, hd, scale, dqkv
+):  # pragma: no cover
     e = heads * hd
     dp = np.empty(probs.shape[2], dtype=np.float32)
-    for m in range(starts.shape[0]):
+    with_dp = dprobs.shape[0] > 0
+    for i in range(dqkv.shape[0]):
+        for d in range(3 * e):
+            dqkv[i, d] = 0.0
+    for r in range(qidx.shape[0]):
+        i, m = qidx[r], qrow[r]
         s0, c = starts[m], counts[m]
-        for i in range(s0, s0 + c):  # every write below stays within the row's segment
-            for d in range(3 * e):
-                dqkv[i, d] = 0.0
-        for i in range(s0, s0 + c):
-            for h in range(heads):
-                qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
-                t = np.float32(0.0)
-                for jj in range(c):
-                    j = s0 + jj
-                    p = probs[i, h, jj]
-                    acc = np.float32(0.0)
-                    for d in range(hd):
-                        g = dout[i, qo + d]
-                        acc += g * qkv[j, vo + d]
-                        dqkv[j, vo + d] += p * g
-                    if i == s0 and dfirst.shape[0] > 0:
-                        acc += dfirst[m, h, jj]
-                    dp[jj] = acc
-                    t += p * acc
-                for jj in range(c):
-                    j = s0 + jj
-                    ds = probs[i, h, jj] * (dp[jj] - t) * scale
-                    for d in range(hd):
-                        dqkv[i, qo + d] += ds * qkv[j, ko + d]
-                        dqkv[j, ko + d] += ds * qkv[i, qo + d]
+        for h in range(heads):
+            qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
+            t = np.float32(0.0)
+            for jj in range(c):
+                j = s0 + jj
+                p = probs[r, h, jj]
+                acc = np.float32(0.0)
+                for d in range(hd):
+                    g = dout[r, qo + d]
+                    acc += g * qkv[j, vo + d]
+                    dqkv[j, vo + d] += p * g
+                if with_dp:
+                    acc += dprobs[r, h, jj]
+                dp[jj] = acc
+                t += p * acc
+            for jj in range(c):
+                j = s0 + jj
+                ds = probs[r, h, jj] * (dp[jj] - t) * scale
+                for d in range(hd):
+                    dqkv[i, qo + d] += ds * qkv[j, ko + d]
+                    dqkv[j, ko + d] += ds * qkv[i, qo + d]
 
 
 class _SegmentSelfAttention(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, qkv, starts, counts, self_ok, heads, width, scale, want_first):
-        n, three_e = qkv.shape
+    def forward(ctx, qkv, qidx, qrow, starts, counts, self_ok, heads, width, scale, want_probs):
+        three_e = qkv.shape[1]
         e = three_e // 3
         hd = e // heads
         sc = np.float32(scale)
         q = qkv.detach().contiguous()
-        out = torch.empty(n, e, dtype=qkv.dtype)
-        w = max(width, 1)
-        probs = torch.empty(n, heads, w, dtype=qkv.dtype)
-        first = torch.empty((starts.shape[0], heads, w) if want_first else (0, 0, 0), dtype=qkv.dtype)
+        nq = qidx.shape[0]
+        out = torch.empty(nq, e, dtype=qkv.dtype)
+        probs = torch.empty(nq, heads, max(width, 1), dtype=qkv.dtype)
         st, ct, ok = starts.numpy(), counts.numpy(), self_ok.numpy()
-        run(
-            _seg_attn_forward, q.numpy(), st, ct, ok, heads, hd, sc, out.numpy(), probs.numpy(), first.numpy()
-        )
-        ctx.save_for_backward(q, probs, starts, counts)
-        ctx.heads, ctx.hd, ctx.scale, ctx.want_first = heads, hd, sc, want_first
-        if not want_first:
-            ctx.mark_non_differentiable(first)
-        return out, first
+        run(_seg_attn_forward, q.numpy(), qidx.numpy(), qrow.numpy(), st, ct, ok, heads, hd, sc, out.numpy(),
+            probs.numpy())  # fmt: skip
+        ctx.save_for_backward(q, qidx, qrow, probs, starts, counts)
+        ctx.heads, ctx.hd, ctx.scale, ctx.want_probs = heads, hd, sc, want_probs
+        if not want_probs:
+            ctx.mark_non_differentiable(probs)
+        return out, probs
 
     @staticmethod
-    def backward(ctx, dout, dfirst):
-        q, probs, starts, counts = ctx.saved_tensors
+    def backward(ctx, dout, dprobs):
+        q, qidx, qrow, probs, starts, counts = ctx.saved_tensors
         dqkv = torch.empty_like(q)  # the kernel zeroes it
-        g = torch.zeros(q.shape[0], q.shape[1] // 3, dtype=q.dtype) if dout is None else dout.contiguous()
-        if ctx.want_first and dfirst is not None:
-            df = dfirst.contiguous()
+        g = torch.zeros(probs.shape[0], q.shape[1] // 3, dtype=q.dtype) if dout is None else dout.contiguous()
+        if ctx.want_probs and dprobs is not None:
+            dp = dprobs.contiguous()
         else:
-            df = torch.empty(0, 0, 0, dtype=q.dtype)
-        run(
-            _seg_attn_backward,
-            q.numpy(),
-            probs.numpy(),
-            g.numpy(),
-            df.numpy(),
-            starts.numpy(),
-            counts.numpy(),
-            ctx.heads,
-            ctx.hd,
-            ctx.scale,
-            dqkv.numpy(),
-        )
-        return dqkv, None, None, None, None, None, None, None
+            dp = torch.empty(0, 0, 0, dtype=q.dtype)
+        run(_seg_attn_backward, q.numpy(), qidx.numpy(), qrow.numpy(), probs.numpy(), g.numpy(), dp.numpy(),
+            starts.numpy(), counts.numpy(), ctx.heads, ctx.hd, ctx.scale, dqkv.numpy())  # fmt: skip
+        return dqkv, None, None, None, None, None, None, None, None, None
 
 
 def usable(x: torch.Tensor) -> bool:
@@ -163,27 +154,39 @@ def _row_maps(packing):
     return packing.starts.to(torch.int64).contiguous(), packing.counts.to(torch.int64).contiguous()
 
 
+def _scale(e: int, heads: int) -> float:
+    return 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+
+
 def segment_self_attention(qkv: torch.Tensor, packing, heads: int) -> torch.Tensor:
     """Flat ``(n, 3E)`` projected queries / keys / values of a
     :class:`multiprox.graph.common.Packing` (entities in row order) -> flat ``(n, E)`` attention
     outputs within each row (before the output projection), with the backward pass."""
     starts, counts = _row_maps(packing)
-    e = qkv.shape[1] // 3
-    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
-    return _SegmentSelfAttention.apply(qkv, starts, counts, counts, heads, packing.width, scale, False)[0]
+    qidx = torch.arange(qkv.shape[0], dtype=torch.int64)
+    qrow = packing.rows.to(torch.int64).contiguous()
+    scale = _scale(qkv.shape[1] // 3, heads)
+    return _SegmentSelfAttention.apply(
+        qkv, qidx, qrow, starts, counts, counts, heads, packing.width, scale, False
+    )[0]
 
 
-def segment_graph_attention(qkv: torch.Tensor, packing, heads: int, self_ok: torch.Tensor):
-    """As :func:`segment_self_attention`, but entity ``i`` of a row attends to itself only when
-    ``i < self_ok[row]`` (MultiSoc's edge selector: self-edges for the ego and the robots, which
-    lead every row). Returns the outputs and the first entity's (the ego's) attention
-    probabilities ``(M, heads, W)`` over its row's slots (zeros past the row's count), both
-    differentiable."""
+def segment_graph_attention(
+    qkv: torch.Tensor, packing, heads: int, self_ok: torch.Tensor, queries: torch.Tensor | None = None
+):
+    """As :func:`segment_self_attention` for the entities ``queries`` (flat indices, default all),
+    but entity ``i`` of a row attends to itself only when ``i < self_ok[row]`` (MultiSoc's edge
+    selector: self-edges for the ego and the robots, which lead every row). Returns the outputs
+    ``(nq, E)`` and each query's attention probabilities ``(nq, heads, W)`` over its row's slots
+    (zeros past the row's count), both differentiable."""
     starts, counts = _row_maps(packing)
-    e = qkv.shape[1] // 3
-    scale = 1.0 / math.sqrt(e // heads) if e // heads > 0 else 1.0
+    if queries is None:
+        queries = torch.arange(qkv.shape[0], dtype=torch.int64)
+    qidx = queries.to(torch.int64).contiguous()
+    qrow = packing.rows.index_select(0, qidx).to(torch.int64).contiguous()
     ok = self_ok.to(torch.int64).contiguous()
-    return _SegmentSelfAttention.apply(qkv, starts, counts, ok, heads, packing.width, scale, True)
+    scale = _scale(qkv.shape[1] // 3, heads)
+    return _SegmentSelfAttention.apply(qkv, qidx, qrow, starts, counts, ok, heads, packing.width, scale, True)
 
 
 @kernel(fastmath=True, nogil=True)
@@ -296,4 +299,25 @@ def segment_query_attention(
     return _SegmentQueryAttention.apply(query, keys, values, starts, counts, scale)
 
 
-__all__ = ["segment_graph_attention", "segment_query_attention", "segment_self_attention", "usable"]
+def segment_rows_attention(
+    query: torch.Tensor,
+    keys: torch.Tensor,
+    values: torch.Tensor,
+    starts: torch.Tensor,
+    counts: torch.Tensor,
+    scale: float,
+) -> torch.Tensor:
+    """:func:`segment_query_attention` with the segments given directly: query row ``r`` attends
+    over ``keys[starts[r] : starts[r] + counts[r]]`` (segments may come in any order)."""
+    st = starts.to(torch.int64).contiguous()
+    ct = counts.to(torch.int64).contiguous()
+    return _SegmentQueryAttention.apply(query, keys, values, st, ct, scale)
+
+
+__all__ = [
+    "segment_graph_attention",
+    "segment_query_attention",
+    "segment_rows_attention",
+    "segment_self_attention",
+    "usable",
+]

@@ -14,7 +14,8 @@ Every compiled kernel of the package is declared with :func:`kernel` instead of
   it was. When the folder cannot be created or written, the kernels compile in each process.
 * **One cache index per kernel.** Kernels are top-level functions with names of their own (no
   closures compiled twice under one name, which numba tells apart only by a hash of their
-  closure variables).
+  closure variables). A function compiled twice, serial and parallel
+  (:func:`serial_and_parallel`), is compiled the second time as a copy with a name of its own.
 * **Recovery.** When a kernel loaded from the cache fails (a corrupt or truncated file, a
   half-written index, machine code that does not fit this process), :func:`run` warns once,
   drops that kernel's cache entries, recompiles it and calls it again; a second failure is
@@ -29,12 +30,13 @@ from __future__ import annotations
 
 import os
 import tempfile
+import types
 import warnings
 from pathlib import Path
 
 import numba
 
-__all__ = ["CACHE_ENV", "cache_dir", "kernel", "run"]
+__all__ = ["CACHE_ENV", "cache_dir", "kernel", "run", "serial_and_parallel"]
 
 #: Environment variable: the cache root folder, or ``0`` / ``off`` for no caching.
 CACHE_ENV = "MULTIPROX_NUMBA_CACHE"
@@ -93,6 +95,18 @@ def kernel(**options):
         return dispatcher
 
     return decorate
+
+
+def serial_and_parallel(func, **options):
+    """Two kernels of one function whose loop over independent items is a ``prange``: the serial
+    one (``prange`` runs as ``range``) named as ``func``, and the one over the numba threads named
+    ``<func>_parallel``. One body, so the same code gives the same bits; each has a cache index of
+    its own (numba names a cache after the function)."""
+    name = func.__name__ + "_parallel"
+    copy = types.FunctionType(func.__code__, func.__globals__, name, func.__defaults__, func.__closure__)
+    copy.__qualname__ = func.__qualname__ + "_parallel"
+    copy.__module__, copy.__doc__, copy.__kwdefaults__ = func.__module__, func.__doc__, func.__kwdefaults__
+    return kernel(**options)(func), kernel(parallel=True, **options)(copy)
 
 
 _recovered: set[str] = set()

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from multiprox.jit import kernel, run
+from multiprox.jit import kernel, run, serial_and_parallel
 
 __all__ = ["OrcaParams", "PreparedObstacles", "compute_velocities", "orca_step", "prepare_obstacles"]
 
@@ -975,7 +975,6 @@ def _orca_chunk(
         out[b, i, 1] = result[1]
 
 
-@kernel()
 def _orca_kernel(
     pos,
     vel,
@@ -1000,64 +999,9 @@ def _orca_kernel(
     t_root,
     out,
 ):
-    """One ORCA step of every computed agent of B worlds into ``out`` (serial)."""
-    B = pos.shape[0]
-    N = pos.shape[1]
-    nChunks = (B * N + _CHUNK - 1) // _CHUNK
-    for c in range(nChunks):
-        _orca_chunk(
-            c,
-            pos,
-            vel,
-            pref,
-            radius,
-            max_speed,
-            compute_mask,
-            neighbor_mask,
-            neighbor_dist,
-            max_neighbors,
-            time_horizon,
-            time_horizon_obst,
-            dt,
-            o_point,
-            o_dir,
-            o_convex,
-            o_next,
-            o_prev,
-            t_obst,
-            t_left,
-            t_right,
-            t_root,
-            out,
-        )
-
-
-@kernel(parallel=True)
-def _orca_kernel_parallel(
-    pos,
-    vel,
-    pref,
-    radius,
-    max_speed,
-    compute_mask,
-    neighbor_mask,
-    neighbor_dist,
-    max_neighbors,
-    time_horizon,
-    time_horizon_obst,
-    dt,
-    o_point,
-    o_dir,
-    o_convex,
-    o_next,
-    o_prev,
-    t_obst,
-    t_left,
-    t_right,
-    t_root,
-    out,
-):
-    """:func:`_orca_kernel` over the numba threads, a chunk per task."""
+    """One ORCA step of every computed agent of B worlds into ``out``, a chunk of agents per loop
+    item: compiled serial as ``_orca_kernel`` and over the numba threads, a chunk per task, as
+    ``_orca_kernel_parallel`` (:func:`~multiprox.jit.serial_and_parallel`)."""
     B = pos.shape[0]
     N = pos.shape[1]
     nChunks = (B * N + _CHUNK - 1) // _CHUNK
@@ -1087,6 +1031,9 @@ def _orca_kernel_parallel(
             t_root,
             out,
         )
+
+
+_orca_kernel, _orca_kernel_parallel = serial_and_parallel(_orca_kernel)
 
 
 # --------------------------------------------------------------------------------------------

@@ -85,7 +85,7 @@ from numba import njit, prange
 
 from multiprox.config import Config, ProxemicConfig, SensingConfig, check_costmap
 from multiprox.contract import DEFAULT_ZONES as _PAPER_ZONES
-from multiprox.jit import kernel, run
+from multiprox.jit import run, serial_and_parallel
 
 __all__ = [
     "DEFAULT_ZONES",
@@ -433,7 +433,7 @@ def _cbits(s, s_cut):
 @njit(inline="always", fastmath={"contract"})
 def _row_cost(b, aniso, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off,
               kern, T0, T1, T2, shift, s_min, s_cut):  # fmt: skip
-    """C of robot row ``b``.  Inlined into the two kernels below with ``aniso`` a constant, so
+    """C of robot row ``b``.  Inlined into the kernels below with ``aniso`` a constant, so
     the isotropic kernel carries no trace of the anisotropic sweep (which cost it 15%).
     Indices are unsigned so numba emits no negative-index wraparound (which would stop LLVM
     from vectorising the sweeps)."""
@@ -596,57 +596,40 @@ def _row_cost(b, aniso, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_
     return tot
 
 
-# Four top-level kernels (not one closure compiled several times): each has a cache index of its
-# own, so processes that compile and load them side by side never mix the isotropic and
-# anisotropic machine code (tests/test_numba_cache.py). The serial ones serve a few rows (one
-# world's robots): a parallel launch costs more than a row there, and on a loaded machine it can
-# stall for a scheduler time slice (measured with one numba thread, one row: 400 us against 45).
-# Both variants run the same inlined row code, so their results are the same bits.
+# Two functions, the isotropic and the anisotropic metric, each compiled serial and parallel
+# (multiprox.jit.serial_and_parallel): four top-level kernels, each with a cache index of its own,
+# so processes that compile and load them side by side never mix the isotropic and anisotropic
+# machine code (tests/test_numba_cache.py). The serial ones serve a few rows (one world's robots):
+# a parallel launch costs more than a row there, and on a loaded machine it can stall for a
+# scheduler time slice (measured with one numba thread, one row: 400 us against 45). All four run
+# the same inlined row code, so the serial and parallel results are the same bits. The metric is a
+# constant written in each loop body: handed through a shared inlined helper it reaches the
+# parallel kernel's outlined loop as a run-time argument (measured 6-9 % more CPU time).
 _PARALLEL_MIN_ROWS = 4
 
 
-@kernel(fastmath={"contract"})
 def _cost_iso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1, T2,
               shift, s_min, s_cut):  # fmt: skip
-    """C per robot row, isotropic metric (serial)."""
+    """C per robot row, isotropic metric."""
     out = np.zeros(px.shape[0])
-    for b in range(px.shape[0]):
+    for b in prange(px.shape[0]):
         out[b] = _row_cost(b, False, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
                            run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
     return out
 
 
-@kernel(fastmath={"contract"})
 def _cost_aniso(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0, T1,
                 T2, shift, s_min, s_cut):  # fmt: skip
-    """C per robot row, anisotropic metric (moving humans' fields stretched ahead of them; serial)."""
-    out = np.zeros(px.shape[0])
-    for b in range(px.shape[0]):
-        out[b] = _row_cost(b, True, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
-                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
-    return out
-
-
-@kernel(parallel=True, fastmath={"contract"})
-def _cost_iso_parallel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0,
-                       T1, T2, shift, s_min, s_cut):  # fmt: skip
-    """:func:`_cost_iso` over the numba threads."""
-    out = np.zeros(px.shape[0])
-    for b in prange(px.shape[0]):
-        out[b] = _row_cost(b, False, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
-                           run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
-    return out
-
-
-@kernel(parallel=True, fastmath={"contract"})
-def _cost_aniso_parallel(px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1, run_off, kern, T0,
-                         T1, T2, shift, s_min, s_cut):  # fmt: skip
-    """:func:`_cost_aniso` over the numba threads."""
+    """C per robot row, anisotropic metric (moving humans' fields stretched ahead of them)."""
     out = np.zeros(px.shape[0])
     for b in prange(px.shape[0]):
         out[b] = _row_cost(b, True, px, py, vx, vy, mask, thr, gain, xs, run_k, run_i0, run_i1,
                            run_off, kern, T0, T1, T2, shift, s_min, s_cut)  # fmt: skip
     return out
+
+
+_cost_iso, _cost_iso_parallel = serial_and_parallel(_cost_iso, fastmath={"contract"})
+_cost_aniso, _cost_aniso_parallel = serial_and_parallel(_cost_aniso, fastmath={"contract"})
 
 
 # --------------------------------------------------------------------------- public API

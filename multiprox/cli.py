@@ -62,16 +62,6 @@ def add_set(ap: argparse.ArgumentParser, help: str) -> None:
     )
 
 
-def check_device(name: str, flag: str) -> None:
-    from multiprox.config import ConfigError
-    from multiprox.utils import resolve_torch_device
-
-    try:
-        resolve_torch_device(name, flag)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
 def user_error(e: BaseException) -> bool:
     """Whether ``e`` reports bad input (config, files, checkpoints) rather than a bug."""
     import yaml
@@ -195,12 +185,13 @@ def main_eval(argv=None) -> int:
     """``multiprox eval RUN_DIR... [--policy straight|orca|zoo:NAME] ...``:
     :func:`multiprox.eval.models.evaluate_command`."""
     from multiprox.eval.models import evaluate_command
+    from multiprox.utils import resolve_torch_device
 
     ap = _eval_parser()
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
         ap.error("give run directories and/or --policy straight|orca|zoo:NAME")
-    check_device(args.device, "--device")
+    resolve_torch_device(args.device, "--device")
     md, out = evaluate_command(
         args.runs, args.policy, args.config, args.overrides, args.device, args.episodes, args.seed,
         args.out, figures=args.figures, paired_against=args.paired_against,
@@ -399,13 +390,7 @@ def main_curves(argv=None) -> int:
     ap.add_argument("--out", default="curves.png")
     args = ap.parse_args(argv)
     metrics = args.metric or ["success_rate", "timeout_rate", "mean_return"]
-    from multiprox.config import ConfigError
-    from multiprox.eval.plots import CurveDataError
-
-    try:
-        plot_learning_curves(args.runs, args.out, metrics, args.smooth, args.title)
-    except CurveDataError as e:  # a missing column, an empty or unreadable progress.csv
-        raise ConfigError(str(e)) from None
+    plot_learning_curves(args.runs, args.out, metrics, args.smooth, args.title)  # bad data: ConfigError
     print(f"wrote {args.out}")
     return 0
 

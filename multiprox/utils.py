@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from multiprox.contract import ConfigError
+
 
 def _umask() -> int:
     mask = os.umask(0o022)
@@ -215,7 +217,8 @@ class FolderLock:
 
 def resolve_torch_device(name: str, what: str = "device"):
     """A ``torch.device`` for ``name`` ("cpu", "cuda", "cuda:1", "auto" = CUDA if available).
-    Errors are ValueErrors naming ``what`` -- a missing CUDA is said as such."""
+    Errors are :class:`ConfigError` naming ``what`` (the config key or the flag) -- a missing CUDA
+    is said as such."""
     import torch
 
     if name == "auto":
@@ -223,15 +226,15 @@ def resolve_torch_device(name: str, what: str = "device"):
     try:
         dev = torch.device(name)
     except (RuntimeError, TypeError):
-        raise ValueError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
+        raise ConfigError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(
+            raise ConfigError(
                 f"{what} is {name!r} but CUDA is not available on this machine "
                 "(torch.cuda.is_available() is False); use cpu"
             )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(
+            raise ConfigError(
                 f"{what} is {name!r} but this machine has {torch.cuda.device_count()} CUDA device(s)"
             )
     return dev

@@ -33,7 +33,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from multiprox.contract import HEADING_SPEED_THRESHOLD, run_group
+from multiprox.contract import HEADING_SPEED_THRESHOLD, ConfigError, run_group
 from multiprox.utils import atomic_output
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -666,9 +666,9 @@ def _trailing_mean(y: np.ndarray, w: int) -> np.ndarray:
     return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
-class CurveDataError(ValueError):
+class CurveDataError(ConfigError):
     """A run folder's ``progress.csv`` cannot give the curves asked for (no such column, no rows,
-    a value that is not a number)."""
+    a value that is not a number): bad input, so a ConfigError (one line from the command)."""
 
 
 def learning_curves(

@@ -268,10 +268,8 @@ def load_policy(run_dir_or_ckpt: str | os.PathLike, device: str | torch.device =
     ``policy.act(obs, h, reset, deterministic=True)``; a centralised critic's state argument
     may be omitted for acting.
     """
-    try:  # before reading: a missing CUDA is not a corrupt checkpoint
-        device = resolve_torch_device(str(device), "device")
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    # before reading: a missing CUDA is not a corrupt checkpoint
+    device = resolve_torch_device(str(device), "device")
     path = resolve_checkpoint(run_dir_or_ckpt)
     ckpt = load_checkpoint(path, map_location="cpu")
     cfg = checkpoint_config(ckpt, path)

@@ -47,7 +47,7 @@ import numpy as np
 import torch
 
 from multiprox.env.vector_env import VectorEnv
-from multiprox.config import Config, ConfigError, save_config
+from multiprox.config import Config, save_config
 from multiprox.mappo.buffer import RolloutBuffer
 from multiprox.mappo.checkpoint import (
     CheckpointError,
@@ -100,13 +100,6 @@ from multiprox.utils import (
 )
 
 
-def resolve_device(name: str) -> torch.device:
-    try:
-        return resolve_torch_device(name, "train.device")
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
 class Trainer:
     """Holds the env, the policy and the rollout state; ``run()`` trains until total_steps."""
 
@@ -124,7 +117,7 @@ class Trainer:
         else:
             self.update_threads = available_cores() if tc.update_threads == 0 else tc.update_threads
         self.numba_threads = set_numba_threads(tc.numba_threads)
-        self.device = resolve_device(tc.device)
+        self.device = resolve_torch_device(tc.device, "train.device")
 
         # one process per run folder: the lock is held from here to the end of run()
         if not resume:

@@ -25,27 +25,27 @@ class ArgParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    v = _int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return v
+def _int_at_least(low: int):
+    """argparse type: an integer >= ``low``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
+        return v
+
+    return parse
 
 
-def nonneg_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    v = _int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return v
+positive_int, nonneg_int = _int_at_least(1), _int_at_least(0)
 
 
-def _int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+def add_list(ap: argparse.ArgumentParser, flag: str, help: str, **kw) -> None:
+    """A repeatable option, its values collected in a list (empty when not given)."""
+    ap.add_argument(flag, action="append", default=[], help=help, **kw)
 
 
 def add_set(ap: argparse.ArgumentParser, help: str) -> None:
@@ -62,21 +62,6 @@ def add_set(ap: argparse.ArgumentParser, help: str) -> None:
     )
 
 
-def user_error(e: BaseException) -> bool:
-    """Whether ``e`` reports bad input (config, files, checkpoints) rather than a bug."""
-    import yaml
-
-    from multiprox.config import ConfigError
-
-    if isinstance(e, (ConfigError, OSError, yaml.YAMLError)):
-        return True
-    ck = sys.modules.get("multiprox.mappo.checkpoint")
-    if ck is not None and isinstance(e, ck.CheckpointError):
-        return True
-    zoo = sys.modules.get("multiprox.zoo")
-    return zoo is not None and isinstance(e, zoo.ZooError)
-
-
 # ----------------------------------------------------------------------------------------------
 # the commands
 # ----------------------------------------------------------------------------------------------
@@ -86,12 +71,11 @@ def main_train(argv: list[str] | None = None) -> int:
     """``multiprox train CONFIG --out runs/NAME [--set k=v ...]`` / ``train --resume runs/NAME``:
     :func:`multiprox.mappo.launch.train_or_resume`."""
     import json
-    import signal
     from pathlib import Path
 
     from multiprox.config import ConfigError
     from multiprox.mappo.checkpoint import CheckpointError
-    from multiprox.mappo.launch import stopped_message, train_or_resume
+    from multiprox.mappo.launch import stopped_exit_code, stopped_message, train_or_resume
 
     p = ArgParser(prog="multiprox train", description="Train a policy with PPO/MAPPO.")
     p.add_argument("config", nargs="?", help="YAML config (omit with --resume)")
@@ -112,22 +96,18 @@ def main_train(argv: list[str] | None = None) -> int:
         return 2
     if summary.get("stopped_by"):
         print(stopped_message(summary, run), file=sys.stderr)
-        return 128 + getattr(signal, summary["stopped_by"], signal.SIGTERM)
+        return stopped_exit_code(summary)
     print(json.dumps(summary, indent=2))
     return 0
 
 
 def _policy_name(text: str) -> str:
     """argparse type of ``eval --policy``: a reference policy or ``zoo:NAME``."""
-    from multiprox import zoo
-    from multiprox.eval.runner import REFERENCE_POLICIES
+    from multiprox.eval.models import policy_spec_error
 
-    if text in REFERENCE_POLICIES or zoo.is_zoo_spec(text):
-        return text
-    raise argparse.ArgumentTypeError(
-        f"must be one of {', '.join(sorted(REFERENCE_POLICIES))} or zoo:NAME "
-        f"(see multiprox zoo), got {text!r}"
-    )
+    if error := policy_spec_error(text):
+        raise argparse.ArgumentTypeError(error)
+    return text
 
 
 def _eval_parser() -> ArgParser:
@@ -137,20 +117,9 @@ def _eval_parser() -> ArgParser:
         "policies on a fixed, seeded episode set and print the paper's Table I.",
     )
     ap.add_argument("runs", nargs="*", help="run directories (or checkpoint files) from multiprox train")
-    ap.add_argument(
-        "--policy",
-        type=_policy_name,
-        action="append",
-        default=[],
-        help="a non-learned reference policy (straight, orca) or a trained policy of the model "
-        "zoo, zoo:NAME (repeatable)",
-    )
-    ap.add_argument(
-        "--config",
-        action="append",
-        default=[],
-        help="env config for reference policies (default: both scenarios' configs)",
-    )
+    add_list(ap, "--policy", "a non-learned reference policy (straight, orca) or a trained policy of the "
+             "model zoo, zoo:NAME (repeatable)", type=_policy_name)  # fmt: skip
+    add_list(ap, "--config", "env config for reference policies (default: both scenarios' configs)")
     ap.add_argument(
         "--episodes",
         type=positive_int,
@@ -185,13 +154,11 @@ def main_eval(argv=None) -> int:
     """``multiprox eval RUN_DIR... [--policy straight|orca|zoo:NAME] ...``:
     :func:`multiprox.eval.models.evaluate_command`."""
     from multiprox.eval.models import evaluate_command
-    from multiprox.utils import resolve_torch_device
 
     ap = _eval_parser()
     args = ap.parse_args(argv)
     if not args.runs and not args.policy:
         ap.error("give run directories and/or --policy straight|orca|zoo:NAME")
-    resolve_torch_device(args.device, "--device")
     md, out = evaluate_command(
         args.runs, args.policy, args.config, args.overrides, args.device, args.episodes, args.seed,
         args.out, figures=args.figures, paired_against=args.paired_against,
@@ -245,10 +212,7 @@ def main_quickstart(argv=None) -> int:
     ap.add_argument("--out", default="runs/quickstart")
     add_set(ap, "config overrides of configs/quickstart.yaml, e.g. env.num_humans=10 (--steps wins)")
     args = ap.parse_args(argv)
-    ov = parse_overrides(args.overrides)
-    if args.steps is not None:
-        ov["train.total_steps"] = args.steps
-    print(quickstart(args.out, args.episodes, ov))
+    print(quickstart(args.out, args.episodes, parse_overrides(args.overrides), args.steps))
     return 0
 
 
@@ -280,14 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-seed", type=nonneg_int, default=None, help="seed of the evaluation episode set")
     ap.add_argument("--out", default=None, help="sweep folder (default: the experiment's output.dir)")
     add_set(ap, "config overrides for every run (not grid keys), e.g. train.device=cuda")
-    ap.add_argument(
-        "--only",
-        action="append",
-        default=[],
-        metavar="SUBSTRING",
-        help="only the runs whose name contains SUBSTRING (repeatable: any of them); a substring "
-        "starting with '-' needs the = form: --only=-s0",
-    )
+    add_list(ap, "--only", "only the runs whose name contains SUBSTRING (repeatable: any of them); a "
+             "substring starting with '-' needs the = form: --only=-s0", metavar="SUBSTRING")  # fmt: skip
     ap.add_argument("--dry-run", action="store_true", help="list the runs (one line each), train nothing")
     ap.add_argument(
         "--workers",
@@ -308,8 +266,6 @@ def main_sweep(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error("--workers must be >= 1")
-    if args.episodes is not None and args.episodes < 1:
-        ap.error("--episodes must be >= 1")
     if args.address and args.backend != "ray":
         ap.error("--address needs --backend ray")
     try:
@@ -379,11 +335,8 @@ def main_curves(argv=None) -> int:
         "per run name without its -s<seed> suffix (mean ± std over the seeds).",
     )
     ap.add_argument("runs", nargs="+", help="run folders (with progress.csv)")
-    ap.add_argument(
-        "--metric",
-        action="append",
-        default=[],
-        help="a progress.csv column (repeatable; default: success_rate, timeout_rate, mean_return)",
+    add_list(
+        ap, "--metric", "a progress.csv column (repeatable; default: success_rate, timeout_rate, mean_return)"
     )
     ap.add_argument("--smooth", type=positive_int, default=20, help="moving average over N log rows")
     ap.add_argument("--title", default=None)
@@ -400,8 +353,7 @@ def main_snapshots(argv=None) -> int:
     evaluated on the shared episode set (cached), as curves of the paper's metrics."""
     from multiprox.config import parse_overrides
     from multiprox.contract import SNAPSHOT_METRICS
-    from multiprox.eval.metrics import aggregate
-    from multiprox.experiments.snapshots import snapshot_report
+    from multiprox.experiments.snapshots import snapshot_report, unknown_metric
 
     ap = ArgParser(
         prog="multiprox snapshots",
@@ -413,12 +365,7 @@ def main_snapshots(argv=None) -> int:
     ap.add_argument("runs", nargs="+", help="run folders")
     ap.add_argument("--episodes", type=positive_int, default=100)
     ap.add_argument("--eval-seed", type=nonneg_int, default=10_000, help="the shared episode set's seed")
-    ap.add_argument(
-        "--metric",
-        action="append",
-        default=[],
-        help=f"an aggregate metric (repeatable; default: {', '.join(SNAPSHOT_METRICS)})",
-    )
+    add_list(ap, "--metric", f"an aggregate metric (repeatable; default: {', '.join(SNAPSHOT_METRICS)})")
     add_set(
         ap,
         "evaluation overrides of every run's config, env.* and eval.* keys as for multiprox eval "
@@ -429,10 +376,8 @@ def main_snapshots(argv=None) -> int:
     ap.add_argument("--out", default="snapshots.png", help="the figure (the data go to OUT with .json)")
     args = ap.parse_args(argv)
     metrics = args.metric or list(SNAPSHOT_METRICS)
-    known = sorted(aggregate([]))  # the metrics and their counts
-    bad = [m for m in metrics if m not in known]
-    if bad:
-        ap.error(f"--metric {bad[0][:40]!r} is not an aggregate metric (one of {', '.join(known)})")
+    if bad := unknown_metric(metrics):
+        ap.error(f"--metric {bad}")
     out_json = snapshot_report(
         args.runs,
         args.out,
@@ -501,6 +446,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"multiprox {cmd}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:
+        from multiprox.utils import user_error
+
         if debug or not user_error(e):
             raise
         print(f"multiprox {cmd}: error: {' '.join(str(e).split())}", file=sys.stderr)

@@ -8,6 +8,7 @@ import math
 import os
 import re
 import socket
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -243,6 +244,21 @@ def resolve_torch_device(name: str, what: str = "device"):
 #: Environment variable capping "all cores" (``train.update_threads = 0``, ``numba_threads = 0``):
 #: ``multiprox sweep --workers N`` sets it in each worker process.
 MAX_THREADS_ENV = "MULTIPROX_MAX_THREADS"
+
+
+#: Exceptions of modules above this one that report bad input, as (module, class): a module not
+#: imported raised none of its own, so :func:`user_error` looks them up without importing them.
+INPUT_ERRORS = (("multiprox.mappo.checkpoint", "CheckpointError"), ("multiprox.zoo", "ZooError"))
+
+
+def user_error(e: BaseException) -> bool:
+    """Whether ``e`` reports bad input (config, files, checkpoints, zoo entries) rather than a bug:
+    the errors the commands print as one line."""
+    import yaml
+
+    if isinstance(e, (ConfigError, OSError, yaml.YAMLError)):
+        return True
+    return any(isinstance(e, getattr(sys.modules[m], c)) for m, c in INPUT_ERRORS if m in sys.modules)
 
 
 def available_cores() -> int:

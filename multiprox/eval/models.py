@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from multiprox import zoo
 from multiprox.config import Config, ConfigError, load_config, parse_overrides
 from multiprox.eval import runner
+from multiprox.utils import resolve_torch_device
 from multiprox.eval.runner import (
     REFERENCE_POLICIES,
     DuplicateModelError,
@@ -83,6 +84,15 @@ def is_learned_spec(text: str) -> bool:
     return zoo.is_zoo_spec(text)
 
 
+def policy_spec_error(text: str) -> str | None:
+    """What is wrong with a ``--policy`` value (neither a reference policy nor ``zoo:NAME``), or
+    None when nothing is."""
+    if text in REFERENCE_POLICIES or is_learned_spec(text):
+        return None
+    names = ", ".join(sorted(REFERENCE_POLICIES))
+    return f"must be one of {names} or zoo:NAME (see multiprox zoo), got {text!r}"
+
+
 def evaluate_command(
     runs: Sequence[str],
     policy_specs: Sequence[str],
@@ -99,7 +109,9 @@ def evaluate_command(
     ``zoo:NAME``) on one seeded episode set (default: the first model's ``eval.episodes`` /
     ``eval.seed``), the tables written to ``out`` (default: the single run's ``eval/``, else
     ``eval_out``); returns the Table I markdown and ``out``. Every count is checked against memory
-    before any episode runs; a bad pairing or a model given twice is a :class:`ConfigError`."""
+    before any episode runs; a bad pairing, a model given twice or a device this machine lacks is a
+    :class:`ConfigError`."""
+    resolve_torch_device(device, "--device")  # before any work
     runs = list(runs) + [p for p in policy_specs if is_learned_spec(p)]  # learned: evaluated like a run
     policies = [p for p in policy_specs if not is_learned_spec(p)]
     models = eval_models(runs, policies, configs, parse_overrides(overrides), device)

@@ -13,15 +13,21 @@ from multiprox.mappo.run_folder import run_outputs
 from multiprox.mappo.trainer import train
 
 
-def quickstart(out: str = "runs/quickstart", episodes: int = 50, overrides: dict | None = None) -> str:
-    """Train into ``out`` with ``overrides`` of the quickstart config, evaluate on ``episodes``
-    episodes (tables in ``out/eval``); returns the Markdown table."""
+def quickstart(
+    out: str = "runs/quickstart", episodes: int = 50, overrides: dict | None = None, steps: int | None = None
+) -> str:
+    """Train into ``out`` with ``overrides`` of the quickstart config (``steps``, when given, is
+    ``train.total_steps`` over them), evaluate on ``episodes`` episodes (tables in ``out/eval``);
+    returns the Markdown table."""
     src = CONFIG_DIR / "quickstart.yaml"
     if not src.exists():
         raise FileNotFoundError(
             f"{src} not found: the package's configs are missing (a broken install?); reinstall multiprox"
         )
-    cfg = load_config(src, dict(overrides or {}))
+    overrides = dict(overrides or {})
+    if steps is not None:
+        overrides["train.total_steps"] = steps
+    cfg = load_config(src, overrides)
     train(cfg, out, resume=bool(run_outputs(out)))  # a rerun continues (or restarts) its run
     models = [(run_identity(cfg, out), cfg, LearnedPolicy(out))]
     models += [reference_model(name, cfg, seed=0) for name in ("straight", "orca")]

@@ -20,6 +20,7 @@ import numpy as np
 
 from multiprox.contract import SNAPSHOT_METRICS, run_group
 from multiprox.eval.cache import eval_cache_path, evaluate_checkpoint, overrides_tag
+from multiprox.eval.metrics import aggregate
 from multiprox.eval.runner import check_run_overrides
 from multiprox.config import load_config
 from multiprox.mappo.checkpoint import load_checkpoint
@@ -138,6 +139,14 @@ def snapshot_curves(
 def print_progress(p: dict) -> None:
     state = "cached" if p["cached"] else "evaluated"
     print(f"{p['file']}: {state}, update {p['update']}, SR={p['aggregate'].get('SR')}", flush=True)
+
+
+def unknown_metric(metrics: Sequence[str]) -> str | None:
+    """What is wrong with the first of ``metrics`` that is not an aggregate metric (``'X' is not
+    an aggregate metric (one of ...)``), or None when all are."""
+    known = sorted(aggregate([]))  # the metrics and their counts
+    bad = [m for m in metrics if m not in known]
+    return f"{bad[0][:40]!r} is not an aggregate metric (one of {', '.join(known)})" if bad else None
 
 
 def snapshot_report(

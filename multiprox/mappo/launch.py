@@ -4,6 +4,7 @@ config, or resume one from its own ``config.yaml``, under :func:`~multiprox.mapp
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 from multiprox.config import load_config, parse_overrides
@@ -38,3 +39,8 @@ def stopped_message(summary: dict, run: Path) -> str:
         f"multiprox train: stopped by {summary['stopped_by']} after update {summary['updates']} of "
         f"{summary['num_updates']}; {kept}; continue with multiprox train --resume {run}"
     )
+
+
+def stopped_exit_code(summary: dict) -> int:
+    """The exit code of a run stopped by a signal: 128 + the signal's number (as a shell says)."""
+    return 128 + getattr(signal, summary["stopped_by"], signal.SIGTERM)

@@ -125,17 +125,10 @@ def cached_evaluation(run_dir: str | os.PathLike, episodes: int, seed: int) -> d
     )
 
 
-def evaluate_run(
-    run_dir: str | os.PathLike,
-    cfg,
-    episodes: int,
-    seed: int,
-    device: str = "cpu",
-    fresh: bool = False,
-) -> tuple[dict, bool]:
-    """Evaluate ``run_dir/final.pt`` on the seeded episode set; returns (data, was_cached).
-    ``fresh``: evaluate with the current code even if a cache matches, and leave the cache as it
-    is (the numbers a sweep's tables were made from)."""
-    return evaluate_checkpoint(
-        Path(run_dir) / FINAL, eval_cache_path(run_dir, episodes, seed), cfg, episodes, seed, device, fresh
-    )
+def evaluate_run(run_dir: str | os.PathLike, cfg, episodes: int, seed: int, **options) -> tuple[dict, bool]:
+    """:func:`evaluate_checkpoint` of ``run_dir/final.pt`` through the run's cache file; returns
+    (data, was_cached). ``options``: its ``device`` and ``fresh`` (evaluate with the current code
+    even if the cache matches, and leave the cache as it is: the numbers a sweep's tables were
+    made from)."""
+    cache = eval_cache_path(run_dir, episodes, seed)
+    return evaluate_checkpoint(Path(run_dir) / FINAL, cache, cfg, episodes, seed, **options)

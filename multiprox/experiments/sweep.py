@@ -165,7 +165,7 @@ def execute_run(task: dict) -> dict:
         stage = "eval"
         t0 = time.perf_counter()
         data, was_cached = evaluate_run(
-            run_dir, cfg, task["episodes"], task["eval_seed"], task.get("eval_device", "cpu")
+            run_dir, cfg, task["episodes"], task["eval_seed"], device=task.get("eval_device", "cpu")
         )
         (run_dir / ERROR).unlink(missing_ok=True)
         return _result(

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hand_worlds import place
+from hand_worlds import world as one_human_world
 
 from multiprox.config import ConfigError, load_config
 from multiprox.env import VectorEnv
@@ -27,26 +29,7 @@ LAM = 15.0
 
 
 def world(B=1, difference="state", **ov):
-    base = {"env.num_humans": 1, "env.num_robots": 1, "reward.social": "proxemic"}
-    base["reward.proxemic.difference"] = difference
-    base.update(ov)
-    w = World(load_config(None, base), B)
-    w.reset(seed=0)
-    return w
-
-
-def place(w, robot_pos, robot_goal, human_pos, human_goal, theta):
-    s = w.state
-    s.robot_pos[:] = np.asarray(robot_pos, float)
-    s.robot_goal[:] = np.asarray(robot_goal, float)
-    s.robot_vel[:] = 0.0
-    s.human_pos[:] = np.asarray(human_pos, float)
-    s.human_goal[:] = np.asarray(human_goal, float)
-    s.human_vel[:] = 0.0
-    s.human_radius[:] = 0.3
-    s.human_vpref[:] = 1.0
-    s.robot_theta[:] = theta
-    w.refresh()
+    return one_human_world(B, **{"reward.social": "proxemic", "reward.proxemic.difference": difference, **ov})
 
 
 def cost_now(w):

@@ -75,40 +75,13 @@ def test_orca_inputs(shape, joint):
     N = H + K if joint else H
     outs = [np.empty((B, N, 2)) for _ in range(3)] + [np.empty((B, N)) for _ in range(2)]
     outs += [np.empty((B, N), bool), np.empty((B, N), bool)]
-    sk.orca_inputs(
-        s["hpos"],
-        s["hvel"],
-        s["hgoal"],
-        s["hrad"],
-        s["hvpref"],
-        compute_h,
-        s["rpos"],
-        s["rvel"],
-        s["rrad"],
-        s["rvpref"],
-        s["acting"],
-        0.01,
-        *outs,
-    )
-    want = ref.orca_inputs(
-        s["hpos"],
-        s["hvel"],
-        s["hgoal"],
-        s["hrad"],
-        s["hvpref"],
-        compute_h,
-        s["rpos"],
-        s["rvel"],
-        s["rrad"],
-        s["rvpref"],
-        s["acting"],
-        0.01,
-        joint,
-    )
+    humans = [s[k] for k in ("hpos", "hvel", "hgoal", "hrad", "hvpref")]
+    robots = [s[k] for k in ("rpos", "rvel", "rrad", "rvpref", "acting")]
+    args = (*humans, compute_h, *robots, 0.01)
+    sk.orca_inputs(*args, *outs)
+    want = ref.orca_inputs(*args, joint)
     for got, w in zip(outs, want):
-        np.testing.assert_allclose(got, w, **TOL) if got.dtype.kind == "f" else np.testing.assert_array_equal(
-            got, w
-        )
+        check(got, w)
 
 
 @pytest.mark.parametrize("walls", [False, True])
@@ -133,41 +106,12 @@ def test_advance(shape, walls):
         np.empty((B, H, 2)),
         np.empty((B, H), bool),
     ]
-    any_arrived = sk.advance(
-        s["rpos"],
-        v_robot,
-        s["rgoal"],
-        s["rrad"],
-        s["rtheta"],
-        s["acting"],
-        s["hpos"],
-        s["hvel"],
-        s["hgoal"],
-        s["hrad"],
-        0.25,
-        0.05,
-        *_wall_kernel_arrays(edges),
-        *outs,
-    )
-    want = ref.advance(
-        s["rpos"],
-        v_robot,
-        s["rgoal"],
-        s["rrad"],
-        s["rtheta"],
-        s["acting"],
-        s["hpos"],
-        s["hvel"],
-        s["hgoal"],
-        s["hrad"],
-        0.25,
-        0.05,
-        edges,
-    )
+    rest = [s[k] for k in ("rgoal", "rrad", "rtheta", "acting", "hpos", "hvel", "hgoal", "hrad")]
+    args = (s["rpos"], v_robot, *rest, 0.25, 0.05)
+    any_arrived = sk.advance(*args, *_wall_kernel_arrays(edges), *outs)
+    want = ref.advance(*args, edges)
     for got, w in zip(outs, want):
-        np.testing.assert_allclose(got, w, **TOL) if got.dtype.kind == "f" else np.testing.assert_array_equal(
-            got, w
-        )
+        check(got, w)
     assert any_arrived == bool(want[-1].any())
     if shape == SHAPES[0]:  # the crowded scene hits what it should
         assert (want[5] == (3 if walls else 1)).any() and (want[5] == 0).any()
@@ -213,9 +157,7 @@ def test_sense(shape, fov):
     sk.sense(*args, *outs)
     want = ref.sense(*args)
     for got, w in zip(outs, want):
-        np.testing.assert_allclose(got, w, **TOL) if got.dtype.kind == "f" else np.testing.assert_array_equal(
-            got, w
-        )
+        check(got, w)
     if H:
         assert want[2].any() and not want[2].all()
     # without the social views (no rows): the rest is the same
@@ -248,9 +190,7 @@ def test_step_rewards(shape, pays_terminal):
         collided, reached, acting, t, 100, d_prev, d_goal, r_social, r_end, pays_terminal, *consts
     )
     for got, w in zip(outs, want):
-        np.testing.assert_allclose(got, w, **TOL) if got.dtype.kind == "f" else np.testing.assert_array_equal(
-            got, w
-        )
+        check(got, w)
 
 
 @pytest.mark.parametrize("shape", SHAPES)

@@ -6,34 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hand_worlds import place, world
 
 from multiprox.config import load_config
 from multiprox.env import VectorEnv
 from multiprox.env.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, World
 from multiprox.reward.proxemic import proxemic_cost
 from multiprox.env.world import proxemic_params
-
-
-def world(B=1, **ov):
-    base = {"env.num_humans": 1, "env.num_robots": 1}
-    base.update(ov)
-    w = World(load_config(None, base), B)
-    w.reset(seed=0)
-    return w
-
-
-def place(w, robot_pos, robot_goal, human_pos, human_goal, theta):
-    s = w.state
-    s.robot_pos[:] = np.asarray(robot_pos, float)
-    s.robot_goal[:] = np.asarray(robot_goal, float)
-    s.robot_vel[:] = 0.0
-    s.human_pos[:] = np.asarray(human_pos, float)
-    s.human_goal[:] = np.asarray(human_goal, float)
-    s.human_vel[:] = 0.0
-    s.human_radius[:] = 0.3
-    s.human_vpref[:] = 1.0
-    s.robot_theta[:] = theta
-    w.refresh()
 
 
 # a robot facing world +y (theta = pi/2) stands still at the origin; a human 1.2 m ahead walks

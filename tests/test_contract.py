@@ -111,3 +111,45 @@ def test_commands_live_in_cli_and_library_modules_parse_no_arguments():
                 assert node.module != "multiprox.cli", f"{f} imports the command line"
             if isinstance(node, ast.FunctionDef):
                 assert not node.name.startswith("main_"), f"{f}: {node.name} belongs in multiprox.cli"
+
+
+def _functions(tree):
+    import ast
+
+    return [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+
+
+def test_no_function_outside_the_numba_kernels_is_longer_than_100_lines():
+    import ast
+    import pathlib
+
+    import multiprox
+
+    root = pathlib.Path(multiprox.__file__).parent
+    long = []
+    for f in sorted(root.rglob("*.py")):
+        for fn in _functions(ast.parse(f.read_text())):
+            decorators = [ast.unparse(d) for d in fn.decorator_list]
+            if any(d.startswith(("kernel(", "njit", "numba.njit")) for d in decorators):
+                continue  # a numba kernel: one compiled unit (ORCA's computeNewVelocity is RVO2's)
+            n = fn.end_lineno - fn.lineno + 1
+            if n > 100:
+                long.append(f"{f.relative_to(root)}:{fn.lineno} {fn.name} ({n} lines)")
+    assert not long, "split these functions: " + ", ".join(long)
+
+
+def test_the_command_line_and_the_trainer_stay_thin():
+    """cli.py parses arguments and calls library functions; the Trainer trains (the run folder,
+    the log and the checkpoints have modules of their own)."""
+    import ast
+    import pathlib
+
+    import multiprox
+
+    root = pathlib.Path(multiprox.__file__).parent
+    cli_lines = len((root / "cli.py").read_text().splitlines())
+    assert cli_lines <= 460, f"cli.py has {cli_lines} lines: move what is not argument parsing out"
+    tree = ast.parse((root / "mappo" / "trainer.py").read_text())
+    (trainer,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Trainer"]
+    n = trainer.end_lineno - trainer.lineno + 1
+    assert n <= 400, f"Trainer has {n} lines: move what is not training to run_folder, train_log, checkpoint"

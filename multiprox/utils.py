@@ -8,11 +8,14 @@ import math
 import os
 import re
 import socket
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from multiprox.contract import ConfigError
 
 
 def _umask() -> int:
@@ -215,7 +218,8 @@ class FolderLock:
 
 def resolve_torch_device(name: str, what: str = "device"):
     """A ``torch.device`` for ``name`` ("cpu", "cuda", "cuda:1", "auto" = CUDA if available).
-    Errors are ValueErrors naming ``what`` -- a missing CUDA is said as such."""
+    Errors are :class:`ConfigError` naming ``what`` (the config key or the flag) -- a missing CUDA
+    is said as such."""
     import torch
 
     if name == "auto":
@@ -223,15 +227,15 @@ def resolve_torch_device(name: str, what: str = "device"):
     try:
         dev = torch.device(name)
     except (RuntimeError, TypeError):
-        raise ValueError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
+        raise ConfigError(f"{what} {name!r} is not a torch device (e.g. cpu, cuda, cuda:1, auto)") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(
+            raise ConfigError(
                 f"{what} is {name!r} but CUDA is not available on this machine "
                 "(torch.cuda.is_available() is False); use cpu"
             )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(
+            raise ConfigError(
                 f"{what} is {name!r} but this machine has {torch.cuda.device_count()} CUDA device(s)"
             )
     return dev
@@ -240,6 +244,21 @@ def resolve_torch_device(name: str, what: str = "device"):
 #: Environment variable capping "all cores" (``train.update_threads = 0``, ``numba_threads = 0``):
 #: ``multiprox sweep --workers N`` sets it in each worker process.
 MAX_THREADS_ENV = "MULTIPROX_MAX_THREADS"
+
+
+#: Exceptions of modules above this one that report bad input, as (module, class): a module not
+#: imported raised none of its own, so :func:`user_error` looks them up without importing them.
+INPUT_ERRORS = (("multiprox.mappo.checkpoint", "CheckpointError"), ("multiprox.zoo", "ZooError"))
+
+
+def user_error(e: BaseException) -> bool:
+    """Whether ``e`` reports bad input (config, files, checkpoints, zoo entries) rather than a bug:
+    the errors the commands print as one line."""
+    import yaml
+
+    if isinstance(e, (ConfigError, OSError, yaml.YAMLError)):
+        return True
+    return any(isinstance(e, getattr(sys.modules[m], c)) for m, c in INPUT_ERRORS if m in sys.modules)
 
 
 def available_cores() -> int:

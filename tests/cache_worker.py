@@ -1,7 +1,8 @@
 """One process of the concurrent numba-cache test (tests/test_numba_cache.py): computes isotropic
-and anisotropic R_p, an ORCA step and a social-force step with the compiled kernels (loaded from,
-or compiled into, the cache directory the test gives it) and compares each with its reference:
-the float64 numpy R_p, RVO2 through pyrvo, the float64 numpy social force. Prints one JSON line;
+and anisotropic R_p, an ORCA step, a social-force step, two of the world's step kernels and the
+update's segment attention with the compiled kernels (loaded from, or compiled into, the cache
+directory the test gives it) and compares each with its reference: the float64 numpy R_p, RVO2
+through pyrvo, the float64 numpy social force and step kernels, padded torch attention. Prints one JSON line;
 exit status 0 when every result agrees, 1 when one does not, anything else when it crashed."""
 
 import json
@@ -67,6 +68,63 @@ def main(seed: int) -> int:
     a = social_force_velocities(pos3, vel3, goal3, rad3, vp3, params=sp, dt=0.25)
     b = social_force_velocities_reference(pos3, vel3, goal3, rad3, vp3, params=sp, dt=0.25)
     errs["social_force"] = float(np.abs(a - b).max()) / 1e-9
+    # two of the world's step kernels against their float64 numpy versions (tests/step_kernels_numpy.py)
+    import step_kernels_numpy as skref
+
+    from multiprox.env import step_kernels as sk
+    from multiprox.env.sensing import other_robot_index
+
+    B, K, H = 3, 2, 6
+    rpos, rvel, hpos, hvel = (rng.uniform(-2, 2, (B, n_, 2)) for n_ in (K, K, H, H))
+    rtheta, rrad, hrad = (
+        rng.uniform(-3, 3, (B, K)),
+        rng.uniform(0.2, 0.5, (B, K)),
+        rng.uniform(0.2, 0.5, (B, H)),
+    )
+    acting = rng.random((B, K)) < 0.75
+    actions, vpref = rng.uniform(-2, 2, (B, K, 2)), rng.uniform(0.5, 1.5, (B, K))
+    out = np.empty((B, K, 2))
+    sk.robot_velocities(actions, vpref, rtheta, acting, out)
+    errs["step_robot_velocities"] = (
+        float(np.abs(out - skref.robot_velocities(actions, vpref, rtheta, acting)).max()) / 1e-12
+    )
+    others = other_robot_index(K)
+    R = others.shape[1]
+    outs = [
+        np.empty((B, K, H, 2)),
+        np.empty((B, K, H)),
+        np.empty((B, K, H), bool),
+        np.empty((B, K, R, 2)),
+        np.empty((B, K, R, 2)),
+        np.empty((B, K, R), bool),
+        np.empty((B, K, H, 2)),
+        np.empty((B, K, 2)),
+    ]
+    args = (rpos, rvel, rtheta, rrad, acting, hpos, hvel, hrad, others, 2.0, 1.5, 2.0)
+    sk.sense(*args, *outs)
+    worst = 0.0
+    for got, want in zip(outs, skref.sense(*args)):
+        worst = max(worst, float(np.abs(np.asarray(got, float) - np.asarray(want, float)).max(initial=0.0)))
+    errs["step_sense"] = worst / 1e-12
+    # the update's segment attention (forward and backward) against padded torch attention
+    import torch
+
+    from multiprox.graph.common import Packing
+    from multiprox.graph.segment_attention import segment_self_attention
+
+    counts = torch.tensor([3, 0, 5, 1])
+    pk = Packing(torch.arange(5) < counts[:, None])
+    qkv = torch.tensor(rng.standard_normal((int(counts.sum()), 24)), dtype=torch.float32, requires_grad=True)
+    fast = segment_self_attention(qkv, pk, 2)
+    fast.sum().backward()
+    g_fast, qkv.grad = qkv.grad.clone(), None
+    q, k, v = pk.pad(qkv).reshape(4, pk.width, 3, 2, 4).permute(2, 0, 3, 1, 4).unbind(0)
+    w = torch.softmax((q @ k.transpose(-2, -1) / 2.0).masked_fill(~pk.mask[:, None, None, :], -1e30), -1)
+    slow = pk.unpad((w @ v).transpose(1, 2).reshape(4, pk.width, 8))
+    slow.sum().backward()
+    errs["segment_attention"] = (
+        max(float((fast - slow).detach().abs().max()), float((g_fast - qkv.grad).abs().max())) / 1e-5
+    )
     ok = all(np.isfinite(e) and e <= 1.0 for e in errs.values())
     print(json.dumps({"ok": ok, "errors_over_tolerance": errs}))
     return 0 if ok else 1

@@ -106,7 +106,7 @@ def main(argv=None) -> dict:
 
     next_obs = torch.as_tensor(envs.reset(seed=args.seed)[0], dtype=torch.float32)
     acting = torch.ones(n)  # rows whose robot acts in the next step
-    outcomes, returns = [], []
+    outcomes, returns, history = [], [], []
     updates = max(1, args.steps // (T * n))
     t0 = time.time()
     for update in range(updates):
@@ -172,6 +172,21 @@ def main(argv=None) -> dict:
         recent = slice(-200, None)
         sr = float(np.mean(np.equal(outcomes[recent], 1))) if outcomes else float("nan")
         mr = float(np.mean(returns[recent])) if returns else float("nan")
+        # the robot episodes that ended in this update's rollout
+        done_before = history[-1]["episodes_total"] if history else 0
+        new_out, new_ret = outcomes[done_before:], returns[done_before:]
+        history.append(
+            {
+                "update": update + 1,
+                "robot_steps": (update + 1) * T * n,
+                "episodes": len(new_out),
+                "episodes_total": len(outcomes),
+                "success_rate": float(np.mean(np.equal(new_out, 1))) if new_out else float("nan"),
+                "collision_rate": float(np.mean(np.equal(new_out, 2))) if new_out else float("nan"),
+                "mean_return": float(np.mean(new_ret)) if new_ret else float("nan"),
+                "seconds": time.time() - t0,
+            }
+        )
         print(
             f"update {update + 1}/{updates}: {len(outcomes)} robot episodes, success rate {sr:.2f}, "
             f"mean return {mr:.2f} (last 200), {(update + 1) * T * n / (time.time() - t0):.0f} "
@@ -184,6 +199,7 @@ def main(argv=None) -> dict:
         "episodes": len(outcomes),
         "outcomes": outcomes,
         "returns": returns,
+        "history": history,
     }
 
 

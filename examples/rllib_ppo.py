@@ -7,16 +7,40 @@ Run with ray[rllib] 2.61.0, pettingzoo 1.28.0, torch 2.13.0 (CPU). RLlib's
 that finishes leaves the episode, and the time-limit step truncates every robot still running
 (robots that collide or arrive in that step are terminated and truncated), so RLlib's
 ``__all__`` flags end every episode exactly once.
+
+``RobotEpisodeStats`` (an ``RLlibCallback``) logs every robot's episode outcome and return from its
+last ``info`` (``episode_outcome``, ``episode_return``) as per-iteration sums, so each iteration
+reports a per-robot success / collision rate beside RLlib's own (all-robot) episode return.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+
+from ray.rllib.callbacks.callbacks import RLlibCallback
+
+
+class RobotEpisodeStats(RLlibCallback):
+    """Per-iteration sums over the robot episodes that ended: count, successes, collisions, return."""
+
+    def on_episode_end(self, *, episode, metrics_logger=None, **kwargs):
+        for agent_episode in episode.agent_episodes.values():  # one per robot (each leaves when done)
+            info = agent_episode.get_infos(-1)
+            outcome = int(info["episode_outcome"])  # 1 success, 2 collision, 3 timeout
+            metrics_logger.log_value("robot_episodes", 1, reduce="sum")
+            metrics_logger.log_value("robot_successes", int(outcome == 1), reduce="sum")
+            metrics_logger.log_value("robot_collisions", int(outcome == 2), reduce="sum")
+            metrics_logger.log_value("robot_return_sum", float(info["episode_return"]), reduce="sum")
 
 
 def main(argv=None) -> dict:
+    """Train; return the last iteration's stats, with ``history``: every iteration's."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument(
+        "--steps", type=int, default=0, help="stop once this many env steps are sampled (0: --iterations only)"
+    )
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--humans", type=int, default=15)
     ap.add_argument("--scenario", default="circle_crossing", choices=["circle_crossing", "corridor"])
@@ -56,27 +80,37 @@ def main(argv=None) -> dict:
                 gamma=0.99,
             )
             .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *a, **k: "shared")
+            .callbacks(RobotEpisodeStats)
             .debugging(seed=args.seed)
         )
         algo = config.build_algo()
-        stats = {}
+        stats, history = {}, []
         for it in range(args.iterations):
             res = algo.train()
             runners = res["env_runners"]
+            n = int(runners.get("robot_episodes", 0))  # robot episodes that ended in this iteration
             stats = {
                 "iteration": it + 1,
                 "episodes": int(runners["num_episodes_lifetime"]),
                 "mean_return": float(runners.get("episode_return_mean", float("nan"))),
                 "env_steps": int(runners.get("num_env_steps_sampled_lifetime", 0)),
+                "robot_episodes": n,
+                "robot_success_rate": float(runners["robot_successes"]) / n if n else math.nan,
+                "robot_collision_rate": float(runners["robot_collisions"]) / n if n else math.nan,
+                "robot_mean_return": float(runners["robot_return_sum"]) / n if n else math.nan,
             }
+            history.append(stats)
             print(
                 f"iter {it + 1}: {stats['episodes']} episodes, {stats['env_steps']} env steps, "
-                f"mean episode return (all robots) {stats['mean_return']:.2f}"
+                f"mean episode return (all robots) {stats['mean_return']:.2f}, "
+                f"robot success rate {stats['robot_success_rate']:.2f} ({n} robot episodes)"
             )
+            if args.steps and stats["env_steps"] >= args.steps:
+                break
         algo.stop()
     finally:
         ray.shutdown()
-    return stats
+    return {**stats, "history": history}
 
 
 if __name__ == "__main__":

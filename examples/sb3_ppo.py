@@ -15,7 +15,45 @@ import argparse
 import numpy as np
 
 
+def training_curve_callback():
+    """An SB3 callback that keeps, per rollout, the outcomes and returns of the training episodes
+    that ended in it (``info["episode_outcome"]``, ``info["episode_return"]`` at ``done``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainingCurve(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.history: list[dict] = []
+            self._outcomes: list[int] = []
+            self._returns: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"]):
+                if done:
+                    self._outcomes.append(int(info["episode_outcome"]))
+                    self._returns.append(float(info["episode_return"]))
+            return True
+
+        def _on_rollout_end(self) -> None:
+            out, n = self._outcomes, len(self._outcomes)
+            self.history.append(
+                {
+                    "rollout": len(self.history) + 1,
+                    "steps": int(self.num_timesteps),
+                    "episodes": n,
+                    "success_rate": float(np.mean(np.equal(out, 1))) if n else float("nan"),
+                    "collision_rate": float(np.mean(np.equal(out, 2))) if n else float("nan"),
+                    "mean_return": float(np.mean(self._returns)) if n else float("nan"),
+                }
+            )
+            self._outcomes, self._returns = [], []
+
+    return TrainingCurve()
+
+
 def main(argv=None) -> dict:
+    """Train, then evaluate; return the evaluation's stats, with ``history``: per rollout, the
+    training episodes that ended in it."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=200_000, help="total env steps")
     ap.add_argument("--humans", type=int, default=5)
@@ -49,7 +87,8 @@ def main(argv=None) -> dict:
         verbose=0,
         device="cpu",
     )
-    model.learn(total_timesteps=args.steps)
+    curve = training_curve_callback()
+    model.learn(total_timesteps=args.steps, callback=curve)
 
     # evaluate the trained policy on seeded episodes
     env = gym.make(
@@ -71,6 +110,7 @@ def main(argv=None) -> dict:
         "success_rate": float(np.mean(np.equal(outcomes, 1))),
         "mean_return": float(np.mean(returns)),
         "episodes": len(outcomes),
+        "history": curve.history,
     }
     print(
         f"SB3 PPO, {stats['steps']} steps: success rate {stats['success_rate']:.2f}, "

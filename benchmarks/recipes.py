@@ -21,8 +21,9 @@ set here):
 
 Budget: ``--budget`` robot steps, where a robot step is one robot slot of one env step (an env step
 of K robots is K robot steps, whether or not a robot already finished its episode): every recipe
-gets ``budget // K`` env steps (SB3, K = 1: ``budget``). A recipe stops at the first iteration
-boundary at or after its budget (RLlib) or at the last full one before it (the others).
+gets ``budget // K`` env steps (SB3, K = 1: ``budget``), rounded by the recipe to whole iterations
+(RLlib and the built-in trainer round up, CleanRL down, TorchRL's collector and SB3 to their
+batch): the JSON and the tables give the env and robot steps actually run.
 
 Curves: one point per iteration (rollout) of the recipe, over the robot episodes that ended in it
 (training episodes, stochastic policy): success rate, collision rate, mean return, against env and
@@ -84,7 +85,16 @@ REQUIRES = {
     "sb3_ppo": ("stable_baselines3",),
     "multiprox_train": (),
 }
-VERSIONS = ("torch", "torchrl", "tensordict", "benchmarl", "ray", "supersuit", "stable-baselines3", "pettingzoo")
+VERSIONS = (
+    "torch",
+    "torchrl",
+    "tensordict",
+    "benchmarl",
+    "ray",
+    "supersuit",
+    "stable-baselines3",
+    "pettingzoo",
+)
 SINGLE_ROBOT = {"sb3_ppo"}
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
@@ -117,7 +127,16 @@ def _point(env_steps, k, episodes, success, collision, ret) -> dict:
 
 
 def _env_args(t: dict, seed: int) -> list[str]:
-    return ["--scenario", t["scenario"], "--humans", str(t["humans"]), "--social", t["social"], "--seed", str(seed)]
+    return [
+        "--scenario",
+        t["scenario"],
+        "--humans",
+        str(t["humans"]),
+        "--social",
+        t["social"],
+        "--seed",
+        str(seed),
+    ]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -173,7 +192,9 @@ def run_cleanrl(t: dict, seed: int, env_steps: int):
     argv = ["--steps", str(env_steps * k), "--robots", str(k)] + _env_args(t, seed)  # --steps: robot steps
     out = load_example("cleanrl_supersuit_ppo").main(argv)
     curve = [
-        _point(h["robot_steps"] // k, k, h["episodes"], h["success_rate"], h["collision_rate"], h["mean_return"])
+        _point(
+            h["robot_steps"] // k, k, h["episodes"], h["success_rate"], h["collision_rate"], h["mean_return"]
+        )
         for h in out["history"]
     ]
     return curve, {"argv": argv}
@@ -331,7 +352,9 @@ def run_in_subprocess(recipe: str, task: str, seed: int, budget: int, last: int)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
         proc = subprocess.run(cmd, env=env)
         if proc.returncode != 0 or not result.exists():
-            raise RuntimeError(f"recipe {recipe} (task {task}, seed {seed}) failed with exit code {proc.returncode}")
+            raise RuntimeError(
+                f"recipe {recipe} (task {task}, seed {seed}) failed with exit code {proc.returncode}"
+            )
         return json.loads(result.read_text())
 
 
@@ -425,7 +448,11 @@ def plot(paths: list[Path], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     datas = [json.loads(p.read_text()) for p in paths if p.exists()]
-    metrics = [("success_rate", "success rate"), ("collision_rate", "collision rate"), ("mean_return", "mean return")]
+    metrics = [
+        ("success_rate", "success rate"),
+        ("collision_rate", "collision rate"),
+        ("mean_return", "mean return"),
+    ]
     fig, axes = plt.subplots(len(datas), 3, figsize=(15, 3.6 * len(datas)), squeeze=False)
     colors = {name: f"C{i}" for i, name in enumerate(RECIPES)}
     for row, data in zip(axes, datas):

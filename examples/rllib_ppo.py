@@ -39,7 +39,10 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument(
-        "--steps", type=int, default=0, help="stop once this many env steps are sampled (0: --iterations only)"
+        "--steps",
+        type=int,
+        default=0,
+        help="stop once this many env steps are sampled (0: --iterations only)",
     )
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--humans", type=int, default=15)

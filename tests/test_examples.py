@@ -25,6 +25,11 @@ def test_cleanrl_supersuit_ppo_runs_through_episode_ends():
     assert out["updates"] == 3 and out["robot_steps"] == 3 * 128 * 6
     assert out["episodes"] >= 3 * 3 and len(out["returns"]) == out["episodes"]
     assert set(out["outcomes"]) <= {1, 2, 3} and all(math.isfinite(r) for r in out["returns"])
+    # the per-update curve: the robot episodes that ended in each update
+    hist = out["history"]
+    assert [h["robot_steps"] for h in hist] == [768, 1536, 2304]
+    assert sum(h["episodes"] for h in hist) == out["episodes"] == hist[-1]["episodes_total"]
+    assert all(0 <= h["success_rate"] <= 1 and 0 <= h["collision_rate"] <= 1 for h in hist if h["episodes"])
 
 
 def test_cleanrl_recipe_masks_finished_robots_and_bootstraps_cuts():
@@ -51,11 +56,20 @@ def test_cleanrl_recipe_masks_finished_robots_and_bootstraps_cuts():
 def test_sb3_ppo_runs():
     out = load("sb3_ppo").main(["--steps", "512", "--envs", "2", "--humans", "3", "--eval-episodes", "3"])
     assert out["steps"] >= 512 and out["episodes"] == 3 and math.isfinite(out["mean_return"])
+    # the training curve, one entry per rollout (2 envs x 256 steps: one rollout, 4+ episode ends)
+    (h,) = out["history"]
+    assert h["steps"] == 512 and h["episodes"] >= 4 and 0 <= h["success_rate"] <= 1
+    assert math.isfinite(h["mean_return"])
 
 
 def test_rllib_ppo_runs_through_episode_ends():
     out = load("rllib_ppo").main(
-        ["--iterations", "1", "--batch", "300", "--robots", "3", "--humans", "10", "--time-limit", "20"]
-    )
+        ["--iterations", "5", "--steps", "300", "--batch", "300", "--robots", "3", "--humans", "10"]
+        + ["--time-limit", "20"]
+    )  # --steps 300: stops after the first iteration
     assert out["iteration"] == 1 and out["episodes"] >= 10 and out["env_steps"] >= 300
     assert math.isfinite(out["mean_return"])
+    # per-robot episode stats from the RobotEpisodeStats callback
+    (h,) = out["history"]
+    assert h["robot_episodes"] >= 3 * 10 and 0 <= h["robot_success_rate"] <= 1
+    assert 0 <= h["robot_collision_rate"] <= 1 and math.isfinite(h["robot_mean_return"])

@@ -9,15 +9,15 @@ Tasks (circle crossing, 100-step episodes):
 Recipes (each with its own default hyperparameters; only the task, seed, budget and threads are
 set here):
 
-==================  ===========================================================================
-``torchrl_mappo``   ``examples/torchrl_mappo.py`` (batched env, 64 worlds, centralised critic)
-``torchrl_ippo``    ``examples/torchrl_mappo.py --ippo`` (shared local critic)
-``benchmarl_mappo`` ``examples/benchmarl_task.py`` (BenchMARL MAPPO, batched env, 10 worlds)
-``rllib_ppo``       ``examples/rllib_ppo.py`` (new API stack PPO, one shared policy, one world)
-``cleanrl_ppo``     ``examples/cleanrl_supersuit_ppo.py`` (SuperSuit vector env, 8 worlds)
-``sb3_ppo``         ``examples/sb3_ppo.py`` (single-robot Gymnasium env, 4 envs)
-``multiprox_train`` ``multiprox.mappo.train`` with ``configs/quickstart.yaml`` (AttnGraph small)
-==================  ===========================================================================
+* ``torchrl_mappo``: ``examples/torchrl_mappo.py`` (batched env, 64 worlds, centralised critic);
+* ``torchrl_ippo``: ``examples/torchrl_mappo.py --ippo`` (shared local critic);
+* ``benchmarl_mappo``: ``examples/benchmarl_task.py`` (BenchMARL MAPPO, batched env, 10 worlds);
+* ``rllib_ppo``: ``examples/rllib_ppo.py`` (new API stack PPO, one shared policy, one world);
+* ``rllib_ppo_rllib_defaults``: the same with RLlib's GAE lambda 1.0 and ``vf_clip_param`` 10
+  (``--lambda 1 --vf-clip 10``, what the recipe ran before it set them);
+* ``cleanrl_ppo``: ``examples/cleanrl_supersuit_ppo.py`` (SuperSuit vector env, 8 worlds);
+* ``sb3_ppo``: ``examples/sb3_ppo.py`` (single-robot Gymnasium env, 4 envs);
+* ``multiprox_train``: ``multiprox.mappo.train`` with ``configs/quickstart.yaml`` (AttnGraph small).
 
 Budget: ``--budget`` robot steps, where a robot step is one robot slot of one env step (an env step
 of K robots is K robot steps, whether or not a robot already finished its episode): every recipe
@@ -71,6 +71,7 @@ RECIPES = (
     "torchrl_ippo",
     "benchmarl_mappo",
     "rllib_ppo",
+    "rllib_ppo_rllib_defaults",
     "cleanrl_ppo",
     "sb3_ppo",
     "multiprox_train",
@@ -81,6 +82,7 @@ REQUIRES = {
     "torchrl_ippo": ("torchrl", "tensordict"),
     "benchmarl_mappo": ("benchmarl", "torchrl", "tensordict"),
     "rllib_ppo": ("ray",),
+    "rllib_ppo_rllib_defaults": ("ray",),
     "cleanrl_ppo": ("supersuit",),
     "sb3_ppo": ("stable_baselines3",),
     "multiprox_train": (),
@@ -168,8 +170,9 @@ def run_benchmarl(t: dict, seed: int, env_steps: int):
     return curve, {"argv": argv}
 
 
-def run_rllib(t: dict, seed: int, env_steps: int):
+def run_rllib(t: dict, seed: int, env_steps: int, rllib_defaults: bool = False):
     argv = ["--iterations", "1000000", "--steps", str(env_steps), "--robots", str(t["robots"])]
+    argv += ["--lambda", "1.0", "--vf-clip", "10"] if rllib_defaults else []
     argv += ["--time-limit", str(t["time_limit"])] + _env_args(t, seed)
     out = load_example("rllib_ppo").main(argv)
     k = t["robots"]
@@ -258,6 +261,7 @@ RUNNERS = {
     "torchrl_ippo": lambda t, s, n: run_torchrl(t, s, n, ippo=True),
     "benchmarl_mappo": run_benchmarl,
     "rllib_ppo": run_rllib,
+    "rllib_ppo_rllib_defaults": lambda t, s, n: run_rllib(t, s, n, rllib_defaults=True),
     "cleanrl_ppo": run_cleanrl,
     "sb3_ppo": run_sb3,
     "multiprox_train": run_multiprox_train,
@@ -424,16 +428,18 @@ def _fmt(x, spec="{:.2f}"):
 def table(data: dict) -> str:
     lines = [
         "| recipe | seed | budget env / robot steps | success (last N robot episodes) | collision | "
-        "robot steps/s | wall time | peak memory | load average |",
+        "robot steps/s (per CPU s) | wall time | peak memory | load average |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in data["runs"]:
         f = r["final"]
         load = r["loadavg_start"][:1] + r["loadavg_end"][:1]
+        per_cpu = r["robot_steps"] / max(r["cpu_s"], 1e-9)
         lines.append(
             f"| {r['recipe']} | {r['seed']} | {r['env_steps']:,} / {r['robot_steps']:,} | "
             f"{_fmt(f['success_rate'])} (N = {f['episodes']}) | {_fmt(f['collision_rate'])} | "
-            f"{r['robot_steps_per_s']:,.0f} | {r['wall_s']:.0f} s | {r['peak_rss_mib']:.0f} MiB | "
+            f"{r['robot_steps_per_s']:,.0f} ({per_cpu:,.0f}) | {r['wall_s']:.0f} s | "
+            f"{r['peak_rss_mib']:.0f} MiB | "
             f"{'-'.join(f'{x:.1f}' for x in load)} |"
         )
     for s in data["skipped"]:

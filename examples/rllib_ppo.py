@@ -8,6 +8,12 @@ that finishes leaves the episode, and the time-limit step truncates every robot 
 (robots that collide or arrive in that step are terminated and truncated), so RLlib's
 ``__all__`` flags end every episode exactly once.
 
+Two of RLlib's PPO defaults are changed, as the other recipes set them: GAE lambda 0.95 (RLlib: 1.0)
+and ``vf_clip_param`` 1e6 (RLlib: 10, which caps the squared value error at 10: with the +-10
+arrival / collision rewards most of the critic's samples give no gradient). With RLlib's defaults
+(``--lambda 1 --vf-clip 10``) the recipe reached a success rate of 0.13 where the other recipes
+reached 0.8-0.9 (docs/integrations.md, benchmarks/recipes.py's ``rllib_ppo_rllib_defaults``).
+
 ``RobotEpisodeStats`` (an ``RLlibCallback``) logs every robot's episode outcome and return from its
 last ``info`` (``episode_outcome``, ``episode_return``) as per-iteration sums, so each iteration
 reports a per-robot success / collision rate beside RLlib's own (all-robot) episode return.
@@ -50,6 +56,16 @@ def main(argv=None) -> dict:
     ap.add_argument("--social", default="base", help="reward.social: base | distance | velocity | proxemic")
     ap.add_argument("--time-limit", type=int, default=100, help="env.time_limit (steps)")
     ap.add_argument("--batch", type=int, default=4000, help="train batch size (agent steps)")
+    ap.add_argument(
+        "--lambda", dest="lambda_", type=float, default=0.95, help="GAE lambda (RLlib's default: 1.0)"
+    )
+    ap.add_argument(
+        "--vf-clip",
+        type=float,
+        default=1e6,
+        help="vf_clip_param, the cap on the squared value error (RLlib's default 10 is below this "
+        "env's reward scale, +-10 at arrival / collision: the critic gets no gradient from most samples)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
@@ -81,6 +97,8 @@ def main(argv=None) -> dict:
                 num_epochs=4,
                 lr=3e-4,
                 gamma=0.99,
+                lambda_=args.lambda_,
+                vf_clip_param=args.vf_clip,
             )
             .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *a, **k: "shared")
             .callbacks(RobotEpisodeStats)

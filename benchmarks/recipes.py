@@ -31,7 +31,8 @@ robot steps. ``final``: the same over the last iterations that hold at least ``-
 episodes. Each recipe runs in its own process (``nice`` it from the shell), with one torch, numba
 and OpenMP thread; ``peak_rss_mib`` is that process's ``ru_maxrss`` (RLlib's Ray daemons, separate
 processes, are not counted). One JSON file per task, ``OUT/recipes_task_<a|b>.json``, updated
-(atomically) after every run: a rerun of a recipe and seed replaces its entry.
+(atomically) after every run: a rerun of a recipe, seed and budget replaces its entry (the figure
+shows each recipe and seed at its largest budget).
 
     nice -n 5 python benchmarks/recipes.py --task a --budget 150000 --seeds 0
     nice -n 5 python benchmarks/recipes.py --task b --recipes torchrl_mappo,rllib_ppo --seeds 0,1
@@ -406,12 +407,13 @@ def load_results(path: Path, task: str) -> dict:
 def record(path: Path, task: str, run: dict | None = None, skipped: dict | None = None) -> dict:
     data = load_results(path, task)
     if run is not None:
-        data["runs"] = [r for r in data["runs"] if (r["recipe"], r["seed"]) != (run["recipe"], run["seed"])]
+        key = (run["recipe"], run["seed"], run["budget_robot_steps"])
+        data["runs"] = [r for r in data["runs"] if (r["recipe"], r["seed"], r["budget_robot_steps"]) != key]
         data["runs"].append(run)
         data["skipped"] = [s for s in data["skipped"] if s["recipe"] != run["recipe"]]
     if skipped is not None:
         data["skipped"] = [s for s in data["skipped"] if s["recipe"] != skipped["recipe"]] + [skipped]
-    data["runs"].sort(key=lambda r: (RECIPES.index(r["recipe"]), r["seed"]))
+    data["runs"].sort(key=lambda r: (r["budget_robot_steps"], RECIPES.index(r["recipe"]), r["seed"]))
     write_atomic(path, data)
     return data
 
@@ -465,7 +467,15 @@ def plot(paths: list[Path], out: Path) -> None:
         t = data["task_config"]
         for ax, (key, label) in zip(row, metrics):
             seen = set()
+            # a recipe run at several budgets: only its largest (its start is the shorter runs')
+            top = {}
             for r in data["runs"]:
+                top[r["recipe"], r["seed"]] = max(
+                    top.get((r["recipe"], r["seed"]), 0), r["budget_robot_steps"]
+                )
+            for r in data["runs"]:
+                if r["budget_robot_steps"] != top[r["recipe"], r["seed"]]:
+                    continue
                 pts = [p for p in r["curve"] if p["episodes"] > 0]
                 name = r["recipe"]
                 ax.plot(

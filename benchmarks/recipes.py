@@ -454,6 +454,7 @@ def plot(paths: list[Path], out: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     datas = [json.loads(p.read_text()) for p in paths if p.exists()]
     metrics = [
@@ -487,6 +488,7 @@ def plot(paths: list[Path], out: Path) -> None:
                     label=None if name in seen else name,
                 )
                 seen.add(name)
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
             ax.set_xlabel("robot steps")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)

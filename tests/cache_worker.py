@@ -90,16 +90,7 @@ def main(seed: int) -> int:
     )
     others = other_robot_index(K)
     R = others.shape[1]
-    outs = [
-        np.empty((B, K, H, 2)),
-        np.empty((B, K, H)),
-        np.empty((B, K, H), bool),
-        np.empty((B, K, R, 2)),
-        np.empty((B, K, R, 2)),
-        np.empty((B, K, R), bool),
-        np.empty((B, K, H, 2)),
-        np.empty((B, K, 2)),
-    ]
+    outs = skref.sense_outputs(B, K, H, R)
     args = (rpos, rvel, rtheta, rrad, acting, hpos, hvel, hrad, others, 2.0, 1.5, 2.0)
     sk.sense(*args, *outs)
     worst = 0.0

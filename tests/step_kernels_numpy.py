@@ -78,6 +78,20 @@ def advance(rpos, v_robot, rgoal, rrad, rtheta, acting, hpos, v_human, hgoal, hr
     return rpos_out, theta, d_goal, collided, reached, hit, new_human, arrived
 
 
+def sense_outputs(B: int, K: int, H: int, R: int) -> list[np.ndarray]:
+    """Empty output arrays of the ``sense`` kernel (multiprox.env.step_kernels.sense), in its order."""
+    return [
+        np.empty((B, K, H, 2)),
+        np.empty((B, K, H)),
+        np.empty((B, K, H), bool),
+        np.empty((B, K, R, 2)),
+        np.empty((B, K, R, 2)),
+        np.empty((B, K, R), bool),
+        np.empty((B, K, H, 2)),
+        np.empty((B, K, 2)),
+    ]
+
+
 def sense(rpos, rvel, rtheta, rrad, visible, hpos, hvel, hrad, others, fov_range, robot_range, fov_angle):
     """(human_rel, surface, detected, robot_rel, robot_rel_vel, seen, human_rel_vel, robot_vel)."""
     th = rtheta

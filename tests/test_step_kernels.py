@@ -130,16 +130,7 @@ def test_sense(shape, fov):
     s = scene(*shape, 7)
     others = other_robot_index(K)
     R = others.shape[1]
-    outs = [
-        np.empty((B, K, H, 2)),
-        np.empty((B, K, H)),
-        np.empty((B, K, H), bool),
-        np.empty((B, K, R, 2)),
-        np.empty((B, K, R, 2)),
-        np.empty((B, K, R), bool),
-        np.empty((B, K, H, 2)),
-        np.empty((B, K, 2)),
-    ]
+    outs = ref.sense_outputs(B, K, H, R)
     args = (
         s["rpos"],
         s["rvel"],

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numba
 
-__all__ = ["CACHE_ENV", "cache_dir", "kernel", "run", "serial_and_parallel"]
+__all__ = ["CACHE_ENV", "cache_dir", "kernel", "run", "serial_and_parallel", "specialised"]
 
 #: Environment variable: the cache root folder, or ``0`` / ``off`` for no caching.
 CACHE_ENV = "MULTIPROX_NUMBA_CACHE"
@@ -107,6 +107,19 @@ def serial_and_parallel(func, **options):
     copy.__qualname__ = func.__qualname__ + "_parallel"
     copy.__module__, copy.__doc__, copy.__kwdefaults__ = func.__module__, func.__doc__, func.__kwdefaults__
     return kernel(**options)(func), kernel(parallel=True, **options)(copy)
+
+
+def specialised(func, suffix: str, constants: dict, **options):
+    """A kernel of a copy of ``func`` named ``<func>_<suffix>`` whose module globals also hold
+    ``constants``: numba compiles a global as a constant, so loop bounds given this way are known
+    at compile time (unrolled, vectorised). One body for every specialisation; each has a cache
+    index of its own (the suffix must name the constants, e.g. ``h4x16``)."""
+    name = f"{func.__name__}_{suffix}"
+    scope = {**func.__globals__, **constants}
+    copy = types.FunctionType(func.__code__, scope, name, func.__defaults__, func.__closure__)
+    copy.__qualname__ = f"{func.__qualname__}_{suffix}"
+    copy.__module__, copy.__doc__, copy.__kwdefaults__ = func.__module__, func.__doc__, func.__kwdefaults__
+    return kernel(**options)(copy)
 
 
 _recovered: set[str] = set()

@@ -24,7 +24,7 @@ import math
 import numpy as np
 import torch
 
-from multiprox.jit import kernel, run
+from multiprox.jit import kernel, run, specialised
 
 
 @kernel(fastmath=True, nogil=True)
@@ -75,40 +75,74 @@ def _seg_attn_forward(
                         out[r, qo + d] += p * qkv[j, vo + d]
 
 
-@kernel(fastmath=True, nogil=True)
-def _seg_attn_backward(
-    qkv, qidx, qrow, probs, dout, dprobs, starts, counts, heads, hd, scale, dqkv
-):  # pragma: no cover
-    e = heads * hd
-    dp = np.empty(probs.shape[2], dtype=np.float32)
+#: the head layout :func:`_seg_attn_backward` is compiled for; set per copy by _backward_kernel
+HEADS = HD = E = 0
+
+
+def _seg_attn_backward(qkv, qidx, qrow, probs, dout, dprobs, starts, counts, scale, dqkv):  # pragma: no cover
+    # Compiled per head layout (_backward_kernel): HEADS, HD and E = HEADS * HD are constants, so
+    # every loop over a query's E features (all heads at once) is a fixed-length vector loop; a
+    # head's value (p or ds) is spread over its HD features first.
+    w = probs.shape[2]
+    dp = np.empty((HEADS, w), dtype=np.float32)
+    tmp = np.empty(E, dtype=np.float32)
+    vec = np.empty(E, dtype=np.float32)
+    dq = np.empty(E, dtype=np.float32)
+    t = np.empty(HEADS, dtype=np.float32)
     with_dp = dprobs.shape[0] > 0
     for i in range(dqkv.shape[0]):
-        for d in range(3 * e):
+        for d in range(3 * E):
             dqkv[i, d] = 0.0
     for r in range(qidx.shape[0]):
         i, m = qidx[r], qrow[r]
         s0, c = starts[m], counts[m]
-        for h in range(heads):
-            qo, ko, vo = h * hd, e + h * hd, 2 * e + h * hd
-            t = np.float32(0.0)
-            for jj in range(c):
-                j = s0 + jj
-                p = probs[r, h, jj]
+        for h in range(HEADS):
+            t[h] = 0.0
+        # dp_j = dout . v_j (per head), t = sum_j p_j dp_j; dv_j += p_j dout
+        for jj in range(c):
+            j = s0 + jj
+            for d in range(E):
+                tmp[d] = dout[r, d] * qkv[j, 2 * E + d]
+            for h in range(HEADS):
                 acc = np.float32(0.0)
-                for d in range(hd):
-                    g = dout[r, qo + d]
-                    acc += g * qkv[j, vo + d]
-                    dqkv[j, vo + d] += p * g
+                for d in range(HD):
+                    acc += tmp[h * HD + d]
                 if with_dp:
                     acc += dprobs[r, h, jj]
-                dp[jj] = acc
-                t += p * acc
-            for jj in range(c):
-                j = s0 + jj
-                ds = probs[r, h, jj] * (dp[jj] - t) * scale
-                for d in range(hd):
-                    dqkv[i, qo + d] += ds * qkv[j, ko + d]
-                    dqkv[j, ko + d] += ds * qkv[i, qo + d]
+                dp[h, jj] = acc
+                t[h] += probs[r, h, jj] * acc
+                p = probs[r, h, jj]
+                for d in range(HD):
+                    vec[h * HD + d] = p
+            for d in range(E):
+                dqkv[j, 2 * E + d] += vec[d] * dout[r, d]
+        # ds_j = p_j (dp_j - t) scale; dq_i = sum_j ds_j k_j, dk_j += ds_j q_i
+        for d in range(E):
+            dq[d] = 0.0
+        for jj in range(c):
+            j = s0 + jj
+            for h in range(HEADS):
+                s = probs[r, h, jj] * (dp[h, jj] - t[h]) * scale
+                for d in range(HD):
+                    vec[h * HD + d] = s
+            for d in range(E):
+                dq[d] += vec[d] * qkv[j, E + d]
+                dqkv[j, E + d] += vec[d] * qkv[i, d]
+        for d in range(E):
+            dqkv[i, d] += dq[d]
+
+
+_BACKWARD: dict[tuple[int, int], object] = {}
+
+
+def _backward_kernel(heads: int, hd: int):
+    """The backward kernel compiled for ``heads`` heads of ``hd`` features (built on first use)."""
+    key = (int(heads), int(hd))
+    if key not in _BACKWARD:
+        consts = {"HEADS": key[0], "HD": key[1], "E": key[0] * key[1]}
+        name = f"h{key[0]}x{key[1]}"
+        _BACKWARD[key] = specialised(_seg_attn_backward, name, consts, fastmath=True, nogil=True)
+    return _BACKWARD[key]
 
 
 class _SegmentSelfAttention(torch.autograd.Function):
@@ -140,8 +174,8 @@ class _SegmentSelfAttention(torch.autograd.Function):
             dp = dprobs.contiguous()
         else:
             dp = torch.empty(0, 0, 0, dtype=q.dtype)
-        run(_seg_attn_backward, q.numpy(), qidx.numpy(), qrow.numpy(), probs.numpy(), g.numpy(), dp.numpy(),
-            starts.numpy(), counts.numpy(), ctx.heads, ctx.hd, ctx.scale, dqkv.numpy())  # fmt: skip
+        run(_backward_kernel(ctx.heads, ctx.hd), q.numpy(), qidx.numpy(), qrow.numpy(), probs.numpy(),
+            g.numpy(), dp.numpy(), starts.numpy(), counts.numpy(), ctx.scale, dqkv.numpy())  # fmt: skip
         return dqkv, None, None, None, None, None, None, None, None, None
 
 

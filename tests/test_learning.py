@@ -83,16 +83,21 @@ MULTI = {
 @pytest.mark.repro
 def test_multisoc_learns_with_three_robots():
     # 30 updates, 15k env steps (45k robot steps), ~25 s quiet: per robot-episode success goes
-    # from ~0 to > 0.25 (measured 0.37 and 0.47 over the last 3 updates, seeds 0 and 1). Planted
-    # defects it catches: each robot trained on another robot's reward (SR 0.00), each robot
-    # acting on another robot's ego features (0.01). Not caught at this budget (the unit tests of
-    # tests/test_graph.py guard them): the graph context zeroed, the other robots' nodes removed
-    # (also no difference after 40 updates), finished robots' steps counted in the loss.
+    # from ~0 to > 0.15 over the last 10 updates. Measured on a Zen 5 EPYC (numba znver5), seeds
+    # 0-3, plain and with ATEN_CPU_CAPABILITY=default: 0.30-0.41 (last 10 updates; the last 3
+    # alone swing 0.21-0.46, because one update's success is ~100 robot-episodes and the runs
+    # diverge with the kernels' last bits; the Zen 3 machine that set the old last-3 > 0.25
+    # measured 0.37 and 0.47), mean return of the last 10 updates 4.1-5.5 above the first 3.
+    # Planted defects it catches: each robot trained on another robot's reward (SR 0.01),
+    # each robot acting on another robot's ego features (0.01). Not caught at this budget (the
+    # unit tests of tests/test_graph.py guard them): the graph context zeroed, the other robots'
+    # nodes removed (also no difference after 40 updates), finished robots' steps counted in the
+    # loss.
     rows, sr, ret = train_log(MULTI)
     # robot steps count acting robots only (a robot that finished waits for its world's reset)
     assert int(rows[-1]["robot_steps"]) > 1.5 * int(rows[-1]["env_steps"])
-    assert np.mean(sr[:3]) < 0.1 and np.mean(sr[-3:]) > 0.25, sr
-    assert np.mean(ret[-3:]) > np.mean(ret[:3]) + 3.0, ret
+    assert np.mean(sr[:3]) < 0.1 and np.mean(sr[-10:]) > 0.15, sr
+    assert np.mean(ret[-10:]) > np.mean(ret[:3]) + 1.5, ret
 
 
 def _replay(tr: Trainer):

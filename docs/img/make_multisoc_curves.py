@@ -22,8 +22,11 @@ RUNS = {
     "AttnGraph, 1 robot, R_p (pw2)": sorted(PW.glob("*-proxemic-pw2-s*")),
     "MultiSoc, 1 robot, base": sorted(MS.glob("*-base-s*")),
     "MultiSoc, 1 robot, R_p": sorted(MS.glob("*-proxemic-s*")),
-    "MultiSoc, 3 robots, base": sorted(MR.glob("*-k3-local-base-s*")),
-    "MultiSoc, 3 robots, R_p": sorted(MR.glob("*-k3-local-proxemic-s*")),
+    **{
+        f"MultiSoc, {k} robots, {name}": sorted(MR.glob(f"*-k{k}-local-{reward}-s*"))
+        for k in (2, 3, 5)
+        for name, reward in (("base", "base"), ("R_p", "proxemic"))
+    },
 }
 
 
@@ -45,7 +48,9 @@ def main() -> None:
             if not (run / "progress.csv").exists():
                 continue
             x, xr, y = read(run)
-            kw = dict(color=f"C{i}", lw=1.2, label=label if j == 0 else None)
+            kw = dict(
+                color=f"C{i // 2}", lw=1.2, label=None if j else label, ls="--" if "R_p" in label else "-"
+            )
             axes[0].plot(x, y, **kw)
             axes[1].plot(xr, y, **kw)
     axes[0].set_xlabel("environment steps")

@@ -1,10 +1,13 @@
 """Training success of the MultiSoc runs against environment steps and against robot steps, beside
-AttnGraph with the same settings (potential_weight's weight-2 runs): docs/img/multisoc_curves.png.
+AttnGraph with the same settings (potential_weight's weight-2 runs), and the evaluated success per
+robot-episode against the number of robots (the shared 100 episodes; one dot per seed, the line
+through the seed means): docs/img/multisoc_curves.png.
 
     python docs/img/make_multisoc_curves.py      # from the repository root
 """
 
 import csv
+import json
 from pathlib import Path
 
 import matplotlib
@@ -41,8 +44,19 @@ def read(run: Path):
     return x[len(x) - len(ys) :], xr[len(xr) - len(ys) :], ys
 
 
+def evaluated_sr(k: int, reward: str) -> list[float]:
+    """The evaluated SR per robot-episode of each finished seed with ``k`` robots."""
+    runs = MS.glob(f"*-{reward}-s*") if k == 1 else MR.glob(f"*-k{k}-local-{reward}-s*")
+    out = []
+    for run in sorted(runs):
+        f = run / "eval" / "sweep-e100-s10000.json"
+        if f.exists():
+            out.append(float(json.loads(f.read_text())["aggregate"]["SR"]))
+    return out
+
+
 def main() -> None:
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2), sharey=True, gridspec_kw={"width_ratios": [3, 3, 2]})
     for i, (label, runs) in enumerate(RUNS.items()):
         for j, run in enumerate(runs):
             if not (run / "progress.csv").exists():
@@ -53,6 +67,18 @@ def main() -> None:
             )
             axes[0].plot(x, y, **kw)
             axes[1].plot(xr, y, **kw)
+    for c, (name, reward) in enumerate((("base", "base"), ("R_p", "proxemic"))):
+        ks, means = [], []
+        for k in (1, 2, 3, 5):
+            sr = evaluated_sr(k, reward)
+            if sr:
+                axes[2].plot([k + 0.08 * (2 * c - 1)] * len(sr), sr, "o", color=f"C{c + 3}", ms=4, alpha=0.7)
+                ks.append(k)
+                means.append(float(np.mean(sr)))
+        axes[2].plot(ks, means, "-" if c == 0 else "--", color=f"C{c + 3}", label=f"MultiSoc, {name}")
+    axes[2].set_xticks([1, 2, 3, 5])
+    axes[2].set_xlabel("robots (evaluated, 100 shared episodes)")
+    axes[2].legend(fontsize=8, loc="lower right")
     axes[0].set_xlabel("environment steps")
     axes[1].set_xlabel("robot steps (acting robots)")
     axes[0].set_ylabel("training success rate (per robot-episode, 25-update mean)")

@@ -351,6 +351,12 @@ def test_paired_by_seed_pairs_each_run_with_the_reference_of_its_seed():
     text = paired_markdown([g])
     assert "| circle_crossing | attngraph | proxemic | 2 | 1, 1 |" in text
     assert "0.25 → 0.75 (+0.50 ± 0.10)" in text
+    # each seed's differences with bootstrap intervals over episodes, and the stated test
+    b = g["pairs"][1]["bootstrap"]  # seed 0: SR 2/3 -> 2/3, MD on episode 0: 0.2 -> 0.6
+    assert b["SR"]["delta"] == pytest.approx(0.0) and b["MD"]["delta"] == pytest.approx(0.4)
+    assert (b["MD"]["lo"], b["MD"]["hi"], b["MD"]["n"]) == pytest.approx((0.4, 0.4, 1))
+    assert "| proxemic | 0 | +0.00 [" in text and "| +0.40 [+0.40, +0.40]* |" in text
+    assert "| proxemic | all | +0/2, -0/2 | +0/2, -0/2 | +2/2, -0/2 |" in text
     # two configurations of one reward (a lambda sweep's runs) stay two rows
     lam = [_res("proxemic", 0, [(S, 0.5)] * 3), _res("proxemic", 0, [(S, 0.9)] * 3)]
     lam[0]["run"], lam[1]["run"] = "sweep/runs/cc-proxemic-lam3-s0", "sweep/runs/cc-proxemic-lam15-s0"

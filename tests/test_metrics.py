@@ -563,3 +563,81 @@ def test_summarise_collisions_shares_and_means():
     assert summarise_collisions([c(0, "front", True, 0.5, 0.5, 0.5)])["robot_led"] == 0.0
     empty = summarise_collisions([])
     assert empty["n"] == 0 and math.isnan(empty["front"]) and math.isnan(empty["with_human"])
+
+
+def _eps(outcomes, md, robot=0):
+    return [
+        {"episode": i, "robot": robot, "outcome": o, "MD": m} for i, (o, m) in enumerate(zip(outcomes, md))
+    ]
+
+
+def _bootstrap_reference(d, n_boot, level, seed):
+    """The percentile bootstrap of a mean difference written out loop by loop (float64)."""
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(d), size=(n_boot, len(d)))
+    means = [sum(d[j] for j in row) / len(d) for row in idx]
+    return float(np.quantile(means, (1 - level) / 2)), float(np.quantile(means, (1 + level) / 2))
+
+
+def test_paired_bootstrap_differences_and_intervals_by_hand():
+    from multiprox.eval.metrics import paired_bootstrap
+
+    S, C = "success", "collision"
+    # 4 episodes: the model fails episode 3; MD over the common successes {0, 1, 2}
+    ref = _eps([S, S, S, S], [0.2, 0.4, 0.6, 0.8])
+    mod = _eps([S, S, S, C], [0.3, 0.4, 0.9, 0.0])
+    b = paired_bootstrap(ref, mod, keys=("MD",), n_boot=500, seed=3)
+    assert b["SR"]["n"] == 4 and b["SR"]["delta"] == pytest.approx(-0.25)
+    assert b["MD"]["n"] == 3 and b["MD"]["delta"] == pytest.approx((0.1 + 0.0 + 0.3) / 3)
+    # the same draws as the loop-by-loop reference: one generator, SR drawn first, then MD
+    rng_sr = _bootstrap_reference([0.0, 0.0, 0.0, -1.0], 500, 0.95, 3)
+    assert (b["SR"]["lo"], b["SR"]["hi"]) == pytest.approx(rng_sr)
+    rng = np.random.default_rng(3)
+    rng.integers(0, 4, size=(500, 4))  # the SR draw
+    idx = rng.integers(0, 3, size=(500, 3))
+    d = np.array([0.1, 0.0, 0.3])
+    assert (b["MD"]["lo"], b["MD"]["hi"]) == pytest.approx(tuple(np.quantile(d[idx].mean(1), (0.025, 0.975))))
+    assert 0.0 <= b["MD"]["lo"] < b["MD"]["hi"] <= 0.3 + 1e-12  # within the range of the differences
+    # a constant shift has a zero-width interval at the shift; identical runs give 0 [0, 0]
+    c = paired_bootstrap(ref, _eps([S] * 4, [0.3, 0.5, 0.7, 0.9]), keys=("MD",), n_boot=200)
+    assert (c["MD"]["delta"], c["MD"]["lo"], c["MD"]["hi"]) == pytest.approx((0.1, 0.1, 0.1))
+    z = paired_bootstrap(ref, ref, keys=("MD",), n_boot=200)
+    assert (z["SR"]["lo"], z["SR"]["hi"], z["MD"]["lo"], z["MD"]["hi"]) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_paired_bootstrap_resolves_a_real_difference_and_not_noise():
+    from multiprox.eval.metrics import paired_bootstrap
+
+    rng = np.random.default_rng(0)
+    n = 400
+    base_md = rng.uniform(0.2, 0.6, n)
+    noise = rng.normal(0.0, 0.1, n)
+    ref = _eps(["success"] * n, base_md)
+    shifted = paired_bootstrap(ref, _eps(["success"] * n, base_md + 0.05 + noise), keys=("MD",))
+    assert shifted["MD"]["lo"] > 0.0 and shifted["MD"]["lo"] < 0.05 < shifted["MD"]["hi"]
+    null = paired_bootstrap(ref, _eps(["success"] * n, base_md + noise), keys=("MD",))
+    assert null["MD"]["lo"] < 0.0 < null["MD"]["hi"]
+    # SR: 90 % against 70 % success on 400 paired episodes is resolved
+    out = np.where(rng.uniform(size=n) < 0.7, "success", "collision")
+    better = np.where(rng.uniform(size=n) < 0.9, "success", "collision")
+    sr = paired_bootstrap(_eps(out, base_md), _eps(better, base_md), keys=())["SR"]
+    assert sr["lo"] > 0.0 and sr["delta"] == pytest.approx(
+        np.mean(better == "success") - np.mean(out == "success")
+    )
+
+
+def test_paired_bootstrap_pairs_robots_skips_missing_values_and_refuses_bad_input():
+    from multiprox.eval.metrics import paired_bootstrap
+
+    S = "success"
+    ref = _eps([S, S], [0.2, 0.4]) + _eps([S, S], [1.0, 1.0], robot=1)
+    mod = _eps([S, S], [0.2, 0.4]) + _eps([S, S], [1.5, None], robot=1)  # a stored NaN is null
+    b = paired_bootstrap(ref, list(reversed(mod)), keys=("MD", "TTC"), n_boot=100)
+    assert b["SR"]["n"] == 4 and b["MD"]["n"] == 3 and b["MD"]["delta"] == pytest.approx(0.5 / 3)
+    assert b["TTC"]["n"] == 0 and math.isnan(b["TTC"]["delta"])  # no episode has the key
+    with pytest.raises(ValueError, match="same episode set"):
+        paired_bootstrap(ref, mod[:3])
+    with pytest.raises(ValueError, match="level"):
+        paired_bootstrap(ref, mod, level=1.0)
+    with pytest.raises(ValueError, match="n_boot"):
+        paired_bootstrap(ref, mod, n_boot=0)

@@ -491,3 +491,67 @@ def aggregate_common_success(
             res[f"n_{k}"] = len(vals)
         models[name] = res
     return {"n_common": len(common), "n_episodes": len(reference[1]), "common": common, "models": models}
+
+
+def paired_bootstrap(
+    reference: Sequence[Mapping],
+    model: Sequence[Mapping],
+    keys: Sequence[str] = VALUE_KEYS,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict:
+    """Model minus reference on one evaluation set, with percentile bootstrap intervals over
+    episodes (a paired test for one training seed).
+
+    ``reference`` / ``model``: per-episode metric dicts of the same episode set (``episode``,
+    ``robot``, ``outcome`` and the value keys), paired by (episode, robot). ``SR``: the difference
+    of success rates over every pair; each key of ``keys``: the difference of its means over the
+    pairs both succeeded in with a finite value in both (as :func:`aggregate_common_success`).
+    The pairs are resampled with replacement ``n_boot`` times (one draw of pairs per key, the
+    same generator ``seed``), and the interval is the ``(1 - level) / 2`` and ``(1 + level) / 2``
+    quantiles of the resampled differences. Returns ``{key: {"delta", "lo", "hi", "n"}}`` (NaN
+    with ``n`` 0 where no pair qualifies); a difference whose interval excludes 0 is one the
+    episodes of this seed resolve.
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level}")
+    # stored evaluations write NaN as null
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
+    ref = {(int(m["episode"]), int(m.get("robot", 0))): m for m in reference}
+    mod = {(int(m["episode"]), int(m.get("robot", 0))): m for m in model}
+    if set(ref) != set(mod):
+        raise ValueError(
+            f"paired_bootstrap needs the same episode set: {len(set(ref) ^ set(mod))} (episode, robot) "
+            "pairs are in only one of the two"
+        )
+    pairs = sorted(ref)
+    rng = np.random.default_rng(seed)
+    q = ((1.0 - level) / 2.0, (1.0 + level) / 2.0)
+    nan = float("nan")
+
+    def interval(a: np.ndarray, b: np.ndarray) -> dict:
+        n = len(a)
+        if n == 0:
+            return {"delta": nan, "lo": nan, "hi": nan, "n": 0}
+        d = b - a
+        idx = rng.integers(0, n, size=(n_boot, n))
+        boot = d[idx].mean(axis=1)
+        lo, hi = np.quantile(boot, q)
+        return {"delta": float(d.mean()), "lo": float(lo), "hi": float(hi), "n": n}
+
+    ok = np.array([[ref[p]["outcome"] == "success", mod[p]["outcome"] == "success"] for p in pairs], float)
+    out = {"SR": interval(ok[:, 0], ok[:, 1]) if len(pairs) else interval(np.empty(0), np.empty(0))}
+    both = [p for p in pairs if ref[p]["outcome"] == "success" and mod[p]["outcome"] == "success"]
+    for k in keys:
+        vals = [(_number(ref[p].get(k)), _number(mod[p].get(k))) for p in both]
+        vals = [(a, b) for a, b in vals if _finite(a) and _finite(b)]
+        arr = np.array(vals, float).reshape(-1, 2)
+        out[k] = interval(arr[:, 0], arr[:, 1])
+    return out
+
+
+def _number(x) -> float:
+    """A metric value as a float: missing or null (a stored NaN) is NaN."""
+    return float("nan") if x is None else float(x)

@@ -43,6 +43,7 @@ from multiprox.eval.metrics import (
     aggregate_common_success,
     collision_anatomy,
     episode_metrics,
+    paired_bootstrap,
     summarise_collisions,
 )
 from multiprox.eval.tables import format_markdown, summarise_seeds, write_tables
@@ -710,6 +711,8 @@ def _seed_pairs(results: list[Mapping], against: str) -> list[tuple[int, int]]:
 def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COMMON_KEYS) -> list[dict]:
     """Every learned model against the ``against`` model of its training seed (same
     :func:`_pair_key`), over the episodes both succeeded in (:func:`aggregate_common_success`),
+    with each seed's differences and their bootstrap intervals over episodes
+    (:func:`paired_bootstrap`: ``SR`` over all episodes, ``keys`` over the common successes),
     then summarised per (scenario, method, crowds, reward, run group: the run folder's name
     without ``-s<seed>``, so the lambdas of a sweep stay apart) over the seeds: for each key the
     means of the reference and the model values and of their per-seed difference (model minus
@@ -727,6 +730,7 @@ def paired_by_seed(results: list[dict], against: str, keys: Sequence[str] = _COM
                 "n_episodes": c["n_episodes"],
                 "reference": c["models"]["reference"],
                 "model": c["models"]["model"],
+                "bootstrap": paired_bootstrap(ref["episodes"], r["episodes"], keys),
             }
         )
     out = []
@@ -795,6 +799,63 @@ def paired_markdown(paired: list[dict]) -> str:
             + " | ".join(cells)
             + " |"
         )
+    return "\n".join(out) + "\n" + paired_intervals_markdown(paired)
+
+
+def paired_from_results(path: str | os.PathLike, against: str) -> tuple[list[dict], str]:
+    """:func:`paired_by_seed` and its tables for a stored evaluation (``results.json`` or
+    ``results.json.gz`` of :func:`evaluate`), without evaluating again."""
+    import gzip
+
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt") as f:
+        doc = json.load(f)
+    paired = paired_by_seed(doc["runs"], against)
+    return paired, paired_markdown(paired)
+
+
+_INTERVAL_COLUMNS = ("SR", "TT", "MD", "SC_0.45")
+
+
+def paired_intervals_markdown(paired: list[dict]) -> str:
+    """Per seed, model minus reference with its 95 % bootstrap interval over episodes
+    (:func:`paired_bootstrap`), and the stated test per group: a seed resolves a difference when
+    its interval excludes 0; the group's difference holds when every seed resolves it with the
+    same sign (``+3/3`` or ``-3/3``)."""
+    rows = [(g, p) for g in paired for p in g["pairs"] if "bootstrap" in p]
+    if not rows:
+        return ""
+
+    def cell(b: Mapping) -> str:
+        if not b["n"]:
+            return "–"
+        mark = "*" if b["lo"] > 0 or b["hi"] < 0 else ""
+        return f"{b['delta']:+.2f} [{b['lo']:+.2f}, {b['hi']:+.2f}]{mark}"
+
+    out = [
+        "",
+        f"Per seed, model minus {paired[0]['against']} with its 95 % bootstrap interval over episodes "
+        "(SR over all episodes, the others over the episodes both succeeded in; * the interval "
+        "excludes 0), and per group the seeds whose interval is above / below 0:",
+        "",
+        "| runs | seed | " + " | ".join(_INTERVAL_COLUMNS) + " |",
+        "|:--|--:|" + "--:|" * len(_INTERVAL_COLUMNS),
+    ]
+    for g in paired:
+        pairs = [p for p in g["pairs"] if "bootstrap" in p]
+        for p in pairs:
+            out.append(
+                f"| {g['group']} | {p['seed']} | "
+                + " | ".join(cell(p["bootstrap"][k]) for k in _INTERVAL_COLUMNS)
+                + " |"
+            )
+        votes = []
+        for k in _INTERVAL_COLUMNS:
+            bs = [p["bootstrap"][k] for p in pairs if p["bootstrap"][k]["n"]]
+            up, down = sum(b["lo"] > 0 for b in bs), sum(b["hi"] < 0 for b in bs)
+            votes.append(f"+{up}/{len(bs)}, -{down}/{len(bs)}")
+        out.append(f"| {g['group']} | all | " + " | ".join(votes) + " |")
     return "\n".join(out) + "\n"
 
 

@@ -542,7 +542,8 @@ def paired_bootstrap(
         return {"delta": float(d.mean()), "lo": float(lo), "hi": float(hi), "n": n}
 
     ok = np.array([[ref[p]["outcome"] == "success", mod[p]["outcome"] == "success"] for p in pairs], float)
-    out = {"SR": interval(ok[:, 0], ok[:, 1]) if len(pairs) else interval(np.empty(0), np.empty(0))}
+    ok = ok.reshape(-1, 2)
+    out = {"SR": interval(ok[:, 0], ok[:, 1])}
     both = [p for p in pairs if ref[p]["outcome"] == "success" and mod[p]["outcome"] == "success"]
     for k in keys:
         vals = [(_number(ref[p].get(k)), _number(mod[p].get(k))) for p in both]

@@ -823,8 +823,7 @@ def paired_intervals_markdown(paired: list[dict]) -> str:
     (:func:`paired_bootstrap`), and the stated test per group: a seed resolves a difference when
     its interval excludes 0; the group's difference holds when every seed resolves it with the
     same sign (``+3/3`` or ``-3/3``)."""
-    rows = [(g, p) for g in paired for p in g["pairs"] if "bootstrap" in p]
-    if not rows:
+    if not any("bootstrap" in p for g in paired for p in g["pairs"]):  # stored before it existed
         return ""
 
     def cell(b: Mapping) -> str:
